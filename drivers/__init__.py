@@ -1,0 +1,1 @@
+"""Serial drivers for the Mirobot arm and the Mecanum base, and their firmware simulators."""

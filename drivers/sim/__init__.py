@@ -1,0 +1,1 @@
+"""Firmware simulators that speak the devices' bytes on a pseudo-terminal."""

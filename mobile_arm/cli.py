@@ -1,0 +1,40 @@
+"""The `mobile-arm` command: one entry point, subcommands registered by each package."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import drivers.cli
+import perception.cli
+from mobile_arm import check
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mobile-arm",
+        description="Configuration-aware safe control (CBF) for a mobile robotic arm.",
+    )
+    parser.add_argument("--config", help="TOML config file (default: built-in defaults)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    check.register(sub)
+    drivers.cli.register(sub)
+    perception.cli.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse `argv`, run the chosen subcommand, return its exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except (ValueError, OSError, RuntimeError) as e:
+        print(f"mobile-arm {args.command}: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

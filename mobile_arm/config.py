@@ -1,0 +1,168 @@
+"""One TOML file configures the robot; every entry has a default.
+
+Sections are frozen dataclasses. A section owned by another package (``perception``, ``drivers``)
+defines its own dataclass and reads it with :func:`load_section`, so every package shares one
+file, one parser and one kind of error. Units are SI (m, rad, s) unless a field's name says
+otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+#: Top-level sections of the config file; a section not listed here is an error.
+SECTIONS = ("robot", "limits", "filter", "mecanum", "perception", "drivers")
+
+
+class ConfigError(ValueError):
+    """A config entry is missing, mistyped or out of range; the message names the key."""
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Geometry of the mobile base, arm mount, link capsules, camera and tool."""
+
+    base_size: tuple[float, float, float] = (0.42, 0.40, 0.20)  # box length x, width y, height z
+    arm_mount: tuple[float, float, float] = (0.10, 0.0, 0.20)  # arm base frame in base frame
+    link_radius: float = 0.03  # capsule radius of every arm link
+    # Camera on the link between J3 and J4, as xyz (m) and rpy (rad) in the J3 frame.
+    camera_xyz: tuple[float, float, float] = (0.054, 0.0, -0.045)
+    camera_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tool_offset: float = 0.0  # tool frame along J6 z beyond the flange
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Velocity limits: joints in rad/s (J1..J6), base in m/s and rad/s."""
+
+    joint_velocity: tuple[float, ...] = tuple(
+        math.radians(v) for v in (31.0, 65.0, 28.0, 110.0, 33.0, 66.0)
+    )
+    base_velocity: tuple[float, float, float] = (0.5, 0.5, 1.0)  # |x_dot|, |y_dot|, |yaw_dot|
+    base_travel: float = 50.0  # |x|, |y| limit of the prismatic base joints
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """CBF safety filter (QP2) settings."""
+
+    dt: float = 0.02  # control period (s)
+    gamma: float = 10.0  # class-K gain, alpha(h) = gamma h (1/s); needs gamma dt <= 1
+    joint_gamma: float = 10.0  # class-K gain of the joint-limit barriers (1/s)
+    margin: float = 0.001  # extra distance kept to every face (m)
+    eps_abs: float = 1e-9  # ProxQP absolute tolerance
+    max_iter: int = 200
+
+
+@dataclass(frozen=True)
+class MecanumConfig:
+    """Four-Mecanum-wheel base geometry (firmware convention, half sizes) and wheel limit."""
+
+    half_wheelbase: float = 0.156  # a: centre to front axle (m)
+    half_track: float = 0.176  # b: centre to wheel contact, sideways (m)
+    wheel_radius: float = 0.05  # m
+    max_wheel_speed: float = 0.6  # rim speed limit of every wheel (m/s)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The sections the core library owns; other packages read theirs with `load_section`."""
+
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    mecanum: MecanumConfig = field(default_factory=MecanumConfig)
+    source: Path | None = None  # file the config was read from, None for defaults
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> Config:
+        """Read `path` (TOML); missing entries keep their defaults. None gives all defaults."""
+        data = read_toml(path)
+        hints = typing.get_type_hints(cls)
+        sections = {
+            f.name: build_section(hints[f.name], data.get(f.name, {}), f.name)
+            for f in dataclasses.fields(cls)
+            if f.name != "source"
+        }
+        return cls(**sections, source=Path(path) if path is not None else None)
+
+
+def read_toml(path: str | Path | None) -> dict[str, Any]:
+    """Parse a config file and reject unknown sections. None gives an empty mapping."""
+    if path is None:
+        return {}
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p} does not exist") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config file {p} is not valid TOML: {e}") from None
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        raise ConfigError(f"unknown config section(s) {unknown} in {p}; expected {list(SECTIONS)}")
+    return data
+
+
+def load_section(name: str, cls: type[T], path: str | Path | None = None) -> T:
+    """Read one section of the config file into dataclass `cls`."""
+    return build_section(cls, read_toml(path).get(name, {}), name)
+
+
+def build_section(cls: type[T], values: Any, prefix: str) -> T:
+    """Build dataclass `cls` from a TOML table, checking every key and value type."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"[{prefix}] must be a table, got {values!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown} in [{prefix}]; expected one of {list(fields)}")
+    hints = typing.get_type_hints(cls)
+    kwargs = {k: _coerce(v, hints[k], f"{prefix}.{k}") for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def _coerce(value: Any, hint: Any, key: str) -> Any:
+    """Check `value` against the annotation `hint`; ints are accepted for floats."""
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        return build_section(hint, value, key)
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list):
+            raise ConfigError(f"{key} must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{key} must have {len(args)} entries, got {len(value)}: {value!r}")
+        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if origin in (typing.Union, types.UnionType):
+        errors = []
+        for arg in typing.get_args(hint):
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(value, arg, key)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError("; ".join(errors))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} must be finite, got {value!r}")
+        return float(value)
+    if hint is int and (isinstance(value, bool) or not isinstance(value, int)):
+        raise ConfigError(f"{key} must be an integer, got {value!r}")
+    if hint in (str, bool) and not isinstance(value, hint):
+        raise ConfigError(f"{key} must be a {hint.__name__}, got {value!r}")
+    return value

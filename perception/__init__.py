@@ -1,0 +1,1 @@
+"""RGB-D perception: sources, colour segmentation, obstacle boxes in the world frame."""
