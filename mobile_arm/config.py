@@ -34,9 +34,11 @@ class RobotConfig:
     base_size: tuple[float, float, float] = (0.42, 0.40, 0.20)  # box length x, width y, height z
     arm_mount: tuple[float, float, float] = (0.10, 0.0, 0.20)  # arm base frame in base frame
     link_radius: float = 0.03  # capsule radius of every arm link
-    # Camera on the link between J3 and J4, as xyz (m) and rpy (rad) in the J3 frame.
-    camera_xyz: tuple[float, float, float] = (0.054, 0.0, -0.045)
-    camera_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # Camera on the link between J3 and J4, as xyz (m) and rpy (rad) in the J3 frame: on top of
+    # the forearm (x3 is "up" at the zero pose, y3 along the forearm), looking along the forearm
+    # and tilted 30° down.
+    camera_xyz: tuple[float, float, float] = (0.045, 0.06, 0.0)
+    camera_rpy: tuple[float, float, float] = (-2 * math.pi / 3, math.pi / 2, 0.0)
     tool_offset: float = 0.0  # tool frame along J6 z beyond the flange
 
 
@@ -48,7 +50,7 @@ class LimitsConfig:
         math.radians(v) for v in (31.0, 65.0, 28.0, 110.0, 33.0, 66.0)
     )
     base_velocity: tuple[float, float, float] = (0.5, 0.5, 1.0)  # |x_dot|, |y_dot|, |yaw_dot|
-    base_travel: float = 50.0  # |x|, |y| limit of the prismatic base joints
+    base_travel: tuple[float, float, float] = (50.0, 50.0, 100.0)  # |x|, |y| (m), |yaw| (rad)
 
 
 @dataclass(frozen=True)

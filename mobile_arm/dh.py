@@ -1,0 +1,61 @@
+"""The paper's modified-DH table of the Mirobot (Table "Modified DH model parameters").
+
+Craig convention: ``T_{i-1,i} = RotX(α_{i-1}) · TransX(a_{i-1}) · RotZ(θ_i + offset_i) · TransZ(b_i)``.
+The paper gives millimetres and degrees; this table holds metres and radians. It is the one source
+of the arm's geometry: the URDF generator and every test derive from it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DHRow:
+    """One joint of a modified-DH chain (m, rad)."""
+
+    theta_offset: float  # added to the joint variable
+    b: float  # offset along z_i (the paper's b_i, Craig's d_i)
+    a: float  # a_{i-1}, along x_{i-1}
+    alpha: float  # α_{i-1}, about x_{i-1}
+    lower: float  # joint range
+    upper: float
+
+    def transform(self, theta: float) -> np.ndarray:
+        """(4, 4) transform from frame i-1 to frame i at joint variable `theta` (rad)."""
+        return dh_transform(self.alpha, self.a, theta + self.theta_offset, self.b)
+
+
+def dh_transform(alpha: float, a: float, theta: float, d: float) -> np.ndarray:
+    """(4, 4) Craig modified-DH transform RotX(α) TransX(a) RotZ(θ) TransZ(d)."""
+    ca, sa, ct, st = math.cos(alpha), math.sin(alpha), math.cos(theta), math.sin(theta)
+    return np.array(
+        [
+            [ct, -st, 0.0, a],
+            [st * ca, ct * ca, -sa, -sa * d],
+            [st * sa, ct * sa, ca, ca * d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def _row(offset_deg: float, b_mm: float, a_mm: float, alpha_deg: float, lo: float, hi: float):
+    r = math.radians
+    return DHRow(r(offset_deg), b_mm / 1000.0, a_mm / 1000.0, r(alpha_deg), r(lo), r(hi))
+
+
+#: J1..J6, exactly the paper's table.
+MIROBOT_DH: tuple[DHRow, ...] = (
+    _row(0, 80, 0, 0, -100, 100),
+    _row(-90, 0, 32, -90, -60, 90),
+    _row(0, 0, 108, 0, -180, 50),
+    _row(0, 176, 20, -90, -180, 180),
+    _row(90, 0, 0, 90, -180, 40),
+    _row(0, -20, 0, 90, -180, 180),
+)
+
+#: Joints whose frame origins are the paper's edge points a_1..a_5.
+EDGE_JOINTS = ("J1", "J2", "J3", "J5", "J6")

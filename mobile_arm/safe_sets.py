@@ -1,0 +1,211 @@
+"""Convex safe sets C = {p : h(p) ≥ 0} in 3D: polytopes and ellipsoids.
+
+Both give, for points P (n, 3): ``h(P)`` (n, m) one barrier value per face (m = 1 for an
+ellipsoid), ``grad_h(P)`` (n, m, 3), ``contains(P)`` (n,), ``margin(P)`` (n,) the smallest
+barrier value, and ``eroded(r)``, a set whose every point has its r-ball inside this one.
+The safety filter needs, without building new sets, the barriers of the set eroded by a radius
+per point: ``barrier_values(P, radii)`` (k, m) and ``barrier_rows(P, J, radii)``, which adds the
+rows −∇h·J (k, m, nv) of the CBF condition ``−∇h·J u ≤ γ h``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from mobile_arm.qp import solve_lp
+
+
+class SafeSet(Protocol):
+    """What the safety filter needs from a safe set."""
+
+    def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """(k, m) barrier values at points P (k, 3) of the set eroded by radii (k,)."""
+        ...
+
+    def barrier_rows(
+        self, P: np.ndarray, J: np.ndarray, radii: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Barrier values (k, m) and CBF rows −∇h·J (k, m, nv) for Jacobians J (k, 3, nv)."""
+        ...
+
+    def contains(self, P: np.ndarray) -> np.ndarray: ...
+
+
+def _points(P: np.ndarray) -> np.ndarray:
+    P = np.asarray(P, dtype=float)
+    return P.reshape(1, 3) if P.shape == (3,) else P
+
+
+@dataclass(frozen=True)
+class Polytope:
+    """{p : A p ≤ b}, rows normalised to unit length; must be bounded with an interior.
+
+    h_j(p) = b_j − a_j·p is then the distance from p to face j's plane, and ``margin(p)`` (the
+    smallest h_j) is the exact distance to the boundary for a point inside.
+    """
+
+    A: np.ndarray  # (m, 3)
+    b: np.ndarray  # (m,)
+    chebyshev_center: np.ndarray = field(init=False, repr=False)  # (3,)
+    chebyshev_radius: float = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        A = np.array(self.A, dtype=float)
+        b = np.array(self.b, dtype=float).reshape(-1)
+        if A.ndim != 2 or A.shape[1] != 3 or A.shape[0] != b.shape[0] or A.shape[0] == 0:
+            raise ValueError(
+                f"Polytope needs A of shape (m, 3) and b of shape (m,) with m ≥ 1, "
+                f"got A {A.shape} and b {b.shape}"
+            )
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
+            raise ValueError("Polytope A and b must be finite")
+        norms = np.linalg.norm(A, axis=1)
+        if np.any(norms < 1e-12):
+            raise ValueError(f"Polytope rows {np.flatnonzero(norms < 1e-12).tolist()} are zero")
+        A, b = A / norms[:, None], b / norms
+        if not _bounded(A):
+            raise ValueError("Polytope is unbounded: {p : A p <= b} must be a bounded set")
+        center, radius = _chebyshev(A, b)
+        if radius <= 1e-9:
+            raise ValueError(f"Polytope is empty or flat (Chebyshev radius {radius:.3g} m)")
+        for name, value in (("A", A), ("b", b), ("chebyshev_center", center)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "chebyshev_radius", radius)
+
+    @classmethod
+    def from_box(cls, lower: np.ndarray, upper: np.ndarray) -> Polytope:
+        """The axis-aligned box lower ≤ p ≤ upper."""
+        lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
+            raise ValueError(f"box needs lower < upper, both (3,), got {lo} and {hi}")
+        return cls(np.vstack([np.eye(3), -np.eye(3)]), np.concatenate([hi, -lo]))
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.b)
+
+    def h(self, P: np.ndarray) -> np.ndarray:
+        """(n, m) b − A p per face."""
+        return self.b - _points(P) @ self.A.T
+
+    def grad_h(self, P: np.ndarray) -> np.ndarray:
+        """(n, m, 3) gradient of h: −a_j for every point."""
+        return np.broadcast_to(-self.A, (len(_points(P)), *self.A.shape))
+
+    def margin(self, P: np.ndarray) -> np.ndarray:
+        """(n,) smallest h: the distance to the boundary inside, negative outside."""
+        return self.h(P).min(axis=1)
+
+    def contains(self, P: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """(n,) True where every h ≥ −tol."""
+        return self.margin(P) >= -tol
+
+    def eroded(self, r: float) -> Polytope:
+        """Exact erosion by a ball of radius r: b − r (rows are unit)."""
+        return Polytope(self.A, self.b - r)
+
+    def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        return self.b - radii[:, None] - P @ self.A.T
+
+    def barrier_rows(self, P, J, radii) -> tuple[np.ndarray, np.ndarray]:
+        return self.barrier_values(P, radii), np.matmul(self.A, J)
+
+    def vertices(self) -> np.ndarray:
+        """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""
+        m = self.n_faces
+        idx = np.array([(i, j, k) for i in range(m) for j in range(i + 1, m) for k in range(j + 1, m)])
+        M = self.A[idx]
+        ok = np.abs(np.linalg.det(M)) > 1e-12
+        X = np.linalg.solve(M[ok], self.b[idx[ok]][..., None])[..., 0]
+        X = X[self.contains(X, tol=1e-9)]
+        return np.unique(np.round(X, 12), axis=0)
+
+
+def _bounded(A: np.ndarray) -> bool:
+    """True when {d : A d ≤ 0} = {0}: A has rank 3 and no extreme ray ±(a_i × a_j) is feasible."""
+    if np.linalg.matrix_rank(A) < 3:
+        return False
+    i, j = np.triu_indices(len(A), 1)
+    D = np.cross(A[i], A[j])
+    n = np.linalg.norm(D, axis=1)
+    D = D[n > 1e-12] / n[n > 1e-12, None]
+    D = np.vstack([D, -D])
+    return not np.any(np.all(D @ A.T <= 1e-12, axis=1))
+
+
+def _chebyshev(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """Largest inscribed ball of a bounded {A p ≤ b}: max r s.t. A p + r ≤ b (unit rows)."""
+    C = np.hstack([A, np.ones((len(b), 1))])
+    x, ok = solve_lp(np.array([0.0, 0.0, 0.0, -1.0]), C, b)
+    if not ok:
+        raise ValueError("Polytope Chebyshev-centre LP failed; is the polytope empty?")
+    return x[:3], float(x[3])
+
+
+@dataclass(frozen=True)
+class Ellipsoid:
+    """{center + shape w : ‖w‖ ≤ 1}, shape (3, 3) symmetric positive definite (m).
+
+    h(p) = 1 − ‖shape⁻¹ (p − center)‖²; erosion by r shrinks the shape uniformly by
+    (1 − r / σ_min), which is conservative (per-axis shrinking is not).
+    """
+
+    center: np.ndarray  # (3,)
+    shape: np.ndarray  # (3, 3)
+    _inv2: np.ndarray = field(init=False, repr=False)  # shape⁻²
+    _sigma_min: float = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        c = np.array(self.center, dtype=float)
+        S = np.array(self.shape, dtype=float)
+        if c.shape != (3,) or S.shape != (3, 3):
+            raise ValueError(f"Ellipsoid needs center (3,) and shape (3, 3), got {c.shape}, {S.shape}")
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(S))):
+            raise ValueError("Ellipsoid center and shape must be finite")
+        if not np.allclose(S, S.T, atol=1e-12):
+            raise ValueError("Ellipsoid shape must be symmetric")
+        w = np.linalg.eigvalsh(S)
+        if w[0] <= 1e-9:
+            raise ValueError(f"Ellipsoid shape must be positive definite, eigenvalues {w}")
+        S_inv = np.linalg.inv(S)
+        for name, value in (("center", c), ("shape", S), ("_inv2", S_inv @ S_inv)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_sigma_min", float(w[0]))
+
+    def h(self, P: np.ndarray) -> np.ndarray:
+        """(n, 1) 1 − (p − c)ᵀ S⁻² (p − c)."""
+        d = _points(P) - self.center
+        return (1.0 - np.einsum("ni,ij,nj->n", d, self._inv2, d))[:, None]
+
+    def grad_h(self, P: np.ndarray) -> np.ndarray:
+        """(n, 1, 3) −2 S⁻² (p − c)."""
+        return (-2.0 * (_points(P) - self.center) @ self._inv2)[:, None, :]
+
+    def margin(self, P: np.ndarray) -> np.ndarray:
+        return self.h(P)[:, 0]
+
+    def contains(self, P: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        return self.margin(P) >= -tol
+
+    def scale_for(self, r: np.ndarray) -> np.ndarray:
+        """Uniform shrink factors s = 1 − r/σ_min for erosion radii r (negative: no interior)."""
+        return 1.0 - np.asarray(r, dtype=float) / self._sigma_min
+
+    def eroded(self, r: float) -> Ellipsoid:
+        s = float(self.scale_for(r))
+        if s <= 0:
+            raise ValueError(f"erosion radius {r} m empties the ellipsoid (σ_min {self._sigma_min:.3g} m)")
+        return Ellipsoid(self.center, s * self.shape)
+
+    def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """h_k = s_k|s_k| − ‖S⁻¹(p − c)‖²: the barrier of the ellipsoid shrunk by s_k."""
+        s = self.scale_for(radii)
+        return self.h(P) - 1.0 + (s * np.abs(s))[:, None]
+
+    def barrier_rows(self, P, J, radii) -> tuple[np.ndarray, np.ndarray]:
+        return self.barrier_values(P, radii), -np.matmul(self.grad_h(P), J)
