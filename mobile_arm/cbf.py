@@ -17,15 +17,13 @@ from __future__ import annotations
 
 import enum
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from mobile_arm.config import Config
 from mobile_arm.mecanum import MecanumKinematics
-from mobile_arm.qp import INF, InitialGuess, make_qp
-from mobile_arm.qp import Status as QPStatus
+from mobile_arm.qp import INFEASIBLE, NO_BOUND, OPTIMAL, least_violation, project
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import SafeSet
 
@@ -58,7 +56,6 @@ class FilterResult:
     next_margins: np.ndarray
     active: list[tuple[str, int]] = field(default_factory=list)  # (edge point, face) at bound
     conflict: str | None = None  # what made it brake, naming the constraint
-    iterations: int = 0
     n_rows: int = 0  # barrier rows kept after pruning
 
     @property
@@ -67,7 +64,7 @@ class FilterResult:
 
 
 class SafetyFilter:
-    """QP2 for one robot model; ProxQP problems are built once per size and warm-started."""
+    """QP2 for one robot model, solved exactly by daqp, warm-started from the last command."""
 
     def __init__(self, robot: MobileArm, dt: float | None = None, config: Config | None = None):
         cfg = (config or robot.config).filter
@@ -82,7 +79,6 @@ class SafetyFilter:
                     f"filter.{name} = {g} with dt = {self.dt}: need 0 < {name}·dt ≤ 1 for the "
                     f"discrete-time barrier to hold"
                 )
-        self.eps_abs, self.max_iter = cfg.eps_abs, cfg.max_iter
         self.mecanum = MecanumKinematics.from_config((config or robot.config).mecanum)
         self.v_max = robot.velocity_limit
         self.q_lo, self.q_hi = robot.lower, robot.upper
@@ -90,6 +86,7 @@ class SafetyFilter:
         self._g_lo, self._g_hi = self.joint_gamma * self.q_lo, self.joint_gamma * self.q_hi
         self._H = np.eye(robot.nv)
         self._wheel_up = np.full(4, self.mecanum.max_wheel_speed)
+        self._last_u: np.ndarray | None = None  # warm start of the active set
         self._wheels = self._wheel_terms()
 
     def _wheel_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -124,7 +121,9 @@ class SafetyFilter:
         C, d = C[keep], d[keep]
         stuck = reach[keep] <= ROW_TOL  # d < 0 here, and nothing moves the point inward
         if stuck.any():
-            msg = self._row_name(rows[stuck.argmax()]) + " is within the margin and no joint moves it"
+            msg = (
+                self._row_name(rows[stuck.argmax()]) + " is within the margin and no joint moves it"
+            )
             return self._brake(Status.BRAKE_INFEASIBLE, margins, msg)
         if self._wheels is not None:  # two-sided rows −w_max ≤ W M(yaw) u ≤ w_max
             C = np.concatenate((C, self._wheel_rows(q)))
@@ -133,29 +132,29 @@ class SafetyFilter:
         C *= scale[:, None]
         d *= scale
         lo = -d
-        lo[:n] = -INF
+        lo[:n] = -NO_BOUND
 
         Cu = C @ u_p
         if (u_p >= lb).all() and (u_p <= ub).all() and (Cu <= d).all() and (Cu >= lo).all():
-            u, status, iters = u_p.copy(), Status.NOMINAL, 0
+            u, status = u_p.copy(), Status.NOMINAL
         else:
-            u, solver, iters = self._solve(u_p, C, lo, d, lb, ub)
-            if solver != QPStatus.PROXQP_SOLVED:
-                status = (
-                    Status.BRAKE_INFEASIBLE
-                    if solver == QPStatus.PROXQP_PRIMAL_INFEASIBLE
-                    else Status.BRAKE_SOLVER
-                )
-                return self._brake(status, margins, self._conflict(rows, C, d, lo, u), None, iters)
+            u, flag = project(u_p, C, lo, d, lb, ub, self._last_u)
+            if flag == INFEASIBLE:
+                msg = self._conflict(rows, C, lo, d, lb, ub)
+                return self._brake(Status.BRAKE_INFEASIBLE, margins, msg)
+            if flag != OPTIMAL:
+                msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
+                return self._brake(Status.BRAKE_SOLVER, margins, msg)
             status = Status.FILTERED
+        self._last_u = u
         next_h = safe_set.barrier_values(robot.positions(q + u * self.dt), radii)
         next_margins = next_h.min(axis=1)
         if next_margins.min() < 0:
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
-            return self._brake(Status.BRAKE_POSTCHECK, margins, msg, next_margins, iters)
+            return self._brake(Status.BRAKE_POSTCHECK, margins, msg, next_margins)
         at_bound = np.flatnonzero(C[: len(rows)] @ u >= d[: len(rows)] - 1e-7)
         active = [self._row_key(rows[i]) for i in at_bound]
-        return FilterResult(u, status, margins, next_margins, active, None, iters, len(rows))
+        return FilterResult(u, status, margins, next_margins, active, None, len(rows))
 
     # -- constraints ------------------------------------------------------------------------
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
@@ -166,9 +165,13 @@ class SafetyFilter:
         if (lb > 0).any() or (ub < 0).any():  # q < lo or q > hi
             i = int(np.argmax((lb > 0) | (ub < 0)))
             name = self.robot.joint_names[i]
-            return lb, ub, (
-                f"joint {name} at {q[i]:.6g} is outside its limits [{self.q_lo[i]:.6g}, "
-                f"{self.q_hi[i]:.6g}]"
+            return (
+                lb,
+                ub,
+                (
+                    f"joint {name} at {q[i]:.6g} is outside its limits [{self.q_lo[i]:.6g}, "
+                    f"{self.q_hi[i]:.6g}]"
+                ),
             )
         return lb, ub, None
 
@@ -178,32 +181,10 @@ class SafetyFilter:
         yaw = self.robot.base_yaw(q)
         return W_cos * math.cos(yaw) + W_sin * math.sin(yaw) + W_const
 
-    # -- solving -----------------------------------------------------------------------------
-    def _solve(self, u_p, C, lo, up, lb, ub) -> tuple[np.ndarray, QPStatus, int]:
-        """ProxQP on min ½‖u‖² − u_p·u; the problem of this row count is reused and warm-started."""
-        n = len(up)
-        qp = self._qps.get(n)
-        g = -u_p
-        if qp is None:
-            qp = self._qps[n] = make_qp(self.robot.nv, 0, n, box=True, eps_abs=self.eps_abs,
-                                        max_iter=self.max_iter)
-            qp.init(self._H, g, None, None, C, lo, up, lb, ub)
-        else:
-            qp.update(g=g, C=C, l=lo, u=up, l_box=lb, u_box=ub, update_preconditioner=False)
-        qp.solve()
-        status = qp.results.info.status
-        if status == QPStatus.PROXQP_PRIMAL_INFEASIBLE:
-            # Confirm from a cold start before braking: warm starts can mislead the detector.
-            qp.settings.initial_guess = InitialGuess.NO_INITIAL_GUESS
-            qp.solve()
-            qp.settings.initial_guess = InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            status = qp.results.info.status
-        return qp.results.x.copy(), status, qp.results.info.iter
-
     # -- reporting ---------------------------------------------------------------------------
-    def _brake(self, status, margins, conflict, next_margins=None, iters=0) -> FilterResult:
+    def _brake(self, status, margins, conflict, next_margins=None) -> FilterResult:
         nm = margins if next_margins is None else next_margins
-        return FilterResult(np.zeros(self.robot.nv), status, margins, nm, [], conflict, iters)
+        return FilterResult(np.zeros(self.robot.nv), status, margins, nm, [], conflict)
 
     def _row_key(self, row: np.ndarray) -> tuple[str, int]:
         return self.robot.edge_names[row[0]], int(row[1])
@@ -216,11 +197,16 @@ class SafetyFilter:
         k, j = np.unravel_index(np.argmin(h), h.shape)
         return f"{self._row_name(np.array([k, j]))} {what} (barrier {h[k, j]:.3g})"
 
-    def _conflict(self, rows, C, up, lo, u) -> str:
-        """Name the most violated constraint at the solver's last iterate."""
-        viol = np.maximum(C @ u - up, lo - C @ u)
-        i = int(np.argmax(viol)) if len(viol) else -1
-        if i < 0 or i >= len(rows):
-            return "the Mecanum wheel-speed limit conflicts with the barrier or velocity bounds"
-        return f"{self._row_name(rows[i])} conflicts with the other constraints"
-
+    def _conflict(self, rows, C, lo, up, lb, ub) -> str:
+        """Name the constraints that stay violated at the least-violating command."""
+        violation, u = least_violation(C, lo, up, lb, ub)
+        excess = np.maximum(C @ u - up, lo - C @ u)
+        worst = np.flatnonzero(excess >= violation - 1e-7)
+        names = [
+            self._row_name(rows[i]) if i < len(rows) else "the Mecanum wheel-speed limit"
+            for i in worst
+        ]
+        return (
+            f"{' and '.join(dict.fromkeys(names)) or 'the velocity bounds'} cannot all hold "
+            f"with the velocity and joint limits (least violation {violation:.3g} m/s)"
+        )

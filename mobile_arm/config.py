@@ -61,8 +61,6 @@ class FilterConfig:
     gamma: float = 10.0  # class-K gain, alpha(h) = gamma h (1/s); needs gamma dt <= 1
     joint_gamma: float = 10.0  # class-K gain of the joint-limit barriers (1/s)
     margin: float = 0.001  # extra distance kept to every face (m)
-    eps_abs: float = 1e-9  # ProxQP absolute tolerance
-    max_iter: int = 200
 
 
 @dataclass(frozen=True)
@@ -146,7 +144,8 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
             return tuple(_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{key} must have {len(args)} entries, got {len(value)}: {value!r}")
-        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        pairs = enumerate(zip(value, args, strict=True))
+        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in pairs)
     if origin in (typing.Union, types.UnionType):
         errors = []
         for arg in typing.get_args(hint):

@@ -1,6 +1,7 @@
 """The paper's modified-DH table of the Mirobot (Table "Modified DH model parameters").
 
-Craig convention: ``T_{i-1,i} = RotX(α_{i-1}) · TransX(a_{i-1}) · RotZ(θ_i + offset_i) · TransZ(b_i)``.
+Craig convention:
+``T_{i-1,i} = RotX(α_{i-1}) · TransX(a_{i-1}) · RotZ(θ_i + offset_i) · TransZ(b_i)``.
 The paper gives millimetres and degrees; this table holds metres and radians. It is the one source
 of the arm's geometry: the URDF generator and every test derive from it.
 """

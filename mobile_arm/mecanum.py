@@ -52,7 +52,11 @@ class MecanumKinematics:
         w = np.asarray(wheel_speeds, dtype=float)
         k = self.half_wheelbase + self.half_track
         return np.array(
-            [w.sum() / 4.0, (w[0] - w[1] + w[2] - w[3]) / 4.0, (-w[0] - w[1] + w[2] + w[3]) / (4 * k)]
+            [
+                w.sum() / 4.0,
+                (w[0] - w[1] + w[2] - w[3]) / 4.0,
+                (-w[0] - w[1] + w[2] + w[3]) / (4 * k),
+            ]
         )
 
     def within_limit(self, body_velocity: np.ndarray, tol: float = 1e-9) -> bool:

@@ -1,44 +1,93 @@
-"""ProxQP dense solvers with the settings that give exact answers on CBF problems.
+"""Exact dense QP and LP solves for the safety filter and the safe sets, by daqp.
 
-Measured pitfall: ProxQP's default infeasibility tolerances (1e-4) report small feasible LPs and
-warm-started CBF QPs as "primal infeasible". Every QP in the project is built here.
+daqp is a dual active-set method: it ends on an exact optimum or an exact infeasibility verdict,
+in microseconds at this size (9 variables, tens of rows). It replaced ProxQP, the solver first
+chosen, for a measured reason (`tools/bench_qp.py` repeats the comparison): on the filter's own
+QPs, ProxQP warm-started with tight tolerances (eps_abs 1e-9, eps_primal_inf 1e-12, duality-gap
+check) took a median 158 µs against daqp's 37 µs, returned answers up to 2e-2 from the optimum
+while reporting success (its residual and duality-gap tests hold at points that break the
+multipliers' signs), called about 1 % of feasible degenerate problems infeasible even from a
+cold start, and read uninitialised memory when warm-started before a first solve.
 """
 
 from __future__ import annotations
 
+import daqp
 import numpy as np
-import proxsuite
 
-INF = 1e20  # ProxQP's "no bound"
-
-Status = proxsuite.proxqp.QPSolverOutput
-InitialGuess = proxsuite.proxqp.InitialGuess
+NO_BOUND = 1e30  # daqp's infinity
+OPTIMAL, SOFT_OPTIMAL, INFEASIBLE = 1, 2, -1
 
 
-def make_qp(n: int, n_eq: int, n_in: int, *, box: bool = False, eps_abs: float = 1e-9,
-            max_iter: int = 200) -> proxsuite.proxqp.dense.QP:
-    """A dense ProxQP problem of fixed size with tight tolerances, warm-started from its last
-    result on every later solve."""
-    qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in, box)
-    s = qp.settings
-    s.eps_abs = eps_abs
-    s.eps_rel = 0.0
-    s.eps_primal_inf = 1e-12
-    s.eps_dual_inf = 1e-12
-    s.max_iter = max_iter
-    s.verbose = False
-    s.initial_guess = InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-    return qp
+def solve_qp(
+    H: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    start: np.ndarray | None = None,
+    **settings: float,
+) -> tuple[np.ndarray, int]:
+    """min ½ xᵀHx + fᵀx s.t. lower ≤ [x; A x] ≤ upper, where the first len(upper) − len(A)
+    bounds are simple bounds on x. `start` warm-starts the active set from a primal guess.
+    Returns (x, daqp exit flag: 1 optimal, −1 infeasible, other values failures)."""
+    sense = np.zeros(len(upper), dtype=np.intc)
+    if start is None:
+        x, _, flag, _ = daqp.solve(H, f, A, upper, lower, sense, **settings)
+    else:
+        x, _, flag, _ = daqp.solve(H, f, A, upper, lower, sense, primal_start=start, **settings)
+    return np.asarray(x, dtype=float), int(flag)
 
 
-def solve_lp(c: np.ndarray, C: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, bool]:
-    """min c·x s.t. C x ≤ u (dense, small). Returns (x, solved); x is meaningless if not solved.
+def project(
+    target: np.ndarray,
+    C: np.ndarray,
+    lo: np.ndarray,
+    up: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    start: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """The closest x to `target` with lo ≤ C x ≤ up and lb ≤ x ≤ ub (the form of QP2).
+    Returns (x, exit flag)."""
+    n = len(target)
+    return solve_qp(
+        np.eye(n), -target, C, np.concatenate((ub, up)), np.concatenate((lb, lo)), start
+    )
 
-    The caller must make the LP bounded; ProxQP solves LPs exactly at these tolerances.
-    """
+
+def solve_lp(
+    c: np.ndarray,
+    C: np.ndarray,
+    u: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, bool]:
+    """min c·x s.t. C x ≤ u and lb ≤ x ≤ ub; the caller keeps it bounded.
+    Returns (x, solved). daqp solves it by proximal-point outer iterations, exactly."""
     n, m = len(c), len(u)
-    qp = make_qp(n, 0, m, max_iter=10_000)
-    qp.settings.initial_guess = InitialGuess.NO_INITIAL_GUESS
-    qp.init(np.zeros((n, n)), c, None, None, C, np.full(m, -INF), u)
-    qp.solve()
-    return qp.results.x.copy(), qp.results.info.status == Status.PROXQP_SOLVED
+    lb, ub = bounds if bounds is not None else (np.full(0, 0.0), np.full(0, 0.0))
+    x, flag = solve_qp(
+        np.zeros((n, n)),
+        np.asarray(c, float),
+        np.asarray(C, float),
+        np.concatenate((ub, u)),
+        np.concatenate((lb, np.full(m, -NO_BOUND))),
+        eps_prox=1e-2,
+    )
+    return x, flag in (OPTIMAL, SOFT_OPTIMAL)
+
+
+def least_violation(
+    C: np.ndarray, lo: np.ndarray, up: np.ndarray, lb: np.ndarray, ub: np.ndarray
+) -> tuple[float, np.ndarray]:
+    """min t s.t. lo − t ≤ C x ≤ up + t, lb ≤ x ≤ ub, t ≥ 0: how far the rows are from being
+    satisfiable together (0 when they are). Returns (t*, x); t* = inf if the LP failed."""
+    n, m = C.shape[1], len(up)
+    minus_t = -np.ones((m, 1))
+    C2 = np.vstack([np.hstack([C, minus_t]), np.hstack([-C, minus_t])])
+    u2 = np.concatenate([up, -lo])
+    keep = u2 < NO_BOUND / 2
+    c = np.zeros(n + 1)
+    c[n] = 1.0
+    x, solved = solve_lp(c, C2[keep], u2[keep], (np.r_[lb, 0.0], np.r_[ub, NO_BOUND]))
+    return (float(x[n]) if solved else np.inf), x[:n]

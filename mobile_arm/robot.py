@@ -234,7 +234,9 @@ class MobileArm:
         P = self.edge_points(q)
         bodies = [_capsule(P[i], P[j], self.config.robot.link_radius) for i, j in LINKS]
         if self.has_base:
-            base = self.data.oMf[self.model.getFrameId("base_link")]
+            base = pin.updateFramePlacement(
+                self.model, self.data, self.model.getFrameId("base_link")
+            )
             size = np.array(self.config.robot.base_size)
             center = base.act(np.array([0.0, 0.0, size[2] / 2]))
             bodies.append((coal.Box(*size), coal.Transform3s(base.rotation, center)))

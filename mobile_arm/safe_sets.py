@@ -117,7 +117,9 @@ class Polytope:
     def vertices(self) -> np.ndarray:
         """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""
         m = self.n_faces
-        idx = np.array([(i, j, k) for i in range(m) for j in range(i + 1, m) for k in range(j + 1, m)])
+        idx = np.array(
+            [(i, j, k) for i in range(m) for j in range(i + 1, m) for k in range(j + 1, m)]
+        )
         M = self.A[idx]
         ok = np.abs(np.linalg.det(M)) > 1e-12
         X = np.linalg.solve(M[ok], self.b[idx[ok]][..., None])[..., 0]
@@ -163,7 +165,9 @@ class Ellipsoid:
         c = np.array(self.center, dtype=float)
         S = np.array(self.shape, dtype=float)
         if c.shape != (3,) or S.shape != (3, 3):
-            raise ValueError(f"Ellipsoid needs center (3,) and shape (3, 3), got {c.shape}, {S.shape}")
+            raise ValueError(
+                f"Ellipsoid needs center (3,) and shape (3, 3), got {c.shape}, {S.shape}"
+            )
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(S))):
             raise ValueError("Ellipsoid center and shape must be finite")
         if not np.allclose(S, S.T, atol=1e-12):
@@ -199,7 +203,9 @@ class Ellipsoid:
     def eroded(self, r: float) -> Ellipsoid:
         s = float(self.scale_for(r))
         if s <= 0:
-            raise ValueError(f"erosion radius {r} m empties the ellipsoid (σ_min {self._sigma_min:.3g} m)")
+            raise ValueError(
+                f"erosion radius {r} m empties the ellipsoid (σ_min {self._sigma_min:.3g} m)"
+            )
         return Ellipsoid(self.center, s * self.shape)
 
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:

@@ -124,7 +124,9 @@ def arm_urdf_body(robot: RobotConfig, limits: LimitsConfig, root: str) -> str:
         body = _capsule(capsules[i + 1], robot.link_radius) if i + 1 in capsules else ""
         out.append(_link(link, body))
         limit = (row.lower, row.upper, limits.joint_velocity[i])
-        out.append(_movable(ARM_JOINTS[i], "revolute", parent, link, joint_origin(i), "0 0 1", limit))
+        out.append(
+            _movable(ARM_JOINTS[i], "revolute", parent, link, joint_origin(i), "0 0 1", limit)
+        )
         parent = link
     for j in EDGE_JOINTS:
         out.append(_fixed(j, f"link{j[1]}", np.eye(4)))
@@ -143,7 +145,7 @@ def mobile_arm_urdf(robot: RobotConfig, limits: LimitsConfig) -> str:
     """URDF of base (prismatic x, prismatic y, revolute yaw) + arm on the base box."""
     lx, ly, h = robot.base_size
     box = (
-        f'<collision>{_origin(_pose(np.array([0.0, 0.0, h / 2])))}'
+        f"<collision>{_origin(_pose(np.array([0.0, 0.0, h / 2])))}"
         f'<geometry><box size="{_f(lx)} {_f(ly)} {_f(h)}"/></geometry></collision>'
     )
     (tx, ty, tyaw), (vx, vy, vyaw) = limits.base_travel, limits.base_velocity

@@ -29,6 +29,7 @@ PAPER_DH = [
 
 def craig(alpha: float, a: float, theta: float, d: float) -> np.ndarray:
     """Craig's modified DH: Rx(alpha) Tx(a) Rz(theta) Tz(d), composed from elementary moves."""
+
     def rx(t):
         c, s = math.cos(t), math.sin(t)
         return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
@@ -48,7 +49,7 @@ def craig(alpha: float, a: float, theta: float, d: float) -> np.ndarray:
 def dh_frames(theta: np.ndarray) -> list[np.ndarray]:
     """World poses (m) of DH frames 1..6 for joint angles theta (rad)."""
     T, out = np.eye(4), []
-    for t, (off, b, a, alpha, _, _) in zip(theta, PAPER_DH):
+    for t, (off, b, a, alpha, _, _) in zip(theta, PAPER_DH, strict=True):
         T = T @ craig(math.radians(alpha), a / 1000, t + math.radians(off), b / 1000)
         out.append(T)
     return out
@@ -68,11 +69,15 @@ def test_mirobot_urdf_fk_equals_dh_product() -> None:
     worst = 0.0
     for _ in range(1000):
         theta = random_arm(rng)
-        assert np.all(theta >= model.lowerPositionLimit) and np.all(theta <= model.upperPositionLimit)
+        assert np.all(theta >= model.lowerPositionLimit) and np.all(
+            theta <= model.upperPositionLimit
+        )
         pin.framesForwardKinematics(model, data, theta)
-        for fid, T in zip(frames, dh_frames(theta)):
+        for fid, T in zip(frames, dh_frames(theta), strict=True):
             M = data.oMf[fid].homogeneous
-            worst = max(worst, np.abs(M[:3, 3] - T[:3, 3]).max(), np.abs(M[:3, :3] - T[:3, :3]).max())
+            worst = max(
+                worst, np.abs(M[:3, 3] - T[:3, 3]).max(), np.abs(M[:3, :3] - T[:3, :3]).max()
+            )
     assert worst < 1e-9, worst
 
 
@@ -98,15 +103,24 @@ def test_edge_points_follow_dh_on_the_mobile_base(robot: MobileArm) -> None:
         x, y, yaw = q[:3]
         base = craig(0, 0, yaw, 0)
         base[:2, 3] = x, y
-        arm = [base @ np.vstack([np.column_stack([np.eye(3), mount]), [0, 0, 0, 1]]) @ T
-               for T in dh_frames(q[3:])]
+        arm = [
+            base @ np.vstack([np.column_stack([np.eye(3), mount]), [0, 0, 0, 1]]) @ T
+            for T in dh_frames(q[3:])
+        ]
         expected = [arm[i][:3, 3] for i in (0, 1, 2, 4, 5)]
         expected += [(base @ np.append(c, 1.0))[:3] for c in corners]
         np.testing.assert_allclose(robot.edge_points(q), np.array(expected), atol=1e-12)
 
 
 def test_edge_names_order(robot: MobileArm) -> None:
-    assert robot.edge_names == ("J1", "J2", "J3", "J5", "J6", *(f"base_corner_{i}" for i in range(8)))
+    assert robot.edge_names == (
+        "J1",
+        "J2",
+        "J3",
+        "J5",
+        "J6",
+        *(f"base_corner_{i}" for i in range(8)),
+    )
     assert robot.nq == robot.nv == 9
     assert robot.joint_names[:3] == ("base_x", "base_y", "base_yaw")
 
@@ -120,7 +134,9 @@ def fd_jacobian(robot: MobileArm, q: np.ndarray, eps: float = 1e-6) -> np.ndarra
     return J
 
 
-@pytest.mark.parametrize("joints", [None, ["J1"], ["J1", "J2"], ["J1", "J2", "J3"], ["J1", "J2", "J3", "J5"]])
+@pytest.mark.parametrize(
+    "joints", [None, ["J1"], ["J1", "J2"], ["J1", "J2", "J3"], ["J1", "J2", "J3", "J5"]]
+)
 def test_jacobians_equal_finite_differences(robot: MobileArm, joints: list[str] | None) -> None:
     model = robot if joints is None else robot.reduced(joints)
     rng = np.random.default_rng(3)
@@ -150,7 +166,7 @@ def test_reduced_models_lock_the_other_joints(robot: MobileArm) -> None:
         rng = np.random.default_rng(5)
         qr = red.random_configuration(rng)
         q = robot.neutral()
-        for name, v in zip(red.joint_names, qr):
+        for name, v in zip(red.joint_names, qr, strict=True):
             q[robot.index(name)] = v
         np.testing.assert_allclose(red.edge_points(qr), robot.edge_points(q), atol=1e-12)
     with pytest.raises(KeyError, match="J9"):
@@ -171,7 +187,9 @@ def test_camera_frame_is_on_link3_and_looks_forward(robot: MobileArm) -> None:
         robot.frame_pose("nope", q)
 
 
-@pytest.mark.parametrize("bad", [np.zeros(8), np.full(9, np.nan), np.array([0, 0, np.inf, 0, 0, 0, 0, 0, 0])])
+@pytest.mark.parametrize(
+    "bad", [np.zeros(8), np.full(9, np.nan), np.array([0, 0, np.inf, 0, 0, 0, 0, 0, 0])]
+)
 def test_bad_configuration_is_rejected(robot: MobileArm, bad: np.ndarray) -> None:
     with pytest.raises(ValueError, match="q must"):
         robot.edge_points(bad)
