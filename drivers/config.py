@@ -1,0 +1,72 @@
+"""`[drivers]` section of the config file: ports, timeouts, streaming and limits.
+
+Read with :func:`load`. Joint limits are in degrees (the field names say so) because they are
+copied from the datasheet and firmware tables; the driver converts them once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from mobile_arm.config import ConfigError, load_section
+
+# Paper DH-table ranges ∩ firmware soft limits (PROTOCOLS.md A.6), J1..J6, degrees.
+CLIENT_MIN_DEG = (-100.0, -30.0, -170.0, -180.0, -180.0, -180.0)
+CLIENT_MAX_DEG = (100.0, 70.0, 50.0, 180.0, 36.0, 180.0)
+# Firmware soft limits $14x / $13x (PROTOCOLS.md A.6), J1..J6, degrees. UNVERIFIED reference point.
+FIRMWARE_MIN_DEG = (-100.0, -30.0, -170.0, -350.0, -205.0, -360.0)
+FIRMWARE_MAX_DEG = (160.0, 70.0, 60.0, 350.0, 36.0, 360.0)
+# Firmware max joint speeds $11x from reset.xml (PROTOCOLS.md A.6), J1..J6, deg/min.
+FIRMWARE_SPEED_DEG_MIN = (1800.0, 1500.0, 1800.0, 1800.0, 1500.0, 2500.0)
+
+
+@dataclass(frozen=True)
+class DriversConfig:
+    """Serial settings, timeouts (s), streaming and watchdog parameters, joint limits (deg)."""
+
+    arm_port: str = "/dev/ttyUSB0"
+    arm_baud: int = 115200
+    base_port: str = "/dev/wheeltec_controller"
+    base_baud: int = 115200
+    reply_timeout: float = 2.0  # wait for `ok` / error of one command line
+    homing_timeout: float = 40.0  # wait for the homing `ok`
+    banner_timeout: float = 3.0  # wait for the boot banner after opening the arm port
+    move_feed_deg_min: float = 2000.0  # default feed of point-to-point joint moves
+    max_unacked: int = 3  # lines in flight without an `ok` while streaming
+    ack_timeout: float = 0.25  # a streamed line unacknowledged this long is a stall
+    status_period: float = 0.1  # status polling period while streaming
+    stream_max_feed_deg_min: float = 6000.0  # feed cap of streamed segments
+    joint_min_deg: tuple[float, ...] = CLIENT_MIN_DEG
+    joint_max_deg: tuple[float, ...] = CLIENT_MAX_DEG
+    firmware_joint_min_deg: tuple[float, ...] = FIRMWARE_MIN_DEG  # simulator's soft limits
+    firmware_joint_max_deg: tuple[float, ...] = FIRMWARE_MAX_DEG
+    firmware_joint_speed_deg_min: tuple[float, ...] = FIRMWARE_SPEED_DEG_MIN  # simulator
+    base_watchdog: float = 0.2  # host sends zero velocity after this long without a command
+    feedback_timeout: float = 0.3  # no valid base feedback frame this long is a stall
+
+    def __post_init__(self) -> None:
+        for name in (
+            "joint_min_deg",
+            "joint_max_deg",
+            "firmware_joint_min_deg",
+            "firmware_joint_max_deg",
+            "firmware_joint_speed_deg_min",
+        ):
+            if len(getattr(self, name)) != 6:
+                raise ConfigError(f"drivers.{name} must have 6 entries (J1..J6)")
+        for lo, hi, i in zip(self.joint_min_deg, self.joint_max_deg, range(1, 7), strict=True):
+            if lo >= hi:
+                raise ConfigError(f"drivers.joint_min_deg[J{i}] must be below joint_max_deg")
+        for name in ("reply_timeout", "homing_timeout", "banner_timeout", "ack_timeout",
+                     "status_period", "base_watchdog", "feedback_timeout",
+                     "move_feed_deg_min", "stream_max_feed_deg_min"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"drivers.{name} must be positive")
+        if self.max_unacked < 1:
+            raise ConfigError("drivers.max_unacked must be at least 1")
+
+
+def load(path: str | Path | None = None) -> DriversConfig:
+    """The `[drivers]` section of `path` (None: defaults)."""
+    return load_section("drivers", DriversConfig, path)

@@ -1,0 +1,510 @@
+"""WLKATA Mirobot driver over pyserial (G-code, PROTOCOLS.md part A). Implements `ArmDriver`.
+
+One reader thread owns the input side: it classifies every line (`drivers.gcode.classify`),
+matches `ok` / `Info` / error replies to the lines in flight (first in, first out), keeps the
+latest status, and on a fault (alarm, unreadable reply while lines are in flight, a line not
+acknowledged within `ack_timeout`, disconnect) records a sticky typed error and, while the line
+is alive, sends the stop bytes at once. Every public call raises that error until `recover()`.
+
+Velocity streaming (`stream_velocity`) turns each control tick's joint velocity into one short
+incremental block (`M21 G91 G01 … F…`) whose feed makes it last one tick, so the arm runs one
+tick behind the command and the planner never fills: at most `max_unacked` lines are ever
+unacknowledged (a tick that finds the window full is merged into the next one), blocks are
+shortened when the firmware is behind, and rounding is carried over so nothing drifts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import serial
+
+from drivers import gcode
+from drivers.config import DriversConfig
+from drivers.contracts import ArmState, ArmStatus, Tool
+from drivers.errors import (
+    ArmAlarm,
+    ArmError,
+    DriverDisconnected,
+    DriverError,
+    DriverTimeout,
+    JointLimitError,
+    ProtocolError,
+)
+from drivers.gcode import ReplyKind
+from drivers.units import degs_to_rads, per_s_to_per_min, rads_to_degs
+
+log = logging.getLogger(__name__)
+
+_READ_TIMEOUT = 0.005  # reader poll period (s): fault detection latency
+_MAX_LINE = 512  # bytes without a newline before the buffer counts as garbage
+_RESET_GRACE = 2.0  # s after our own soft reset during which a banner is expected
+_SETTLE_DEG = 0.1  # a point-to-point move is done when Idle twice within this of the target
+
+
+@dataclass
+class _InFlight:
+    """A command line waiting for its terminal reply."""
+
+    line: str
+    sent: float
+    expects_info: bool = False
+    streamed: bool = False
+    done: threading.Event = field(default_factory=threading.Event)
+    reply: gcode.Reply | None = None
+    error: DriverError | None = None
+
+
+@dataclass
+class _Stream:
+    """Velocity-streaming state; angles in degrees."""
+
+    origin: np.ndarray  # joint angles when streaming started
+    commanded: np.ndarray = field(default_factory=lambda: np.zeros(6))  # ∫ q̇ dt
+    sent: np.ndarray = field(default_factory=lambda: np.zeros(6))  # Σ of sent increments
+    queue_end: float = 0.0  # predicted time the firmware finishes the sent blocks
+
+
+class MirobotDriver:
+    """Mirobot over a serial port. `MirobotDriver(port)` opens it and reads the boot banner."""
+
+    def __init__(
+        self, port: str | None = None, *, baud: int | None = None,
+        config: DriversConfig | None = None,
+    ) -> None:
+        self.cfg = config or DriversConfig()
+        self.port = port or self.cfg.arm_port
+        self.baud = baud or self.cfg.arm_baud
+        self.lo_deg = np.array(self.cfg.joint_min_deg)
+        self.hi_deg = np.array(self.cfg.joint_max_deg)
+        self.stats = {"lines": 0, "garbage": 0, "unsolicited": 0, "merged_ticks": 0,
+                      "stops": 0, "banners": 0}
+        self.last_stop: float | None = None  # monotonic time the last stop bytes were written
+        self.fault_time: float | None = None  # monotonic time the sticky fault was detected
+        self._lock = threading.Lock()
+        self._wlock = threading.Lock()
+        self._status_cv = threading.Condition(self._lock)
+        self._inflight: deque[_InFlight] = deque()
+        self._fault: DriverError | None = None
+        self._latest: ArmStatus | None = None
+        self._status_seq = 0
+        self._banner = threading.Event()
+        self._expect_reset_until = 0.0
+        self._stream: _Stream | None = None
+        self._last_poll = 0.0
+        self._serial: serial.Serial | None = None
+        self._reader: threading.Thread | None = None
+        self._running = False
+        self._open()
+
+    # -- connection ----------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        try:
+            self._serial = serial.Serial(self.port, self.baud, timeout=_READ_TIMEOUT,
+                                         write_timeout=self.cfg.reply_timeout)
+        except (serial.SerialException, OSError) as e:
+            raise DriverDisconnected(f"cannot open Mirobot port {self.port}: {e}") from e
+        self._serial.reset_input_buffer()
+        self._banner.clear()
+        self._expect_reset_until = time.monotonic() + self.cfg.banner_timeout
+        self._running = True
+        self._reader = threading.Thread(target=self._read_loop, name="mirobot-reader",
+                                        daemon=True)
+        self._reader.start()
+        if not self._banner.wait(self.cfg.banner_timeout):
+            log.info("no boot banner from %s within %.1f s", self.port, self.cfg.banner_timeout)
+        try:
+            self.status()  # proves a Mirobot answers
+        except DriverError:
+            self._shutdown()
+            raise
+
+    def _shutdown(self) -> None:
+        self._running = False
+        if self._reader is not None and self._reader is not threading.current_thread():
+            self._reader.join(timeout=1.0)
+        self._reader = None
+        if self._serial is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                self._serial.close()
+            self._serial = None
+
+    def close(self) -> None:
+        """Stop streaming and release the port (the arm finishes what it already has)."""
+        self._stream = None
+        self._shutdown()
+
+    def __enter__(self) -> MirobotDriver:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def reconnect(self) -> ArmStatus:
+        """Close and reopen the port; raises `DriverDisconnected` if the device is not there."""
+        self._shutdown()
+        with self._lock:
+            self._fail_inflight(DriverDisconnected("port reopened"))
+            self._fault = None
+            self._latest = None
+        self._stream = None
+        self._open()
+        return self.status()
+
+    def recover(self) -> ArmStatus:
+        """Clear a fault: reconnect if the line is dead, else stop (hold + soft reset), resync
+        and query. Returns the status (the arm may need `home()` / `unlock()` afterwards)."""
+        with self._lock:
+            dead = isinstance(self._fault, DriverDisconnected) or self._serial is None
+        if dead:
+            return self.reconnect()
+        self._send_stop(wait=True)
+        with self._lock:
+            self._fail_inflight(DriverError("discarded by recovery"))
+            self._fault = None
+        self._stream = None
+        return self.status()
+
+    # -- ArmDriver -----------------------------------------------------------------------------
+
+    @property
+    def latest_status(self) -> ArmStatus | None:
+        """The most recent status line received (no query)."""
+        with self._lock:
+            return self._latest
+
+    @property
+    def in_flight(self) -> int:
+        """Command lines sent and not yet acknowledged."""
+        with self._lock:
+            return len(self._inflight)
+
+    @property
+    def fault(self) -> DriverError | None:
+        """The sticky fault, if any (cleared by `recover()` / `reconnect()`)."""
+        with self._lock:
+            return self._fault
+
+    def status(self) -> ArmStatus:
+        """Send `?` and return the next status report."""
+        self._check()
+        with self._lock:
+            seq = self._status_seq
+        self._write(gcode.STATUS_QUERY)
+        deadline = time.monotonic() + self.cfg.reply_timeout
+        with self._status_cv:
+            while self._status_seq == seq:
+                self._raise_fault()
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise DriverTimeout(f"Mirobot on {self.port} sent no status within "
+                                        f"{self.cfg.reply_timeout} s: check power, cable, baud")
+                self._status_cv.wait(left)
+            assert self._latest is not None
+            return self._latest
+
+    def home(self) -> None:
+        """`$H`: home all axes (blocks until `Info, in homing moving...ok`)."""
+        self._stream = None
+        self._command("$H", self.cfg.homing_timeout)
+
+    def unlock(self) -> None:
+        """`M50`: unlock the axes without homing."""
+        self._command("M50", self.cfg.reply_timeout, expects_info=True)
+
+    def move_joints(
+        self, q: np.ndarray, *, relative: bool = False, speed: float | None = None,
+        wait: bool = True,
+    ) -> None:
+        """Move to q (6,) rad (by q if `relative`) at `speed` rad/s along the joint vector
+        (default `move_feed_deg_min`); with `wait`, block until the arm is Idle at the target."""
+        self._stream = None
+        q_deg = rads_to_degs(q)
+        if q_deg.shape != (6,) or not np.all(np.isfinite(q_deg)):
+            raise ValueError(f"joint target must be 6 finite angles, got {q!r}")
+        start = rads_to_degs(self.status().joints)
+        target = start + q_deg if relative else q_deg
+        self.check_limits(degs_to_rads(target))
+        feed = self.cfg.move_feed_deg_min if speed is None else per_s_to_per_min(
+            math.degrees(speed))
+        self._command(gcode.joint_move(q_deg, relative=relative, feed_deg_min=feed),
+                      self.cfg.reply_timeout)
+        if wait:
+            distance = float(np.linalg.norm(target - start))
+            self._wait_idle(target, distance / (feed / 60.0) + self.cfg.reply_timeout + 1.0)
+
+    def stream_velocity(self, qdot: np.ndarray, dt: float) -> None:
+        """Follow joint velocity qdot (6,) rad/s for the next `dt` s (call once per tick)."""
+        self._check()
+        now = time.monotonic()
+        if self._stream is None:
+            self._stream = _Stream(origin=rads_to_degs(self.status().joints), queue_end=now)
+        st = self._stream
+        step = rads_to_degs(qdot) * dt
+        if step.shape != (6,) or not np.all(np.isfinite(step)):
+            raise ValueError(f"joint velocity must be 6 finite values, got {qdot!r}")
+        target = st.origin + st.commanded + step
+        outward = ((target < self.lo_deg) & (step < 0)) | ((target > self.hi_deg) & (step > 0))
+        if np.any(outward):
+            raise JointLimitError(self._limit_message(target))
+        st.commanded = st.commanded + step
+        if now - self._last_poll >= self.cfg.status_period:
+            self._last_poll = now
+            self._write(gcode.STATUS_QUERY)
+        delta = np.round(st.commanded - st.sent, 3)
+        if not np.any(np.abs(delta) >= 0.001):
+            return
+        with self._lock:
+            window_full = len(self._inflight) >= self.cfg.max_unacked
+        if window_full:
+            self.stats["merged_ticks"] += 1
+            return
+        lead = max(0.0, st.queue_end - now)
+        duration = dt if lead <= 0.5 * dt else max(0.5 * dt, 1.5 * dt - lead)
+        length = float(np.linalg.norm(delta))
+        feed = min(per_s_to_per_min(length / duration), self.cfg.stream_max_feed_deg_min)
+        line = gcode.joint_move(delta, relative=True, feed_deg_min=feed)
+        self._submit(line, streamed=True)
+        st.sent = st.sent + delta
+        st.queue_end = max(now, st.queue_end) + length / (math.ceil(feed) / 60.0)
+
+    def end_stream(self) -> None:
+        """Forget streaming state (the next `stream_velocity` starts from a fresh status)."""
+        self._stream = None
+
+    def set_tool(self, tool: Tool) -> None:
+        """Pump / gripper output (`M3S<pwm>`)."""
+        self._command(gcode.TOOL_COMMANDS[tool], self.cfg.reply_timeout)
+
+    def hold(self) -> None:
+        """Feed hold (`!`): stop motion, keep the queue; `resume()` continues."""
+        self._write(gcode.FEED_HOLD)
+
+    def resume(self) -> None:
+        """Cycle start (`~`) after a feed hold."""
+        self._write(gcode.CYCLE_START)
+
+    def stop(self) -> None:
+        """Stop now: feed hold, then soft reset (queue discarded)."""
+        self._stream = None
+        self._send_stop(wait=True)
+        with self._lock:
+            self._fail_inflight(DriverError("discarded by stop"))
+
+    def check_limits(self, q: np.ndarray) -> None:
+        """Raise `JointLimitError` unless q (6,) rad is within the client-side joint limits."""
+        q_deg = rads_to_degs(q)
+        if np.any(q_deg < self.lo_deg - 1e-9) or np.any(q_deg > self.hi_deg + 1e-9):
+            raise JointLimitError(self._limit_message(q_deg))
+
+    # -- internals: sending --------------------------------------------------------------------
+
+    def _limit_message(self, q_deg: np.ndarray) -> str:
+        bad = [f"J{i + 1}={v:.2f}° not in [{lo:.0f}, {hi:.0f}]°"
+               for i, (v, lo, hi) in enumerate(zip(q_deg, self.lo_deg, self.hi_deg, strict=True))
+               if not lo - 1e-9 <= v <= hi + 1e-9]
+        return "joint target outside limits, nothing sent: " + "; ".join(bad)
+
+    def _write(self, data: bytes) -> None:
+        with self._wlock:
+            ser = self._serial
+            if ser is None:
+                raise DriverDisconnected(f"Mirobot port {self.port} is closed")
+            try:
+                ser.write(data)
+            except (serial.SerialException, OSError) as e:
+                err = DriverDisconnected(f"Mirobot port {self.port} write failed: {e}")
+                self._set_fault(err, stop=False)
+                raise err from e
+
+    def _submit(self, line: str, *, expects_info: bool = False, streamed: bool = False
+                ) -> _InFlight:
+        item = _InFlight(line, time.monotonic(), expects_info, streamed)
+        with self._lock:
+            self._inflight.append(item)
+        self._write((line + gcode.EOL_OUT).encode("ascii"))
+        return item
+
+    def _command(self, line: str, timeout: float, *, expects_info: bool = False) -> gcode.Reply:
+        """Send one line and wait for its terminal reply; errors become typed exceptions."""
+        self._check()
+        item = self._submit(line, expects_info=expects_info)
+        if not item.done.wait(timeout):
+            err = DriverTimeout(f"Mirobot did not answer {line!r} within {timeout} s")
+            self._set_fault(err)
+            raise err
+        if item.error is not None:
+            raise item.error
+        reply = item.reply
+        assert reply is not None
+        if reply.kind is ReplyKind.ERROR:
+            raise ArmError(f"Mirobot rejected {line!r}: {reply.line}", reply.line)
+        if reply.kind is ReplyKind.ALARM:
+            raise ArmAlarm(f"Mirobot refused {line!r}: {reply.line} (home or unlock first)",
+                           reply.line)
+        return reply
+
+    def _wait_idle(self, target_deg: np.ndarray, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        settled = 0
+        while time.monotonic() < deadline:
+            st = self.status()
+            if st.state is ArmState.ALARM:
+                raise ArmAlarm(f"Mirobot alarmed during the move (state {st.state.value})")
+            close = np.max(np.abs(rads_to_degs(st.joints) - target_deg)) <= _SETTLE_DEG
+            settled = settled + 1 if st.state is ArmState.IDLE and close else 0
+            if settled >= 2:
+                return
+            time.sleep(0.05)
+        raise DriverTimeout(f"Mirobot did not reach the target within {timeout:.1f} s")
+
+    def _send_stop(self, *, wait: bool = False) -> None:
+        """Feed hold + soft reset, if the line is alive; with `wait`, also wait (up to
+        `_RESET_GRACE`) for the reset banner, so replies from before the reset are consumed.
+        Never raises."""
+        self._expect_reset_until = time.monotonic() + _RESET_GRACE
+        self._banner.clear()
+        try:
+            self._write(gcode.FEED_HOLD + gcode.SOFT_RESET)
+        except DriverError:
+            return
+        self.last_stop = time.monotonic()
+        self.stats["stops"] += 1
+        if wait:
+            self._banner.wait(_RESET_GRACE)
+
+    # -- internals: faults ---------------------------------------------------------------------
+
+    def _check(self) -> None:
+        with self._lock:
+            self._raise_fault()
+            oldest = self._inflight[0] if self._inflight else None
+        if oldest is not None and oldest.streamed and (
+            time.monotonic() - oldest.sent > self.cfg.ack_timeout
+        ):
+            self._stall(oldest)
+            self._check()
+
+    def _raise_fault(self) -> None:
+        """Raise the sticky fault (caller holds the lock)."""
+        if self._fault is not None:
+            raise self._fault
+
+    def _stall(self, item: _InFlight) -> None:
+        self._set_fault(DriverTimeout(
+            f"Mirobot did not acknowledge {item.line!r} within {self.cfg.ack_timeout} s; "
+            "arm stopped, call recover()"))
+
+    def _set_fault(self, err: DriverError, *, stop: bool = True) -> None:
+        with self._lock:
+            if self._fault is not None:
+                return
+            self._fault = err
+            self.fault_time = time.monotonic()
+            self._fail_inflight(err)
+            self._status_cv.notify_all()
+        log.error("Mirobot fault: %s", err)
+        self._stream = None
+        if stop:
+            self._send_stop()
+
+    def _fail_inflight(self, err: DriverError) -> None:
+        """Fail every line in flight (caller holds the lock)."""
+        while self._inflight:
+            item = self._inflight.popleft()
+            item.error = err
+            item.done.set()
+
+    # -- internals: reader thread --------------------------------------------------------------
+
+    def _read_loop(self) -> None:
+        buf = bytearray()
+        ser = self._serial
+        while self._running and ser is not None:
+            try:
+                chunk = ser.read(ser.in_waiting or 1)
+            except (serial.SerialException, OSError, TypeError) as e:
+                if self._running:
+                    self._set_fault(DriverDisconnected(
+                        f"Mirobot port {self.port} disconnected: {e}"), stop=False)
+                return
+            if chunk:
+                buf += chunk
+                while (nl := buf.find(b"\n")) >= 0:
+                    self._handle(buf[:nl].decode("ascii", "replace").strip("\r\x00 "))
+                    del buf[: nl + 1]
+                if len(buf) > _MAX_LINE:
+                    buf.clear()
+                    self._handle("\ufffd")
+            with self._lock:
+                oldest = self._inflight[0] if self._inflight else None
+            if oldest is not None and oldest.streamed and (
+                time.monotonic() - oldest.sent > self.cfg.ack_timeout
+            ):
+                self._stall(oldest)
+
+    def _handle(self, text: str) -> None:
+        reply = gcode.classify(text)
+        kind = reply.kind
+        if kind is ReplyKind.EMPTY:
+            return
+        self.stats["lines"] += 1
+        now = time.monotonic()
+        if kind is ReplyKind.STATUS:
+            status = gcode.parse_status(text, now)
+            with self._status_cv:
+                self._latest = status
+                self._status_seq += 1
+                self._status_cv.notify_all()
+            if (status is not None and status.state is ArmState.ALARM
+                    and self._stream is not None):
+                self._set_fault(ArmAlarm("Mirobot is in Alarm while streaming; call recover()"))
+            return
+        if kind in (ReplyKind.BANNER, ReplyKind.RESET):
+            self.stats["banners"] += 1
+            if now < self._expect_reset_until:
+                if kind is ReplyKind.RESET:  # last banner line: the expected reset is over
+                    self._expect_reset_until = 0.0
+                    self._banner.set()
+                return
+            self._set_fault(ArmError(f"Mirobot restarted unexpectedly ({text!r}); axes are "
+                                     "locked: call recover(), then home() or unlock()", text))
+            return
+        if kind is ReplyKind.ALARM and not text.lower().startswith("error"):
+            self._set_fault(ArmAlarm(f"Mirobot alarm: {text} (axes locked; call recover(), "
+                                     "then home() or unlock())", text))
+            return
+        if kind is ReplyKind.UNKNOWN:
+            self.stats["garbage"] += 1
+            with self._lock:
+                busy = bool(self._inflight)
+            if busy:
+                self._set_fault(ProtocolError(
+                    f"unreadable reply {text!r} while commands were in flight; acknowledgements "
+                    "cannot be trusted, arm stopped: call recover()"))
+            return
+        with self._lock:
+            head = self._inflight[0] if self._inflight else None
+            terminal = kind in (ReplyKind.OK, ReplyKind.ERROR, ReplyKind.ALARM) or (
+                kind is ReplyKind.INFO and head is not None and head.expects_info
+                and not gcode.INFO_FOLLOWED_BY_OK)
+            if not terminal:
+                return
+            if head is None:
+                self.stats["unsolicited"] += 1
+                return
+            self._inflight.popleft()
+        head.reply = reply
+        head.done.set()
+        if head.streamed and kind in (ReplyKind.ERROR, ReplyKind.ALARM):
+            cls = ArmAlarm if kind is ReplyKind.ALARM else ArmError
+            self._set_fault(cls(f"Mirobot rejected streamed {head.line!r}: {text}; arm stopped",
+                                text))

@@ -1,0 +1,133 @@
+"""WHEELTEC Mecanum base controller simulator on a pseudo-terminal (PROTOCOLS.md part B).
+
+Receives 11-byte command frames (resynchronising; bad tail/BCC frames are dropped and counted),
+ramps each body-velocity component toward the target with acceleration limits (the firmware's
+target smoothing), clamps every wheel to ±3.5 m/s through the firmware's inverse kinematics,
+reports the forward kinematics of the wheel speeds, and streams 24-byte feedback frames at
+20 Hz with IMU (gravity on z, yaw rate on gyro z, zero while stopped) and battery voltage. More
+than 1 s without a valid command zeroes the target, like the firmware watchdog. The power-on
+dead time (commands ignored) is `startup_delay`, 0 by default (the real board: ~12 s).
+
+Run standalone: ``python -m drivers.sim.mecanum`` prints the device path first, then serves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from drivers import frames
+from drivers.sim.pty import PtyDevice, serve_until_killed
+from mobile_arm.config import MecanumConfig
+from mobile_arm.mecanum import MecanumKinematics
+
+FEEDBACK_HZ = 20.0  # data_task rate
+PHYSICS_HZ = 100.0  # balance_task rate
+WATCHDOG_S = 1.0  # command_lostcount > 100 ticks of 100 Hz
+FIRMWARE_MAX_SPEED = 3.5  # limt_max_speed (m/s), per wheel and per target component
+GRAVITY = 9.8
+
+
+class MecanumSim(PtyDevice):
+    """Simulated base. Inspect `velocity`, `pose` (true x, y, yaw), `commands_ok`, `commands_bad`,
+    `command_log` ((time, velocity) of valid commands); set `stopped` for the enable switch."""
+
+    def __init__(
+        self,
+        kinematics: MecanumKinematics | None = None,
+        *,
+        accel: float = 2.0,
+        angular_accel: float = 6.0,
+        battery: float = 24.5,
+        startup_delay: float = 0.0,
+        link: str | Path | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.kinematics = kinematics or MecanumKinematics.from_config(MecanumConfig())
+        self.accel_limit = np.array([accel, accel, angular_accel])
+        self.battery = battery
+        self.startup_delay = startup_delay
+        self.stopped = False
+        self.commands_ok = 0
+        self.commands_bad = 0
+        self.frames_sent = 0
+        self.command_log: deque[tuple[float, np.ndarray]] = deque(maxlen=10000)
+        super().__init__(link=link, seed=seed)
+        self.on_power_up(time.monotonic())
+
+    def on_power_up(self, now: float) -> None:
+        self.power_on = now
+        self.target = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.body_accel = np.zeros(3)
+        self.pose = np.zeros(3)
+        self.last_command = -math.inf
+        self.scanner = frames.FrameScanner(kinds=(frames.COMMAND,))
+        self._next_physics = now
+        self._next_feedback = now
+
+    def on_data(self, data: bytes, now: float) -> None:
+        for _, raw in self.scanner.feed(data):
+            decoded = frames.decode_command(raw)
+            if decoded is None or now - self.power_on < self.startup_delay:
+                continue
+            flag, v = decoded
+            self.commands_ok += 1
+            self.last_command = now
+            self.command_log.append((now, v))
+            if flag == frames.FLAG_NORMAL:
+                self.target = np.clip(v, -FIRMWARE_MAX_SPEED, FIRMWARE_MAX_SPEED)
+        self.commands_bad = self.scanner.rejected
+
+    def on_tick(self, now: float) -> None:
+        step = 1.0 / PHYSICS_HZ
+        while now >= self._next_physics:
+            self._physics(step, self._next_physics)
+            self._next_physics += step
+        if now >= self._next_feedback:
+            self._next_feedback = max(self._next_feedback + 1.0 / FEEDBACK_HZ, now - 0.01)
+            self.frames_sent += 1
+            self.send(self.feedback_frame())
+
+    def feedback_frame(self) -> bytes:
+        """The 24-byte frame for the current state."""
+        gyro = np.array([0.0, 0.0, 0.0 if self.stopped else self.velocity[2]])
+        accel = np.array([self.body_accel[0], self.body_accel[1], GRAVITY])
+        return frames.encode_feedback(self.stopped, self.velocity, accel, gyro, self.battery)
+
+    def _physics(self, dt: float, t: float) -> None:
+        if t - self.last_command > WATCHDOG_S:
+            self.target = np.zeros(3)
+        target = np.zeros(3) if self.stopped else self.target
+        wheels = np.clip(self.kinematics.wheel_speeds(target), -FIRMWARE_MAX_SPEED,
+                         FIRMWARE_MAX_SPEED)
+        reachable = self.kinematics.body_velocity(wheels)
+        dv = np.clip(reachable - self.velocity, -self.accel_limit * dt, self.accel_limit * dt)
+        old = self.velocity
+        self.velocity = old + dv
+        self.body_accel = dv / dt
+        vx, vy, wz = 0.5 * (old + self.velocity)
+        yaw = self.pose[2] + 0.5 * wz * dt
+        c, s = math.cos(yaw), math.sin(yaw)
+        self.pose = self.pose + np.array([(c * vx - s * vy) * dt, (s * vx + c * vy) * dt, wz * dt])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Start a simulator, print its device path as the first stdout line, serve until killed."""
+    p = argparse.ArgumentParser(prog="python -m drivers.sim.mecanum", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--startup-delay", type=float, default=0.0,
+                   help="seconds after power-on during which commands are ignored")
+    p.add_argument("--link", help="also expose the device under this symlink path")
+    args = p.parse_args(argv)
+    return serve_until_killed(MecanumSim(startup_delay=args.startup_delay, link=args.link))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,249 @@
+"""A simulated serial device on a pseudo-terminal, with fault injection.
+
+`PtyDevice` owns the master side of a pty and serves it from one thread; clients open the slave
+path (e.g. ``/dev/pts/7``) with pyserial like a real port. It notices when a client opens or
+closes the port (the master reports POLLHUP while no client holds the slave), so a subclass can
+behave like a board that resets when the host opens it. Optionally a symlink (``link``) names
+the current slave, like a udev alias: `replug()` makes a new pty and repoints the link, so a
+driver can reconnect after `disconnect()`.
+
+Faults (all thread-safe, applied to what the device sends): `inject` raw bytes, `corrupt_rate`
+bit flips, `delay` latency, `drop(n)` replies, `mute(seconds)`, `disconnect()`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import os
+import random
+import select
+import signal
+import threading
+import time
+import tty
+from collections import deque
+from pathlib import Path
+from typing import Self
+
+
+class PtyDevice:
+    """Base class: subclasses implement `on_connect`, `on_data`, `on_tick` and call `send`."""
+
+    #: Serve-loop period (s): the device's time resolution.
+    TICK = 0.002
+
+    def __init__(self, *, link: str | Path | None = None, seed: int = 0) -> None:
+        self.link = Path(link) if link is not None else None
+        self.rng = random.Random(seed)
+        self.lock = threading.RLock()
+        self.connected = False
+        self.corrupt_rate = 0.0  # probability of flipping one bit of each sent byte
+        self.delay = 0.0  # latency added to every reply (s)
+        self.bytes_in = 0
+        self.bytes_out = 0
+        self._drop = 0
+        self._mute_until = 0.0
+        self._outbox: deque[tuple[float, bytes]] = deque()
+        self._master: int | None = None
+        self._slave_name = ""
+        self._running = False
+        self._thread: threading.Thread | None = None
+        self._open_pty()
+
+    # -- lifecycle -----------------------------------------------------------------------------
+
+    @property
+    def path(self) -> str:
+        """The device path clients open: the link if one was given, else the pty slave."""
+        return str(self.link) if self.link is not None else self._slave_name
+
+    @property
+    def pty_path(self) -> str:
+        """The current pty slave path (changes on `replug`)."""
+        return self._slave_name
+
+    def start(self) -> Self:
+        """Serve in a daemon thread."""
+        self._running = True
+        self._thread = threading.Thread(target=self._serve, name=type(self).__name__, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and remove the pty (and link)."""
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._close_pty()
+
+    def __enter__(self) -> Self:
+        return self.start() if self._thread is None else self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def serve_forever(self) -> None:
+        """Serve in the calling thread until `stop()` (from another thread or a signal)."""
+        self._running = True
+        self._serve()
+
+    # -- faults --------------------------------------------------------------------------------
+
+    def inject(self, data: bytes) -> None:
+        """Write raw bytes to the client now (a burst of garbage, a stray frame)."""
+        self._write(data)
+
+    def drop(self, n: int) -> None:
+        """Silently drop the next `n` replies."""
+        with self.lock:
+            self._drop += n
+
+    def mute(self, seconds: float) -> None:
+        """Keep working but send nothing for `seconds` (a stalled reply channel)."""
+        with self.lock:
+            self._mute_until = time.monotonic() + seconds
+
+    def disconnect(self) -> None:
+        """Vanish like an unplugged USB device: the client's reads and writes fail."""
+        with self.lock:
+            self._close_pty()
+            self.connected = False
+
+    def replug(self) -> None:
+        """Reappear on a new pty (the link, if any, is repointed); the device restarts."""
+        with self.lock:
+            self._close_pty()
+            self._open_pty()
+            self.on_power_up(time.monotonic())
+
+    # -- for subclasses ------------------------------------------------------------------------
+
+    def send(self, data: bytes) -> None:
+        """Send one reply unit (a line, a frame), subject to drop / mute / delay / corruption."""
+        now = time.monotonic()
+        with self.lock:
+            if self._drop > 0:
+                self._drop -= 1
+                return
+            if now < self._mute_until:
+                return
+            if self.delay > 0:
+                self._outbox.append((now + self.delay, data))
+                return
+        self._write(data)
+
+    def on_power_up(self, now: float) -> None:
+        """The device (re)started."""
+
+    def on_connect(self, now: float) -> None:
+        """A client opened the port."""
+
+    def on_data(self, data: bytes, now: float) -> None:
+        """Bytes arrived from the client."""
+
+    def on_tick(self, now: float) -> None:
+        """Called every serve-loop iteration."""
+
+    # -- internals -----------------------------------------------------------------------------
+
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self._slave_name = os.ttyname(slave)
+        os.close(slave)  # a client holds the slave; none holding it shows as POLLHUP
+        flags = fcntl.fcntl(master, fcntl.F_GETFL)
+        fcntl.fcntl(master, fcntl.F_SETFL, flags | os.O_NONBLOCK)
+        self._master = master
+        self._poll = select.poll()
+        self._poll.register(master, select.POLLIN | select.POLLHUP | select.POLLERR)
+        if self.link is not None:
+            tmp = self.link.with_name(self.link.name + ".tmp")
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            tmp.symlink_to(self._slave_name)
+            tmp.replace(self.link)
+
+    def _close_pty(self) -> None:
+        if self._master is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._master)
+            self._master = None
+        if self.link is not None and self.link.is_symlink():
+            with contextlib.suppress(FileNotFoundError):
+                self.link.unlink()
+        self._outbox.clear()
+
+    def _write(self, data: bytes) -> None:
+        with self.lock:
+            if self._master is None or not self.connected:
+                return
+            if self.corrupt_rate > 0:
+                data = bytes(
+                    b ^ (1 << self.rng.randrange(8)) if self.rng.random() < self.corrupt_rate else b
+                    for b in data
+                )
+            try:
+                os.write(self._master, data)
+                self.bytes_out += len(data)
+            except OSError as e:  # EIO: no client; EAGAIN: client not reading (buffer full)
+                if e.errno not in (errno.EIO, errno.EAGAIN):
+                    raise
+
+    def _serve(self) -> None:
+        while self._running:
+            with self.lock:
+                master = self._master
+            if master is None:
+                time.sleep(self.TICK)
+                continue
+            try:
+                events = self._poll.poll(self.TICK * 1000)
+            except (OSError, ValueError):
+                continue
+            now = time.monotonic()
+            hup = any(ev & (select.POLLHUP | select.POLLERR) for _, ev in events)
+            data = b""
+            if not hup and any(ev & select.POLLIN for _, ev in events):
+                try:
+                    data = os.read(master, 4096)
+                except OSError:
+                    hup = True
+            with self.lock:
+                if master != self._master:
+                    continue  # disconnected or replugged meanwhile
+                if hup:
+                    self.connected = False
+                elif not self.connected:
+                    self.connected = True
+                    self.on_connect(now)
+                if data:
+                    self.bytes_in += len(data)
+                    self.on_data(data, now)
+                while self._outbox and self._outbox[0][0] <= now:
+                    self._write(self._outbox.popleft()[1])
+                self.on_tick(now)
+            if hup:
+                time.sleep(self.TICK)  # poll returns at once while nobody holds the slave
+
+
+def serve_until_killed(*sims: PtyDevice, labels: tuple[str, ...] = ()) -> int:
+    """Print each simulator's path (labelled when `labels` given), serve until SIGINT/SIGTERM."""
+    for i, sim in enumerate(sims):
+        print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
+        sim.start()
+    stop = False
+
+    def _stop(signum: int, frame: object) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    while not stop:
+        time.sleep(0.05)
+    for sim in sims:
+        sim.stop()
+    return 0

@@ -1,0 +1,56 @@
+"""`mobile-arm sim-hw`, `arm …` and `base …` against the simulators."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from drivers.sim.mecanum import MecanumSim
+from drivers.sim.mirobot import MirobotSim
+from mobile_arm.cli import main
+from tests.drivers_fixtures import *  # noqa: F403  (fixtures)
+
+
+def test_arm_commands(arm_sim: MirobotSim, capsys: pytest.CaptureFixture[str]) -> None:
+    port = ["arm", "--port", arm_sim.path]
+    assert main([*port, "status"]) == 0
+    assert "Alarm" in capsys.readouterr().out
+    assert main([*port, "home"]) == 0
+    assert main([*port, "move", "10", "5", "-5", "0", "-10", "20", "--speed", "90"]) == 0
+    out = capsys.readouterr().out
+    assert "Idle" in out and "10.000" in out and "20.000" in out
+    assert main([*port, "move", "150", "0", "0", "0", "0", "0"]) == 1
+    assert "outside limits" in capsys.readouterr().err
+    assert main([*port, "tool", "suction"]) == 0
+    assert arm_sim.pump == 1000
+
+
+def test_base_commands(base_sim: MecanumSim, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["base", "--port", base_sim.path, "drive", "0.2", "0", "0.3",
+                 "--duration", "0.6"]) == 0
+    out = capsys.readouterr().out
+    assert "vx=+0.200" in out and "odometry" in out
+    assert main(["base", "--port", base_sim.path, "status"]) == 0
+    assert "battery=24.50 V" in capsys.readouterr().out
+
+
+def test_missing_port_is_an_operator_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["arm", "--port", "/dev/nonexistent", "status"]) == 1
+    assert "cannot open Mirobot port" in capsys.readouterr().err
+
+
+def test_sim_hw_prints_both_paths() -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "mobile_arm.cli", "sim-hw"],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        arm_line, base_line = proc.stdout.readline(), proc.stdout.readline()
+        assert arm_line.startswith("mirobot: /dev/pts/")
+        assert base_line.startswith("mecanum: /dev/pts/")
+        assert main(["arm", "--port", arm_line.split()[1], "home"]) == 0
+        assert main(["base", "--port", base_line.split()[1], "status"]) == 0
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=5) == 0
+        proc.stdout.close()
