@@ -1,0 +1,186 @@
+"""Oriented boxes, and fitting one to an obstacle's points (ground rectangle + height)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+_MAX_HULL_POINTS = 4000  # the rectangle's orientation is fitted on at most this many points
+_COARSE_YAWS = np.radians(np.arange(0.0, 90.0, 1.5))
+_FINE_YAWS = np.radians(np.arange(-1.5, 1.55, 0.05))
+
+
+def yaw_rotation(yaw: float) -> np.ndarray:
+    """(3, 3) rotation about world z by `yaw` (rad)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Box:
+    """Oriented box: `center` (3,), `half_sizes` (3,) along the columns of `rotation` (3, 3).
+
+    `uncertainty` (m) is the measured standard deviation of the box's faces; 0 for exact boxes.
+    """
+
+    center: np.ndarray
+    half_sizes: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    uncertainty: float = 0.0
+
+    @property
+    def yaw(self) -> float:
+        """Rotation about world z (rad), for boxes standing on the ground."""
+        return float(np.arctan2(self.rotation[1, 0], self.rotation[0, 0]))
+
+    def corners(self) -> np.ndarray:
+        """(8, 3) corner points."""
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+        return self.center + (signs * self.half_sizes) @ self.rotation.T
+
+    def contains(self, points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """(n,) bool: which of points (n, 3) lie inside the box (within `tol`)."""
+        local = (np.atleast_2d(points) - self.center) @ self.rotation
+        return np.all(np.abs(local) <= self.half_sizes + tol, axis=1)
+
+    def contains_box(self, other: Box, tol: float = 1e-9) -> bool:
+        """Whether `other` lies entirely inside this box."""
+        return bool(np.all(self.contains(other.corners(), tol)))
+
+    def inflated(self, margin: float) -> Box:
+        """The box grown by `margin` (m) on every face."""
+        return Box(self.center, self.half_sizes + margin, self.rotation, self.uncertainty)
+
+    def quaternion_xyzw(self) -> np.ndarray:
+        """(4,) unit quaternion of `rotation`, x, y, z, w."""
+        R = self.rotation
+        d = np.diag(R)
+        mags = np.sqrt(np.maximum(0.0, 1.0 + np.array([1, -1, -1]) * d[0]
+                                  + np.array([-1, 1, -1]) * d[1]
+                                  + np.array([-1, -1, 1]) * d[2])) / 2.0
+        signs = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        w = np.sqrt(max(0.0, 1.0 + d.sum())) / 2.0
+        q = np.array([*np.copysign(mags, signs), w])
+        return q / np.linalg.norm(q)
+
+
+def aligned(box: Box, yaw: float) -> Box:
+    """The same ground box described with the yaw nearest `yaw` (a box is symmetric under
+    quarter turns, which swap its x and y half sizes)."""
+    turns = int(np.round((yaw - box.yaw) / (np.pi / 2.0)))
+    half = box.half_sizes[[1, 0, 2]] if turns % 2 else box.half_sizes
+    return Box(box.center, half.copy(), yaw_rotation(box.yaw + turns * np.pi / 2.0),
+               box.uncertainty)
+
+
+def ground_box(center_xy: np.ndarray, half_xy: np.ndarray, yaw: float, z_lo: float, z_hi: float,
+               uncertainty: float = 0.0) -> Box:
+    """A yaw-rotated box spanning heights [z_lo, z_hi]."""
+    center = np.array([center_xy[0], center_xy[1], (z_lo + z_hi) / 2.0])
+    half = np.array([half_xy[0], half_xy[1], (z_hi - z_lo) / 2.0])
+    return Box(center, half, yaw_rotation(yaw), uncertainty)
+
+
+def fit_ground_box(points: np.ndarray, trim: float, bottom: float | None,
+                   min_half: float) -> Box:
+    """Minimum-area ground rectangle + height fitted to world points (n, 3), z up.
+
+    The rectangle's orientation comes from the convex hull of the points (min-area rectangle),
+    its extents from the `trim` and 1 - `trim` quantiles along its axes so stray points don't
+    grow it. The box spans from `bottom` (None: the points' low quantile) to their high
+    quantile.
+    """
+    xy = points[:, :2]
+    step = max(1, len(xy) // _MAX_HULL_POINTS)
+    sub = xy[::step]
+    yaw = _rect_yaw(sub)
+    lo, hi = _extents(sub, yaw, trim)  # drop stray points, then refit the orientation
+    local = _rotate(sub, yaw)
+    inner = sub[np.all((local >= lo - 0.02) & (local <= hi + 0.02), axis=1)]
+    if len(inner) >= 3:
+        yaw = _rect_yaw(inner)
+    lo, hi = _extents(xy, yaw, trim)
+    z = points[:, 2]
+    z_hi = float(np.quantile(z, 1.0 - trim))
+    z_lo = float(np.quantile(z, trim)) if bottom is None else bottom
+    c_local = (lo + hi) / 2.0
+    half = np.maximum((hi - lo) / 2.0, min_half)
+    R2 = yaw_rotation(yaw)[:2, :2]
+    return ground_box(R2 @ c_local, half, yaw, z_lo, max(z_hi, z_lo + 2.0 * min_half))
+
+
+def _rect_yaw(xy: np.ndarray) -> float:
+    """Yaw of the minimum-area rectangle around xy (n, 2), in [0, pi/2)."""
+    (_, _), (_, _), angle = cv2.minAreaRect(xy.astype(np.float32))
+    return float(np.radians(angle) % (np.pi / 2.0))
+
+
+def _rotate(xy: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return xy @ np.array([[c, -s], [s, c]])
+
+
+def _extents(xy: np.ndarray, yaw: float, trim: float) -> tuple[np.ndarray, np.ndarray]:
+    local = _rotate(xy, yaw)
+    lo, hi = np.quantile(local, [trim, 1.0 - trim], axis=0)
+    return lo, hi
+
+
+def top_height(z: np.ndarray, sigma: float) -> tuple[float, float]:
+    """Height of a box's top face from its points' heights z (n,), and its standard error.
+
+    The top face is the dense cluster of the highest points; `sigma` (m) is the expected
+    height noise of one point. Starting at the 99th percentile, the estimate is the median of
+    the points within 2.5 sigma of the previous one (sides below the top barely pull it).
+    """
+    h = float(np.quantile(z, 0.99)) - sigma
+    top = z
+    for _ in range(3):
+        near = z[np.abs(z - h) <= 2.5 * sigma]
+        if len(near) < 3:
+            break
+        top = near
+        h = float(np.median(top))
+    spread = float(np.median(np.abs(top - h))) * 1.4826
+    return h, max(spread, sigma) / np.sqrt(len(top))
+
+
+def fit_silhouette_box(origin: np.ndarray, rays: np.ndarray, top: float, ground: float,
+                       min_half: float) -> Box | None:
+    """Box standing on `ground` with its top at `top`, from the rays of its image outline.
+
+    `origin` (3,) is the camera centre and `rays` (n, 3) world directions through the outline
+    (pixel corners of the blob's boundary), z up. Each ray meets the top plane at P_top and
+    the ground at P_ground; every visible box point lies between the two, so in any
+    horizontal direction e, max over rays of min(e·P_top, e·P_ground) is the footprint's
+    extent: the far side comes from the top face's outline, the near side from the bottom
+    edge, both free of depth noise. The yaw minimises the area of that rectangle. None if
+    the camera is not above the top (the top face can't be seen).
+    """
+    if origin[2] <= top + 1e-3 or np.any(rays[:, 2] >= 0):
+        return None
+    p_top = origin[:2] + rays[:, :2] * ((top - origin[2]) / rays[:, 2])[:, None]
+    p_ground = origin[:2] + rays[:, :2] * ((ground - origin[2]) / rays[:, 2])[:, None]
+    ref = p_top.mean(axis=0)
+    p_top, p_ground = p_top - ref, p_ground - ref
+    area, _ = _rect_support(p_top, p_ground, _COARSE_YAWS)
+    yaws = _COARSE_YAWS[np.argmin(area)] + _FINE_YAWS
+    area, support = _rect_support(p_top, p_ground, yaws)
+    i = int(np.argmin(area))
+    hi = support[i, :2]
+    lo = -support[i, 2:]
+    half = np.maximum((hi - lo) / 2.0, min_half)
+    center = ref + yaw_rotation(yaws[i])[:2, :2] @ ((lo + hi) / 2.0)
+    return ground_box(center, half, float(yaws[i]), ground, max(top, ground + 2 * min_half))
+
+
+def _rect_support(p_top: np.ndarray, p_ground: np.ndarray,
+                  yaws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Footprint extents (m, 4) along +x, +y, -x, -y of each yaw (m,), and the areas (m,)."""
+    a = yaws[:, None] + np.arange(4) * (np.pi / 2.0)  # (m, 4)
+    e = np.stack([np.cos(a), np.sin(a)], axis=-1).reshape(-1, 2)  # (4m, 2)
+    support = np.minimum(p_top @ e.T, p_ground @ e.T).max(axis=0).reshape(-1, 4)
+    area = (support[:, 0] + support[:, 2]) * (support[:, 1] + support[:, 3])
+    return area, support

@@ -1,0 +1,119 @@
+"""Perception settings: the ``[perception]`` section of the config file.
+
+HSV values use OpenCV's 8-bit scale: hue 0–179, saturation and value 0–255. A colour is one or
+more inclusive ranges ``(h_lo, s_lo, v_lo, h_hi, s_hi, v_hi)``; red wraps around hue 0, so it
+needs two.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from mobile_arm.config import ConfigError, load_section
+
+HsvRange = tuple[int, int, int, int, int, int]
+
+
+@dataclass(frozen=True)
+class ColorTable:
+    """HSV ranges of the colours the pipeline can segment, by name."""
+
+    red: tuple[HsvRange, ...] = ((0, 120, 40, 8, 255, 255), (172, 120, 40, 179, 255, 255))
+    green: tuple[HsvRange, ...] = ((45, 120, 40, 80, 255, 255),)
+    blue: tuple[HsvRange, ...] = ((100, 120, 40, 130, 255, 255),)
+    yellow: tuple[HsvRange, ...] = ((22, 120, 40, 35, 255, 255),)
+
+    def ranges(self, name: str) -> tuple[HsvRange, ...]:
+        """The HSV ranges of colour `name`."""
+        names = [f.name for f in fields(self)]
+        if name not in names:
+            raise ConfigError(f"perception colour {name!r} is not defined; expected one of {names}")
+        return getattr(self, name)
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """Obstacle map: association, temporal fusion, ageing and staleness."""
+
+    merge_distance: float = 0.15  # max centre distance (m) to merge a detection into a track
+    process_noise: float = 0.005  # random-walk std of a track per sqrt(second) (m)
+    forget_time: float = 1.0  # a track in view but not detected for this long is dropped (s)
+    out_of_view_time: float = 30.0  # a track out of the camera's view is kept this long (s)
+    stale_time: float = 0.5  # no frame for this long marks the map stale (s)
+    confirm_hits: int = 1  # detections needed before a track is reported
+
+
+@dataclass(frozen=True)
+class RealSenseConfig:
+    """D435 streams and the SDK's depth post-processing filters (applied before alignment)."""
+
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    serial: str = ""  # a device's serial number; empty: the first camera found
+    decimation: int = 1  # decimation filter magnitude; 1 disables it
+    spatial: bool = True  # edge-preserving spatial filter (in disparity)
+    spatial_alpha: float = 0.5
+    spatial_delta: float = 20.0
+    temporal: bool = True  # temporal filter (in disparity)
+    temporal_alpha: float = 0.4
+    temporal_delta: float = 20.0
+    hole_filling: int = -1  # hole-filling mode 0, 1 or 2; -1 disables it
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Colour segmentation, depth filter, box fitting and obstacle map settings."""
+
+    colors: ColorTable = field(default_factory=ColorTable)
+    obstacle_colors: tuple[str, ...] = ("red",)
+    target_color: str = "green"
+    min_blob_area: int = 60  # pixels, after the morphological opening
+    morph_kernel: int = 3  # side of the square opening kernel (px); 1 disables it
+    min_depth: float = 0.2  # range gate of the depth filter (m)
+    max_depth: float = 4.0
+    outlier_mads: float = 4.0  # depth outliers: farther than this many MADs from the median
+    outlier_floor: float = 0.03  # ... and farther than this from it (m)
+    trim_quantile: float = 0.004  # extents are these quantiles of the points, not min/max
+    max_blob_pixels: int = 6000  # larger blobs are decimated to about this many pixels
+    min_points: int = 30  # valid depth pixels a blob needs to become a box
+    depth_noise: float = 0.0026  # sensor model: depth std = depth_noise * z^2 (1/m)
+    ground_z: float = 0.0  # world height of the ground plane (m)
+    extend_to_ground: bool = True  # obstacles stand on the ground: box bottom at ground_z
+    ground_contact: float = 0.03  # a blob whose lowest points are this close stands on it (m)
+    min_half_size: float = 0.005  # floor on every fitted half size (m)
+    inflation_sigmas: float = 3.0  # inflation = inflation_sigmas * uncertainty + margin
+    inflation_margin: float = 0.01  # m
+    frame_timeout: float = 0.5  # a source that delivers nothing for this long has stopped (s)
+    map: MapConfig = field(default_factory=MapConfig)
+    realsense: RealSenseConfig = field(default_factory=RealSenseConfig)
+
+    def __post_init__(self) -> None:
+        for name in (*self.obstacle_colors, self.target_color):
+            self.colors.ranges(name)
+        for key in ("min_depth", "max_depth", "frame_timeout", "depth_noise"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"perception.{key} must be >= 0, got {getattr(self, key)}")
+        if self.min_depth >= self.max_depth:
+            raise ConfigError(
+                f"perception.min_depth ({self.min_depth}) must be below max_depth "
+                f"({self.max_depth})"
+            )
+        if self.morph_kernel < 1 or self.min_blob_area < 1 or self.max_blob_pixels < 1:
+            raise ConfigError(
+                "perception.morph_kernel, min_blob_area and max_blob_pixels must be >= 1"
+            )
+        if not 0.0 <= self.trim_quantile < 0.25:
+            raise ConfigError(f"perception.trim_quantile must be in [0, 0.25), got "
+                              f"{self.trim_quantile}")
+        for rng_name in [f.name for f in fields(self.colors)]:
+            for r in self.colors.ranges(rng_name):
+                if not (0 <= r[0] <= r[3] <= 179 and all(0 <= x <= 255 for x in r)):
+                    raise ConfigError(f"perception.colors.{rng_name} range {r} is not a valid "
+                                      "(h_lo, s_lo, v_lo, h_hi, s_hi, v_hi) with hue 0-179")
+
+
+def load_config(path: str | Path | None = None) -> PerceptionConfig:
+    """Read the ``[perception]`` section of `path` (None: defaults)."""
+    return load_section("perception", PerceptionConfig, path)

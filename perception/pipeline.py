@@ -1,0 +1,228 @@
+"""One frame to world boxes: segment, filter depth, deproject, fit boxes, move to the world."""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from perception.boxes import Box, fit_ground_box, fit_silhouette_box, top_height
+from perception.config import PerceptionConfig
+from perception.deprojection import deproject, normalized_rays, transform
+from perception.depth import filter_blob, sanitize
+from perception.frame import Frame, Intrinsics, Status
+from perception.segmentation import Blob, color_mask, find_blobs, open_mask, to_hsv
+
+_PIXEL_CORNERS = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+STAGES = ("validate", "hsv", "mask", "components", "depth", "deproject", "boxes")
+
+
+@dataclass(frozen=True)
+class BlobReport:
+    """What happened to one colour blob: its pixels, depth and why it was (not) used."""
+
+    color: str
+    bbox: tuple[int, int, int, int]  # x, y, w, h (px)
+    area: int  # px
+    depth: float  # robust median depth (m), nan without depth
+    points: int  # inlier depth pixels
+    used: bool
+    reason: str = ""
+
+
+@dataclass
+class Detection:
+    """Result of `detect`: world-frame obstacle boxes, the target point, per-stage timing (ms).
+
+    `obstacles` are the fitted boxes (not inflated); each carries its measured `uncertainty`.
+    """
+
+    obstacles: list[Box] = field(default_factory=list)
+    target: np.ndarray | None = None  # (3,) world point: centre of the target's box
+    timing: dict[str, float] = field(default_factory=dict)
+    status: Status = Status.OK
+    message: str = ""
+    target_box: Box | None = None
+    blobs: list[BlobReport] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.OK
+
+
+class Detector:
+    """Frame → `Detection`, with the configuration's derived settings prepared once."""
+
+    def __init__(self, config: PerceptionConfig | None = None) -> None:
+        self.config = config or PerceptionConfig()
+        c = self.config
+        names = dict.fromkeys((*c.obstacle_colors, c.target_color))
+        self._ranges = {name: c.colors.ranges(name) for name in names}
+
+    def detect(self, frame: Frame, world_T_camera: np.ndarray) -> Detection:
+        """Obstacles and target of `frame` in the world; never raises (see `Detection.status`)."""
+        t0 = time.perf_counter()
+        try:
+            det = self._detect(frame, world_T_camera, t0)
+        except Exception as e:  # the control loop must get a status, not an exception
+            det = Detection(status=Status.ERROR, message=f"{type(e).__name__}: {e}")
+        det.timing["total"] = (time.perf_counter() - t0) * 1e3
+        return det
+
+    def _detect(self, frame: Frame, world_T_camera: np.ndarray, t0: float) -> Detection:
+        c = self.config
+        timing: dict[str, float] = {}
+        clock = _Clock(timing, t0)
+        problem = frame.problem() if isinstance(frame, Frame) else "not a Frame"
+        if problem is not None:
+            return Detection(timing=timing, status=Status.BAD_FRAME, message=problem)
+        T = np.asarray(world_T_camera, dtype=np.float64)
+        if (problem := _pose_problem(T)) is not None:
+            return Detection(timing=timing, status=Status.BAD_POSE, message=problem)
+        depth, had_nan = sanitize(frame.depth_m)
+        status, message = Status.OK, ""
+        if had_nan:
+            status, message = Status.NAN_DEPTH, "non-finite depth values, treated as no data"
+        if not (depth > 0).any():
+            return Detection(timing=clock.lap("validate"), status=Status.NO_DEPTH,
+                             message="depth image holds no valid pixel (all 0 or non-finite)")
+        clock.lap("validate")
+        hsv = to_hsv(frame.color_bgr)
+        clock.lap("hsv")
+        masks = {n: open_mask(color_mask(hsv, r), c.morph_kernel) for n, r in self._ranges.items()}
+        clock.lap("mask")
+        blobs = {n: find_blobs(m, n, c.min_blob_area) for n, m in masks.items()}
+        clock.lap("components")
+        det = Detection(timing=timing, status=status, message=message)
+        for name in c.obstacle_colors:
+            for blob in blobs[name]:
+                box = self._blob_box(blob, depth, frame, T, clock, det, obstacle=True)
+                if box is not None:
+                    det.obstacles.append(box)
+        for blob in blobs[c.target_color]:  # largest first: the first with depth is the target
+            det.target_box = self._blob_box(blob, depth, frame, T, clock, det, obstacle=False)
+            if det.target_box is not None:
+                det.target = det.target_box.center
+                break
+        for stage in STAGES:
+            timing.setdefault(stage, 0.0)
+        return det
+
+    def _blob_box(self, blob: Blob, depth: np.ndarray, frame: Frame, T: np.ndarray,
+                  clock: _Clock, det: Detection, obstacle: bool) -> Box | None:
+        c = self.config
+        h, w = blob.mask.shape
+        step = max(1, int(np.ceil(np.sqrt(h * w / c.max_blob_pixels))))
+        roi = depth[blob.y0:blob.y0 + h:step, blob.x0:blob.x0 + w:step]
+        bd = filter_blob(roi, blob.mask[::step, ::step], c.min_depth, c.max_depth,
+                         c.outlier_mads, c.outlier_floor, max(blob.bbox[2:]) / frame.intrinsics.fx)
+        clock.lap("depth", accumulate=True)
+        n = 0 if bd is None else len(bd.depth)
+        median = float("nan") if bd is None else bd.median
+        if bd is None or n < c.min_points:
+            reason = (f"no depth in range [{c.min_depth}, {c.max_depth}] m" if bd is None
+                      else f"only {n} valid depth pixels (< {c.min_points})")
+            det.blobs.append(BlobReport(blob.color, blob.bbox, blob.area, median, n, False,
+                                        reason))
+            return None
+        k = frame.intrinsics
+        u, v = bd.cols * step + blob.x0, bd.rows * step + blob.y0
+        pts = transform(T, deproject(u, v, bd.depth, k))
+        clock.lap("deproject", accumulate=True)
+        box = self._fit(blob, pts, bd.median, k, T, obstacle)
+        clock.lap("boxes", accumulate=True)
+        det.blobs.append(BlobReport(blob.color, blob.bbox, blob.area, median, n, True))
+        return box
+
+    def _fit(self, blob: Blob, pts: np.ndarray, z_med: float, k: Intrinsics, T: np.ndarray,
+             obstacle: bool) -> Box:
+        """Silhouette fit when the blob stands on the ground seen from above, else point fit.
+
+        The silhouette's far edge is exact up to a pixel, but that pixel spans more ground the
+        flatter the view; below the elevation where it beats the depth noise, points win.
+        """
+        c = self.config
+        noise = c.depth_noise * z_med**2
+        pixel = z_med / min(k.fx, k.fy)
+        z = pts[:, 2]
+        standing = (obstacle and c.extend_to_ground) or (
+            np.quantile(z, c.trim_quantile) < c.ground_z + c.ground_contact)
+        x, y, bw, bh = blob.bbox
+        inside = x > 0 and y > 0 and x + bw < k.width and y + bh < k.height
+        sigma_points = float(np.hypot(pixel, 2.0 * noise))
+        if standing and inside:
+            rays = _outline_rays(blob, k, T)
+            ray_sin = max(-rays[:, 2].mean() / np.linalg.norm(rays.mean(axis=0)), 0.02)
+            top, top_err = top_height(z, noise * ray_sin + 0.001)
+            sin_e = max((T[2, 3] - top) / z_med, 0.02)  # elevation of the view onto the top
+            sigma = float(np.hypot(0.5 * pixel / sin_e, top_err / sin_e))
+            box = fit_silhouette_box(T[:3, 3], rays, top, c.ground_z, c.min_half_size)
+            if box is not None and sigma < sigma_points:
+                return Box(box.center, box.half_sizes, box.rotation, sigma)
+        bottom = c.ground_z if obstacle and c.extend_to_ground else None
+        box = fit_ground_box(pts, c.trim_quantile, bottom, c.min_half_size)
+        return Box(box.center, box.half_sizes, box.rotation, sigma_points)
+
+    def inflation(self, box: Box) -> float:
+        """Margin (m) by which to grow `box` so it contains the true obstacle."""
+        return self.config.inflation_sigmas * box.uncertainty + self.config.inflation_margin
+
+
+@functools.lru_cache(maxsize=8)
+def _detector(config: PerceptionConfig) -> Detector:
+    return Detector(config)
+
+
+def detect(frame: Frame, world_T_camera: np.ndarray,
+           config: PerceptionConfig | None = None) -> Detection:
+    """Obstacle boxes and the target point of `frame` in the world frame.
+
+    `world_T_camera` (4, 4) is the camera's pose (RealSense axes: x right, y down, z forward).
+    Never raises: a bad frame or pose gives a `Detection` whose `status` says what was wrong.
+    """
+    return _detector(config or PerceptionConfig()).detect(frame, world_T_camera)
+
+
+def _outline_rays(blob: Blob, k: Intrinsics, T: np.ndarray) -> np.ndarray:
+    """World directions (n, 3) through the convex hull of the blob's boundary pixel corners.
+
+    The hull suffices: the silhouette fit's extent in any direction is monotone in a
+    linear-fractional function of the (undistorted) image point, extreme on the hull.
+    """
+    contours, _ = cv2.findContours(blob.mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_SIMPLE)
+    px = np.concatenate([ct.reshape(-1, 2) for ct in contours]).astype(np.float64)
+    px = (px[:, None, :] + _PIXEL_CORNERS).reshape(-1, 2) + np.array([blob.x0, blob.y0])
+    x, y = normalized_rays(px[:, 0], px[:, 1], k)
+    hull = cv2.convexHull(np.stack([x, y], axis=-1).astype(np.float32)).reshape(-1, 2)
+    hull = hull.astype(np.float64)
+    return np.column_stack([hull, np.ones(len(hull))]) @ T[:3, :3].T
+
+
+def _pose_problem(T: np.ndarray) -> str | None:
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        return f"world_T_camera must be a finite 4x4 transform, got shape {T.shape}"
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        return "world_T_camera rotation is not orthonormal with det +1"
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+        return f"world_T_camera last row must be [0, 0, 0, 1], got {T[3].tolist()}"
+    return None
+
+
+class _Clock:
+    """Per-stage wall-clock laps (ms) into `timing`."""
+
+    def __init__(self, timing: dict[str, float], t0: float) -> None:
+        self.timing = timing
+        self.t = t0
+
+    def lap(self, stage: str, accumulate: bool = False) -> dict[str, float]:
+        now = time.perf_counter()
+        ms = (now - self.t) * 1e3
+        self.timing[stage] = self.timing.get(stage, 0.0) + ms if accumulate else ms
+        self.t = now
+        return self.timing

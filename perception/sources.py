@@ -1,0 +1,79 @@
+"""Where frames come from: the `Source` protocol, recorded-frame files, and `open_source`."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from perception.frame import Frame, Intrinsics
+
+
+class Source(Protocol):
+    """Anything that delivers frames: `read` returns None when nothing came within `timeout`."""
+
+    def read(self, timeout: float = 1.0) -> Frame | None: ...
+
+    def close(self) -> None: ...
+
+
+def save_frames(path: str | Path, frames: Iterable[Frame]) -> int:
+    """Write frames (one size and intrinsics) to a compressed ``.npz``; returns how many.
+
+    Depth is stored as float32 metres; an unknown camera pose as NaN.
+    """
+    frames = list(frames)
+    if not frames:
+        raise ValueError("no frames to save")
+    k = frames[0].intrinsics
+    poses = [f.world_T_camera if f.world_T_camera is not None else np.full((4, 4), np.nan)
+             for f in frames]
+    np.savez_compressed(
+        path,
+        color=np.stack([f.color_bgr for f in frames]),
+        depth=np.stack([f.depth_m for f in frames]).astype(np.float32),
+        timestamp=np.array([f.timestamp for f in frames]),
+        number=np.array([f.number for f in frames]),
+        world_T_camera=np.stack(poses),
+        intrinsics=np.array([k.fx, k.fy, k.ppx, k.ppy, k.width, k.height, *k.coeffs]),
+        model=np.array(k.model),
+    )
+    return len(frames)
+
+
+class FileSource:
+    """Replays frames written by `save_frames`, in order; then None (a stopped camera)."""
+
+    def __init__(self, path: str | Path, loop: bool = False) -> None:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"recorded frames file {p} does not exist")
+        with np.load(p) as data:
+            self._data = {key: data[key] for key in data.files}
+        fx, fy, ppx, ppy, w, h, *coeffs = self._data["intrinsics"].tolist()
+        self.intrinsics = Intrinsics(fx, fy, ppx, ppy, int(w), int(h),
+                                     str(self._data["model"]), tuple(coeffs))
+        self.loop = loop
+        self._next = 0
+
+    def __len__(self) -> int:
+        return len(self._data["depth"])
+
+    def read(self, timeout: float = 1.0) -> Frame | None:
+        """The next recorded frame, or None after the last (unless looping)."""
+        if self._next >= len(self):
+            if not self.loop:
+                return None
+            self._next = 0
+        i = self._next
+        self._next += 1
+        d = self._data
+        pose = d["world_T_camera"][i]
+        return Frame(d["color"][i], d["depth"][i].astype(np.float64), self.intrinsics,
+                     float(d["timestamp"][i]), int(d["number"][i]),
+                     pose if np.isfinite(pose).all() else None)
+
+    def close(self) -> None:
+        """Nothing to release."""
