@@ -1,15 +1,63 @@
-"""`mobile-arm check`: load the model, run a filter step, print kinematics and timing."""
+"""`mobile-arm check`: load the model, run the safety filter, print kinematics and timing."""
 
 from __future__ import annotations
 
 import argparse
+import time
+
+import numpy as np
+
+from mobile_arm.cbf import SafetyFilter
+from mobile_arm.config import Config
+from mobile_arm.robot import MobileArm
+from mobile_arm.safe_sets import Polytope
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check", help="load the robot model, run one filter step, print timing")
+    p = sub.add_parser(
+        "check",
+        help="load the robot model, run the safety filter, print kinematics and timing",
+        description="Loads the model from the DH table and the config, prints the edge points "
+        "at the neutral configuration, then runs the CBF safety filter closed-loop for --steps "
+        "ticks in a box-shaped safe set with a nominal command that pushes into its walls, "
+        "and prints the step time. Exits 1 if any edge point left the set.",
+    )
+    p.add_argument("--steps", type=int, default=2000, help="filter ticks to run (default 2000)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    print("mobile-arm check: model not built yet")
+    if args.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {args.steps}")
+    config = Config.load(args.config)
+    robot = MobileArm.load(config=config)
+    q = robot.neutral()
+    print(f"model: nq = {robot.nq}, joints {', '.join(robot.joint_names)}")
+    print("edge points at the neutral configuration (m):")
+    for name, p, r in zip(robot.edge_names, robot.edge_points(q), robot.edge_radii, strict=True):
+        print(f"  {name:<14} {p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f}   radius {r:.3f}")
+    camera = robot.frame_pose("camera", q)[:3, 3]
+    print(f"camera at {np.array2string(camera, precision=4)}")
+
+    f = SafetyFilter(robot)
+    box = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
+    t = np.arange(args.steps) * f.dt
+    phase = np.linspace(0.0, np.pi, robot.nv)
+    times, worst, statuses = [], np.inf, {}
+    for k in range(args.steps):
+        u_p = 1.5 * robot.velocity_limit * np.sin(0.7 * t[k] + phase)
+        t0 = time.perf_counter_ns()
+        res = f.filter(q, u_p, box)
+        times.append(time.perf_counter_ns() - t0)
+        statuses[res.status.name] = statuses.get(res.status.name, 0) + 1
+        q = q + res.u * f.dt
+        worst = min(worst, float(box.barrier_values(robot.edge_points(q), robot.edge_radii).min()))
+    us = np.array(times[len(times) // 10 :]) / 1e3
+    print(f"filter: {args.steps} ticks, statuses {statuses}")
+    print(f"filter step: median {np.median(us):.1f} µs, p99 {np.percentile(us, 99):.1f} µs")
+    print(f"smallest edge-point margin over the run: {worst * 1000:.3f} mm")
+    if worst < 0:
+        print("FAIL: an edge point left the safe set")
+        return 1
+    print("ok")
     return 0
