@@ -28,6 +28,7 @@ from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import SafeSet
 
 ROW_TOL = 1e-12  # a barrier row with a smaller gradient cannot be moved by u
+NO_JOINT_MOVES_IT = " is within the margin and no joint moves it"
 
 
 class Status(enum.Enum):
@@ -45,6 +46,21 @@ class Status(enum.Enum):
         return self.name.startswith("BRAKE")
 
 
+@dataclass(frozen=True)
+class _Rows:
+    """The barrier rows of one solve, kept to name the active ones on request."""
+
+    edge_names: tuple[str, ...]
+    n_faces: int
+    flat: np.ndarray  # (n,) edge point · n_faces + face
+    C: np.ndarray  # (n, nv) normalised rows
+    d: np.ndarray  # (n,)
+
+    def at_bound(self, u: np.ndarray, tol: float = 1e-7) -> list[tuple[str, int]]:
+        points, faces = divmod(self.flat[self.C @ u >= self.d - tol], self.n_faces)
+        return [(self.edge_names[k], int(j)) for k, j in zip(points, faces, strict=True)]
+
+
 @dataclass
 class FilterResult:
     """One filter step. `margins` (k,) are the edge points' barrier values at q (metres for a
@@ -54,13 +70,18 @@ class FilterResult:
     status: Status
     margins: np.ndarray
     next_margins: np.ndarray
-    active: list[tuple[str, int]] = field(default_factory=list)  # (edge point, face) at bound
     conflict: str | None = None  # what made it brake, naming the constraint
     n_rows: int = 0  # barrier rows kept after pruning
+    rows: _Rows | None = field(default=None, repr=False)
 
     @property
     def braking(self) -> bool:
         return self.status.braking
+
+    @property
+    def active(self) -> list[tuple[str, int]]:
+        """(edge point, face) of the barrier rows that hold with equality at u."""
+        return [] if self.rows is None else self.rows.at_bound(self.u)
 
 
 class SafetyFilter:
@@ -98,33 +119,29 @@ class SafetyFilter:
     def filter(self, q: np.ndarray, u_nominal: np.ndarray, safe_set: SafeSet) -> FilterResult:
         """Safe command for configuration q (nq,) and nominal command u_nominal (nv,)."""
         robot = self.robot
-        q = robot.check_configuration(q)
-        u_p = np.asarray(u_nominal, dtype=float)
-        if u_p.shape != (robot.nv,) or not np.all(np.isfinite(u_p)):
-            raise ValueError(f"u_nominal must be finite with shape ({robot.nv},), got {u_p!r}")
+        q, u_p = self._check_input(q, u_nominal)
         radii = robot.edge_radii
         P, J = robot.kinematics(q)
         h, C = safe_set.barrier_rows(P, J, radii)
         margins = h.min(axis=1)
         if margins.min() < 0:
             return self._brake(Status.BRAKE_OUTSIDE, margins, self._worst_face(h, "is outside"))
-        lb, ub, limit_conflict = self._bounds(q)
-        if limit_conflict:
-            return self._brake(Status.BRAKE_OUTSIDE, margins, limit_conflict)
+        lb, ub = self._bounds(q)
+        if lb.max() > 0 or ub.min() < 0:  # q < lo or q > hi
+            return self._brake(Status.BRAKE_OUTSIDE, margins, self._joint_outside(q, lb, ub))
 
         # Barrier rows C u ≤ d; a row the velocity bounds cannot make bind is implied: drop it.
+        m = h.shape[1]
         d = self.gamma * (h - self.margin)
         reach = np.abs(C) @ np.maximum(-lb, ub)
-        keep = reach > d
-        rows = np.column_stack(keep.nonzero())  # (n, 2): edge point, face
-        n = len(rows)
-        C, d = C[keep], d[keep]
-        stuck = reach[keep] <= ROW_TOL  # d < 0 here, and nothing moves the point inward
+        keep = (reach > d).ravel()
+        kept = keep.nonzero()[0]  # flat (edge point, face) indices of the rows
+        n = len(kept)
+        C, d = C.reshape(-1, robot.nv)[kept], d.ravel()[kept]
+        stuck = reach.ravel()[kept] <= ROW_TOL  # d < 0 here, and nothing moves the point inward
         if stuck.any():
-            msg = (
-                self._row_name(rows[stuck.argmax()]) + " is within the margin and no joint moves it"
-            )
-            return self._brake(Status.BRAKE_INFEASIBLE, margins, msg)
+            row = self._row_name(kept[stuck.argmax()], m)
+            return self._brake(Status.BRAKE_INFEASIBLE, margins, row + NO_JOINT_MOVES_IT)
         if self._wheels is not None:  # two-sided rows −w_max ≤ W M(yaw) u ≤ w_max
             C = np.concatenate((C, self._wheel_rows(q)))
             d = np.concatenate((d, self._wheel_up))
@@ -140,7 +157,7 @@ class SafetyFilter:
         else:
             u, flag = project(u_p, C, lo, d, lb, ub, self._last_u)
             if flag == INFEASIBLE:
-                msg = self._conflict(rows, C, lo, d, lb, ub)
+                msg = self._conflict(kept, m, C, lo, d, lb, ub)
                 return self._brake(Status.BRAKE_INFEASIBLE, margins, msg)
             if flag != OPTIMAL:
                 msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
@@ -152,28 +169,32 @@ class SafetyFilter:
         if next_margins.min() < 0:
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
             return self._brake(Status.BRAKE_POSTCHECK, margins, msg, next_margins)
-        at_bound = np.flatnonzero(C[: len(rows)] @ u >= d[: len(rows)] - 1e-7)
-        active = [self._row_key(rows[i]) for i in at_bound]
-        return FilterResult(u, status, margins, next_margins, active, None, len(rows))
+        rows = _Rows(robot.edge_names, m, kept, C[:n], d[:n])
+        return FilterResult(u, status, margins, next_margins, None, n, rows)
+
+    def _check_input(self, q: np.ndarray, u_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, u_p) as float arrays; ValueError on a wrong shape or a NaN/inf entry."""
+        q = np.asarray(q, dtype=float)
+        u_p = np.asarray(u_nominal, dtype=float)
+        nv = self.robot.nv
+        # A NaN or inf anywhere makes the sum non-finite (so do entries near 1e308: absurd too).
+        if q.shape == u_p.shape == (nv,) and math.isfinite(q.sum() + u_p.sum()):
+            return q, u_p
+        self.robot.check_configuration(q)
+        raise ValueError(f"u_nominal must be finite with shape ({nv},), got {u_p!r}")
 
     # -- constraints ------------------------------------------------------------------------
-    def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
+    def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity bounds ∩ joint-limit barriers: −γ_j (q − lo) ≤ u ≤ γ_j (hi − q)."""
         gq = self.joint_gamma * q
-        lb = np.maximum(-self.v_max, self._g_lo - gq)
-        ub = np.minimum(self.v_max, self._g_hi - gq)
-        if (lb > 0).any() or (ub < 0).any():  # q < lo or q > hi
-            i = int(np.argmax((lb > 0) | (ub < 0)))
-            name = self.robot.joint_names[i]
-            return (
-                lb,
-                ub,
-                (
-                    f"joint {name} at {q[i]:.6g} is outside its limits [{self.q_lo[i]:.6g}, "
-                    f"{self.q_hi[i]:.6g}]"
-                ),
-            )
-        return lb, ub, None
+        return np.maximum(-self.v_max, self._g_lo - gq), np.minimum(self.v_max, self._g_hi - gq)
+
+    def _joint_outside(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> str:
+        i = int(np.argmax((lb > 0) | (ub < 0)))
+        return (
+            f"joint {self.robot.joint_names[i]} at {q[i]:.6g} is outside its limits "
+            f"[{self.q_lo[i]:.6g}, {self.q_hi[i]:.6g}]"
+        )
 
     def _wheel_rows(self, q: np.ndarray) -> np.ndarray:
         """(4, nv) rim speeds as a function of u: W M(yaw), linear in (cos yaw, sin yaw)."""
@@ -184,26 +205,23 @@ class SafetyFilter:
     # -- reporting ---------------------------------------------------------------------------
     def _brake(self, status, margins, conflict, next_margins=None) -> FilterResult:
         nm = margins if next_margins is None else next_margins
-        return FilterResult(np.zeros(self.robot.nv), status, margins, nm, [], conflict)
+        return FilterResult(np.zeros(self.robot.nv), status, margins, nm, conflict)
 
-    def _row_key(self, row: np.ndarray) -> tuple[str, int]:
-        return self.robot.edge_names[row[0]], int(row[1])
-
-    def _row_name(self, row: np.ndarray) -> str:
-        name, face = self._row_key(row)
-        return f"edge point {name} / face {face}"
+    def _row_name(self, flat: int, n_faces: int) -> str:
+        k, j = divmod(int(flat), n_faces)
+        return f"edge point {self.robot.edge_names[k]} / face {j}"
 
     def _worst_face(self, h: np.ndarray, what: str) -> str:
-        k, j = np.unravel_index(np.argmin(h), h.shape)
-        return f"{self._row_name(np.array([k, j]))} {what} (barrier {h[k, j]:.3g})"
+        i = int(np.argmin(h))
+        return f"{self._row_name(i, h.shape[1])} {what} (barrier {h.flat[i]:.3g})"
 
-    def _conflict(self, rows, C, lo, up, lb, ub) -> str:
+    def _conflict(self, kept, n_faces, C, lo, up, lb, ub) -> str:
         """Name the constraints that stay violated at the least-violating command."""
         violation, u = least_violation(C, lo, up, lb, ub)
         excess = np.maximum(C @ u - up, lo - C @ u)
         worst = np.flatnonzero(excess >= violation - 1e-7)
         names = [
-            self._row_name(rows[i]) if i < len(rows) else "the Mecanum wheel-speed limit"
+            self._row_name(kept[i], n_faces) if i < len(kept) else "the Mecanum wheel-speed limit"
             for i in worst
         ]
         return (
