@@ -138,10 +138,11 @@ class SafetyFilter:
         kept = keep.nonzero()[0]  # flat (edge point, face) indices of the rows
         n = len(kept)
         C, d = C.reshape(-1, robot.nv)[kept], d.ravel()[kept]
-        stuck = reach.ravel()[kept] <= ROW_TOL  # d < 0 here, and nothing moves the point inward
-        if stuck.any():
-            row = self._row_name(kept[stuck.argmax()], m)
-            return self._brake(Status.BRAKE_INFEASIBLE, margins, row + NO_JOINT_MOVES_IT)
+        if n and d.min() < ROW_TOL:  # a kept row with d < 0 that nothing moves cannot hold
+            stuck = reach.ravel()[kept] <= ROW_TOL
+            if stuck.any():
+                row = self._row_name(kept[stuck.argmax()], m)
+                return self._brake(Status.BRAKE_INFEASIBLE, margins, row + NO_JOINT_MOVES_IT)
         if self._wheels is not None:  # two-sided rows −w_max ≤ W M(yaw) u ≤ w_max
             C = np.concatenate((C, self._wheel_rows(q)))
             d = np.concatenate((d, self._wheel_up))

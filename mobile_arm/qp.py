@@ -2,15 +2,17 @@
 
 daqp is a dual active-set method: it ends on an exact optimum or an exact infeasibility verdict,
 in microseconds at this size (9 variables, tens of rows). It replaced ProxQP, the solver first
-chosen, for a measured reason (`tools/bench_qp.py` repeats the comparison): on the filter's own
-QPs, ProxQP warm-started with tight tolerances (eps_abs 1e-9, eps_primal_inf 1e-12, duality-gap
-check) took a median 158 µs against daqp's 37 µs, returned answers up to 2e-2 from the optimum
-while reporting success (its residual and duality-gap tests hold at points that break the
-multipliers' signs), called about 1 % of feasible degenerate problems infeasible even from a
-cold start, and read uninitialised memory when warm-started before a first solve.
+chosen, for a measured reason; `tools/bench_qp.py` repeats the comparison on the filter's own QPs
+against quadprog. ProxQP, warm-started with tight tolerances (eps_abs 1e-9, eps_primal_inf 1e-12,
+duality-gap check), was about ten times slower in median with a p99 of milliseconds, returned
+answers up to 1e-2 from the optimum while reporting success, left feasible degenerate problems
+unsolved or called them infeasible (even cold), and read uninitialised memory when warm-started
+before its first solve. daqp matched quadprog to 1e-13 on every instance.
 """
 
 from __future__ import annotations
+
+import functools
 
 import daqp
 import numpy as np
@@ -50,10 +52,15 @@ def project(
 ) -> tuple[np.ndarray, int]:
     """The closest x to `target` with lo ≤ C x ≤ up and lb ≤ x ≤ ub (the form of QP2).
     Returns (x, exit flag)."""
-    n = len(target)
     return solve_qp(
-        np.eye(n), -target, C, np.concatenate((ub, up)), np.concatenate((lb, lo)), start
+        _identity(len(target)), -target, C, np.concatenate((ub, up)), np.concatenate((lb, lo)),
+        start,
     )
+
+
+@functools.cache
+def _identity(n: int) -> np.ndarray:
+    return np.eye(n)  # daqp needs a writable buffer; nothing writes to it
 
 
 def solve_lp(

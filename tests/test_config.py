@@ -1,0 +1,49 @@
+"""The TOML config: defaults, overrides, and errors that name the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from mobile_arm import Config, ConfigError, MobileArm, SafetyFilter
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "robot.toml"
+    p.write_text(text)
+    return p
+
+
+def test_defaults_and_overrides(tmp_path: Path) -> None:
+    assert Config.load().filter.dt == 0.02
+    cfg = Config.load(
+        write(tmp_path, "[filter]\ndt = 0.01\ngamma = 50\n[robot]\nlink_radius = 0.05\n")
+    )
+    assert cfg.filter.dt == 0.01 and cfg.filter.gamma == 50.0 and cfg.robot.link_radius == 0.05
+    assert cfg.limits == Config().limits
+    robot = MobileArm.load(config=cfg)
+    assert robot.edge_radii[0] == 0.05
+    assert SafetyFilter(robot).dt == 0.01
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[filter]\ndtt = 0.01\n", "dtt"),
+        ("[filter]\ndt = 'fast'\n", "filter.dt"),
+        ("[robot]\nbase_size = [0.4, 0.3]\n", "robot.base_size"),
+        ("[robot]\nbase_size = [0.4, 0.3, true]\n", r"robot.base_size\[2\]"),
+        ("[nonsense]\nx = 1\n", "nonsense"),
+        ("[filter\n", "not valid TOML"),
+        ("filter = 3\n", r"\[filter\] must be a table"),
+    ],
+)
+def test_bad_entries_name_the_key(tmp_path: Path, text: str, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        Config.load(write(tmp_path, text))
+
+
+def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        Config.load(tmp_path / "nope.toml")
