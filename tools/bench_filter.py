@@ -1,0 +1,531 @@
+"""Benchmark: safety-filter (QP2) step time for the full 9-DOF mobile arm, optionally against pink.
+
+    python tools/bench_filter.py [--steps 10000] [--seed 0] [--compare pink]
+
+Scene: 13 edge points (J1, J2, J3, J5, J6 with link radius, eight base corners) in a 20-face
+polytope (6 box faces + 14 random planes 0.05–0.4 m from the edge points), joint-limit barriers,
+velocity and Mecanum wheel-speed limits. A smooth nominal command u_p(t) (sinusoids of 1–2× the
+velocity limits plus a drift toward faces) is filtered closed loop, q ← q + u* dt, and every
+``SafetyFilter.filter`` call (kinematics, QP and the exact next-step check included) is timed
+with ``time.perf_counter_ns`` after a warm-up.
+
+``--compare pink`` runs pink's barrier IK (pin-pink, a benchmark-only dependency: the ``bench``
+extra) with the same barriers, gains, limits, dt and u_p sequence in the same process, and checks
+that ours is ≥ 5× faster in median and never violates a (edge point, face) barrier at a step
+where pink's next configuration keeps it.
+
+Exit code 0 when our run is safe (every visited configuration inside the polytope and the joint
+limits) and, with --compare, ≥ 5× faster with no such violation; 1 otherwise. --check-targets
+also fails on missing the time targets (median ≤ 60 µs, p99 ≤ 200 µs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import logging
+import os
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from mobile_arm import MobileArm, Polytope, SafetyFilter
+
+TARGET_MEDIAN_US = 60.0
+TARGET_P99_US = 200.0
+MIN_SPEEDUP = 5.0
+PAPER_MS = (22.0, 29.0)  # CVXGEN, per step, as reported in the paper
+PROGRESS_EVERY = 2000
+
+
+# -- scene and nominal command ------------------------------------------------------------------
+def start_configuration(robot: MobileArm) -> np.ndarray:
+    """(nq,) base at the origin, arm in a bent, non-singular pose well inside its limits."""
+    q = robot.neutral()
+    for joint, angle in (("J2", 0.3), ("J3", -0.4), ("J5", -0.5)):
+        q[robot.index(joint)] = angle
+    return q
+
+
+def make_polytope(
+    robot: MobileArm, q0: np.ndarray, rng: np.random.Generator, n_random: int = 14
+) -> Polytope:
+    """6 box faces around the edge points at q0 plus `n_random` planes at 0.05–0.4 m from them.
+
+    Each random plane has a random unit normal a and offset b = max_k (a·p_k + r_k) + d, d drawn
+    in [0.05, 0.4] m: a supporting plane of the eroded points pushed out by d, so every eroded
+    edge point starts inside with margin ≥ 0.05 m and the closest faces bind within a few ticks.
+    """
+    P, r = robot.edge_points(q0), robot.edge_radii
+    lo = (P - r[:, None]).min(axis=0) - np.array([0.25, 0.25, 0.05])
+    hi = (P + r[:, None]).max(axis=0) + np.array([0.25, 0.25, 0.15])
+    A = [np.vstack([np.eye(3), -np.eye(3)])]
+    b = [np.concatenate([hi, -lo])]
+    normals = rng.normal(size=(n_random, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = (P @ normals.T + r[:, None]).max(axis=0) + rng.uniform(0.05, 0.4, n_random)
+    A.append(normals)
+    b.append(offsets)
+    poly = Polytope(np.vstack(A), np.concatenate(b))
+    start = poly.barrier_values(P, r).min()
+    if start < 0.05 - 1e-9:
+        raise RuntimeError(f"scene bug: an eroded edge point starts {start:.3g} m from a face")
+    return poly
+
+
+def nominal_commands(
+    robot: MobileArm, poly: Polytope, q0: np.ndarray, n: int, dt: float, rng: np.random.Generator
+) -> np.ndarray:
+    """(n, nv) smooth open-loop nominal command u_p(t), t = i dt, the same for every filter.
+
+    Per joint, three sinusoids (0.05–0.5 Hz, random phases) whose amplitudes add up to 1–2× the
+    joint's velocity limit, plus a drift that every 3 s turns (over 0.5 s, raised cosine) toward
+    a random face: the base's (ẋ, ẏ) along the face normal at half the base speed limit, the
+    arm joints along J_J6(q0)ᵀ a (the first-order direction that moves J6 toward the face) at
+    half their limits.
+    """
+    nv, v_max = robot.nv, robot.velocity_limit
+    t = np.arange(n)[:, None] * dt
+    n_sin = 3
+    freq = rng.uniform(0.05, 0.5, (n_sin, nv))
+    phase = rng.uniform(0.0, 2 * np.pi, (n_sin, nv))
+    weight = rng.uniform(0.3, 1.0, (n_sin, nv))
+    amp = weight / weight.sum(axis=0) * rng.uniform(1.0, 2.0, nv) * v_max
+    U = sum(amp[k] * np.sin(2 * np.pi * freq[k] * t + phase[k]) for k in range(n_sin))
+
+    ix, iy = robot.index("base_x"), robot.index("base_y")
+    arm = [robot.index(f"J{i}") for i in range(1, 7)]
+    J6 = robot.edge_jacobians(q0)[robot.edge_names.index("J6")]
+    seg, ramp = round(3.0 / dt), round(0.5 / dt)
+    n_seg = n // seg + 2
+    D = np.zeros((n_seg, nv))
+    for s, j in enumerate(rng.integers(0, poly.n_faces, n_seg)):
+        a = poly.A[j]
+        if np.hypot(a[0], a[1]) > 0.1:
+            D[s, [ix, iy]] = 0.5 * v_max[[ix, iy]] * a[:2] / np.hypot(a[0], a[1])
+        g = J6[:, arm].T @ a
+        D[s, arm] = 0.5 * v_max[arm] * g / max(np.abs(g).max(), 1e-9)
+    i = np.arange(n)
+    s, k = i // seg, i % seg
+    blend = 0.5 - 0.5 * np.cos(np.pi * np.minimum(k / ramp, 1.0))
+    prev = D[np.maximum(s - 1, 0)]
+    U += prev + blend[:, None] * (D[s] - prev)
+    return U
+
+
+# -- independent checks -------------------------------------------------------------------------
+class Checker:
+    """Barrier values from Pinocchio frame placements on its own model data, independent of
+    `MobileArm.kinematics`/`positions` (which the filter uses)."""
+
+    def __init__(self, robot: MobileArm, poly: Polytope) -> None:
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.ids = robot.edge_frame_ids
+        self.radii = robot.edge_radii
+        self.poly = poly
+        self.lo, self.hi = robot.lower, robot.upper
+
+    def barriers(self, Q: np.ndarray) -> np.ndarray:
+        """(n, k, m) barrier values b − r_k − a_j·p_k at each configuration of Q (n, nq)."""
+        out = np.empty((len(Q), len(self.ids), self.poly.n_faces))
+        for i, q in enumerate(Q):
+            pin.framesForwardKinematics(self.model, self.data, q)
+            P = np.array([self.data.oMf[f].translation for f in self.ids])
+            out[i] = self.poly.barrier_values(P, self.radii)
+        return out
+
+    def joint_excess(self, Q: np.ndarray) -> np.ndarray:
+        """(n, nq) how far each coordinate of Q is outside its joint limits (0 inside)."""
+        return np.maximum(np.maximum(self.lo - Q, Q - self.hi), 0.0)
+
+    def joint_violations(self, Q: np.ndarray) -> int:
+        """Number of visited configurations outside the joint limits."""
+        return int(np.count_nonzero(self.joint_excess(Q).any(axis=1)))
+
+
+# -- runs -----------------------------------------------------------------------------------------
+@dataclass
+class Run:
+    """One closed-loop run: per-step times (ns), visited configurations Q (n + 1, nq), commands
+    U (n, nv) and per-step outcome counts."""
+
+    name: str
+    times_ns: np.ndarray
+    Q: np.ndarray
+    U: np.ndarray
+    outcomes: Counter = field(default_factory=Counter)
+    n_rows: np.ndarray | None = None  # barrier rows kept per step (ours only)
+    n_active: np.ndarray | None = None  # barrier rows at their bound per step (ours only)
+    solver_min_next_margin: float = np.inf  # from the filter's own post-check (ours only)
+
+
+def _progress(name: str, i: int, n: int, times_ns: np.ndarray, start: float) -> None:
+    if (i + 1) % PROGRESS_EVERY == 0 or i + 1 == n:
+        med = np.median(times_ns[: i + 1]) / 1e3
+        print(
+            f"[{name}] step {i + 1}/{n}  running median {med:.1f} µs  "
+            f"({time.perf_counter() - start:.1f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def run_ours(robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom: np.ndarray) -> Run:
+    """Closed loop with `SafetyFilter.filter`; each call is timed, nothing else is."""
+    f = SafetyFilter(robot)
+    n, dt = len(U_nom), f.dt
+    times = np.empty(n, dtype=np.int64)
+    Q = np.empty((n + 1, robot.nq))
+    U = np.empty((n, robot.nv))
+    rows = np.zeros(n, dtype=np.int64)
+    active = np.zeros(n, dtype=np.int64)
+    outcomes: Counter = Counter()
+    min_next = np.inf
+    q = q0.copy()
+    Q[0] = q
+    clock = time.perf_counter_ns
+    start = time.perf_counter()
+    gc.collect()
+    for i in range(n):
+        t0 = clock()
+        res = f.filter(q, U_nom[i], poly)
+        t1 = clock()
+        times[i] = t1 - t0
+        u = res.u
+        q = q + u * dt
+        Q[i + 1], U[i], rows[i], active[i] = q, u, res.n_rows, len(res.active)
+        outcomes[res.status.name] += 1
+        if not res.braking:
+            min_next = min(min_next, float(res.next_margins.min()))
+        _progress("ours", i, n, times, start)
+    return Run("ours", times, Q, U, outcomes, rows, active, min_next)
+
+
+def run_pink(
+    robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom: np.ndarray, solver: str
+) -> tuple[Run, list[str]]:
+    """Closed loop with pink's barrier IK on the same problem; returns (run, differences)."""
+    import pink  # benchmark-only dependency (the `bench` extra)
+    from pink.barriers import Barrier
+    from pink.exceptions import PinkError
+    from pink.limits import ConfigurationLimit, Limit, VelocityLimit
+    from pink.tasks import Task
+
+    f = SafetyFilter(robot)  # for the same dt, gains, margin and Mecanum limit
+    dt, gamma, delta = f.dt, f.gamma, f.margin
+
+    class PolytopeFrameBarrier(Barrier):
+        """h(q) = b − r − δ − A p_frame(q) ≥ 0 (m,): the frame's r-ball inside {A p ≤ b},
+        with the filter's margin δ so that pink's rows equal ours."""
+
+        def __init__(self, frame_id: int, radius: float) -> None:
+            super().__init__(dim=poly.n_faces, gain=gamma, safe_displacement_gain=0.0)
+            self.frame_id = frame_id
+            self.offset = poly.b - radius - delta
+
+        def compute_barrier(self, configuration: pink.Configuration) -> np.ndarray:
+            return self.offset - poly.A @ configuration.data.oMf[self.frame_id].translation
+
+        def compute_jacobian(self, configuration: pink.Configuration) -> np.ndarray:
+            J = pin.getFrameJacobian(
+                configuration.model,
+                configuration.data,
+                self.frame_id,
+                pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
+            )
+            return -poly.A @ J[:3]
+
+    class VelocityTrackingTask(Task):
+        """½‖Δq − u_p dt‖²: the unconstrained optimum is u = u_p. (pink 4.4's JointVelocityTask
+        has the opposite sign: its optimum is −v_ref.)"""
+
+        def __init__(self) -> None:
+            super().__init__(cost=None, gain=1.0, lm_damping=0.0)
+            self.target = np.zeros(robot.nv)
+
+        def compute_error(self, configuration: pink.Configuration) -> np.ndarray:
+            return -self.target * dt
+
+        def compute_jacobian(self, configuration: pink.Configuration) -> np.ndarray:
+            return configuration.tangent.eye
+
+        def __repr__(self) -> str:
+            return "VelocityTrackingTask()"
+
+    class MecanumLimit(Limit):
+        """|W M(yaw) Δq| ≤ w_max dt: the filter's four rim-speed rows, two-sided."""
+
+        def compute_qp_inequalities(
+            self, configuration: pink.Configuration, dt: float
+        ) -> tuple[np.ndarray, np.ndarray]:
+            WM = f.mecanum.matrix @ robot.base_velocity_map(configuration.q)
+            w = np.full(4, f.mecanum.max_wheel_speed * dt)
+            return np.vstack([WM, -WM]), np.concatenate([w, w])
+
+    model = pin.Model(robot.model)
+    config = pink.Configuration(model, model.createData(), q0)
+    task = VelocityTrackingTask()
+    barriers = [
+        PolytopeFrameBarrier(fid, float(r))
+        for fid, r in zip(robot.edge_frame_ids, robot.edge_radii, strict=True)
+    ]
+    limits = [
+        ConfigurationLimit(model, config_limit_gain=f.joint_gamma * dt),
+        VelocityLimit(model),
+        MecanumLimit(),
+    ]
+    n = len(U_nom)
+    times = np.empty(n, dtype=np.int64)
+    Q = np.empty((n + 1, robot.nq))
+    U = np.empty((n, robot.nv))
+    outcomes: Counter = Counter()
+    zero = np.zeros(robot.nv)
+    q = q0.copy()
+    Q[0] = q
+    clock = time.perf_counter_ns
+    start = time.perf_counter()
+    # safety_break=False: outside the joint limits pink logs a warning and solves on (its
+    # ConfigurationLimit then steers back) instead of raising; silence those warnings.
+    logging.disable(logging.WARNING)
+    gc.collect()
+    try:
+        for i in range(n):
+            task.target = U_nom[i]
+            t0 = clock()
+            config.update(q)
+            try:
+                v = pink.solve_ik(
+                    config,
+                    [task],
+                    dt,
+                    solver=solver,
+                    limits=limits,
+                    barriers=barriers,
+                    safety_break=False,
+                )
+                outcome = "SOLVED"
+            except PinkError as e:  # NoSolutionFound
+                v, outcome = zero, f"BRAKE ({type(e).__name__})"
+            t1 = clock()
+            times[i] = t1 - t0
+            q = q + v * dt
+            Q[i + 1], U[i] = q, v
+            outcomes[outcome] += 1
+            _progress(f"pink/{solver}", i, n, times, start)
+    finally:
+        logging.disable(logging.NOTSET)
+    differences = [
+        f"solver {solver} via qpsolvers (default settings); ours: daqp, warm-started",
+        "decision variable Δq = u dt (objective ½‖Δq − u_p dt‖² + 1e-12‖Δq‖² damping), "
+        "same optimum as ours up to the 1e-12 damping",
+        f"all {len(barriers)}×{poly.n_faces} barrier rows, un-normalised; ours prunes rows the "
+        "velocity bounds already imply and normalises (same feasible set)",
+        "joint limits as velocity bounds u ≥ −γ_j(q − lo), u ≤ γ_j(hi − q) "
+        "(ConfigurationLimit gain γ_j dt), same as ours",
+        "Mecanum rim-speed limit as a custom Limit (same 4 two-sided rows as ours)",
+        "no exact next-step check and no braking: on NoSolutionFound the harness brakes (u = 0); "
+        "solve_ik(safety_break=False), so pink solves on if it leaves the joint limits",
+        "barrier values/Jacobians cached while np.allclose(q, q_cached) (pink's own cache)",
+    ]
+    return Run(f"pink/{solver}", times, Q, U, outcomes), differences
+
+
+def time_call(fn: Callable[[np.ndarray], object], Q: np.ndarray) -> np.ndarray:
+    """(n,) ns per call of fn(q) over configurations Q."""
+    clock = time.perf_counter_ns
+    out = np.empty(len(Q), dtype=np.int64)
+    gc.collect()
+    for i, q in enumerate(Q):
+        t0 = clock()
+        fn(q)
+        out[i] = clock() - t0
+    return out
+
+
+# -- reporting ------------------------------------------------------------------------------------
+def stats_us(times_ns: np.ndarray) -> dict[str, float]:
+    """median, p90, p99, max in µs."""
+    t = times_ns / 1e3
+    return {
+        "median": float(np.median(t)),
+        "p90": float(np.quantile(t, 0.90)),
+        "p99": float(np.quantile(t, 0.99)),
+        "max": float(t.max()),
+    }
+
+
+def print_table(rows: list[tuple[str, np.ndarray]]) -> None:
+    print(f"  {'µs per call':34s} {'median':>9s} {'p90':>9s} {'p99':>9s} {'max':>9s}")
+    for name, times in rows:
+        s = stats_us(times)
+        print(f"  {name:34s} {s['median']:9.1f} {s['p90']:9.1f} {s['p99']:9.1f} {s['max']:9.1f}")
+
+
+def print_outcomes(run: Run, n: int) -> None:
+    parts = [f"{k} {v / n:.1%}" for k, v in sorted(run.outcomes.items(), key=lambda kv: -kv[1])]
+    print(f"  {run.name} outcomes: " + ", ".join(parts))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n", 2)[2],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--steps", type=int, default=10000, help="timed steps (default 10000)")
+    parser.add_argument("--warmup", type=int, default=200, help="untimed steps first (200)")
+    parser.add_argument("--seed", type=int, default=0, help="scene and trajectory seed (0)")
+    parser.add_argument(
+        "--compare", choices=["pink"], help="also run pink's barrier IK on the same trajectory"
+    )
+    parser.add_argument(
+        "--pink-solver", default="daqp", help="qpsolvers backend for pink (daqp; or proxqp, ...)"
+    )
+    parser.add_argument("--cpu", type=int, help="pin the process to this CPU (default: no pin)")
+    parser.add_argument(
+        "--check-targets",
+        action="store_true",
+        help=f"also exit 1 if median > {TARGET_MEDIAN_US:g} µs or p99 > {TARGET_P99_US:g} µs",
+    )
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.warmup < 0:
+        parser.error("--steps must be ≥ 1 and --warmup ≥ 0")
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
+
+    robot = MobileArm.load()
+    rng = np.random.default_rng(args.seed)
+    q0 = start_configuration(robot)
+    poly = make_polytope(robot, q0, rng)
+    dt = SafetyFilter(robot).dt
+    n, w = args.warmup + args.steps, args.warmup
+    U_nom = nominal_commands(robot, poly, q0, n, dt, rng)
+    checker = Checker(robot, poly)
+
+    ours = run_ours(robot, poly, q0, U_nom)
+    H_ours = checker.barriers(ours.Q)  # (n + 1, k, m), visited configurations
+    kin = time_call(robot.kinematics, ours.Q[w:n])
+    fk = time_call(robot.positions, ours.Q[w:n])
+
+    f = SafetyFilter(robot)
+    print(
+        f"bench_filter: {robot.nv}-DOF mobile arm, {len(robot.edge_names)} edge points "
+        f"({sum(robot.edge_radii > 0)} with link radius {robot.edge_radii.max():g} m), "
+        f"{poly.n_faces}-face polytope, joint limits, wheel-speed limit; dt {dt:g} s, "
+        f"γ {f.gamma:g}, margin {f.margin * 1e3:g} mm; seed {args.seed}"
+    )
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(
+        f"  {args.steps} timed steps after {w} warm-up steps, one process, closed loop; "
+        f"load average {load} on {os.cpu_count()} CPUs (other load inflates p99)"
+    )
+    print_table(
+        [
+            ("ours: SafetyFilter.filter", ours.times_ns[w:]),
+            ("  of which robot.kinematics(q)", kin),
+            ("  of which robot.positions(q)", fk),
+        ]
+    )
+    print_outcomes(ours, n)
+    min_margin = float(H_ours.min())
+    print(
+        f"  barrier rows kept per step: mean {ours.n_rows.mean():.1f}, max {ours.n_rows.max()} "
+        f"of {len(robot.edge_names) * poly.n_faces}; steps with a barrier row at its bound "
+        f"{np.mean(ours.n_active > 0):.1%}"
+    )
+    print(
+        f"  min margin over the run {min_margin * 1e3:.3f} mm (independent FK; filter's own "
+        f"post-check min {ours.solver_min_next_margin * 1e3:.3f} mm); configurations outside "
+        f"the joint limits: {checker.joint_violations(ours.Q)}"
+    )
+    s = stats_us(ours.times_ns[w:])
+    paper = PAPER_MS[0] * 1e3 / s["median"]
+    print(
+        f"  targets: median {s['median']:.1f} ≤ {TARGET_MEDIAN_US:g} µs "
+        f"{'ok' if s['median'] <= TARGET_MEDIAN_US else 'MISSED'}, "
+        f"p99 {s['p99']:.1f} ≤ {TARGET_P99_US:g} µs "
+        f"{'ok' if s['p99'] <= TARGET_P99_US else 'MISSED'}; "
+        f"paper (CVXGEN) {PAPER_MS[0]:g}–{PAPER_MS[1]:g} ms per step: ours ≥ {paper:.0f}× faster"
+    )
+
+    failures: list[str] = []
+    if min_margin < 0:
+        failures.append(f"our run left the safe set (min margin {min_margin:.3g} m)")
+    if checker.joint_violations(ours.Q):
+        failures.append("our run left the joint limits")
+    if args.check_targets and (s["median"] > TARGET_MEDIAN_US or s["p99"] > TARGET_P99_US):
+        failures.append("time target missed")
+
+    if args.compare == "pink":
+        pink_run, differences = run_pink(robot, poly, q0, U_nom, args.pink_solver)
+        H_pink = checker.barriers(pink_run.Q)
+        print(f"\ncompare: pink {_pink_version()} barrier IK on the same u_p sequence")
+        print_table(
+            [
+                ("ours: SafetyFilter.filter", ours.times_ns[w:]),
+                (f"pink/{args.pink_solver}: update + solve_ik", pink_run.times_ns[w:]),
+            ]
+        )
+        print_outcomes(pink_run, n)
+        sp = stats_us(pink_run.times_ns[w:])
+        ratio = sp["median"] / s["median"]
+        print(
+            f"  ratio of medians pink/ours {ratio:.1f}× (p99 {sp['p99'] / s['p99']:.1f}×), "
+            f"need ≥ {MIN_SPEEDUP:g}×"
+        )
+        # Step i's next configuration is Q[i + 1]; compare per (edge point, face).
+        hp, ho = H_pink[1:], H_ours[1:]
+        pink_keeps_ours_not = (hp >= 0) & (ho < 0)
+        n_bad = int(pink_keeps_ours_not.sum())
+        print(
+            f"  barrier violations (step × edge point × face, next configuration): "
+            f"ours {int((ho < 0).sum())}, pink {int((hp < 0).sum())}, "
+            f"ours where pink keeps it {n_bad} "
+            f"(in {int(pink_keeps_ours_not.any(axis=(1, 2)).sum())} steps)"
+        )
+        # Joint limits are barriers too: pink keeps coordinate i inside, ours does not.
+        xo, xp = checker.joint_excess(ours.Q[1:]), checker.joint_excess(pink_run.Q[1:])
+        n_bad_joint = int(((xp == 0) & (xo > 0)).sum())
+        print(
+            f"  joint-limit violations (step × joint): ours {int((xo > 0).sum())}, "
+            f"pink {int((xp > 0).sum())} (max {xp.max():.3g}), ours where pink keeps it "
+            f"{n_bad_joint}; pink min margin {float(H_pink.min()) * 1e3:.3f} mm"
+        )
+        du = np.abs(ours.U - pink_run.U).max(axis=1)
+        dq = np.abs(ours.Q - pink_run.Q).max()
+        print(
+            f"  agreement: max |q_ours − q_pink| {dq:.2e}, max |u_ours − u_pink| "
+            f"{du.max():.2e}, steps with |Δu| > 1e-6: {int((du > 1e-6).sum())}"
+        )
+        print("  pink's formulation vs ours:")
+        for d in differences:
+            print(f"    - {d}")
+        if ratio < MIN_SPEEDUP:
+            failures.append(f"only {ratio:.1f}× faster than pink in median (need {MIN_SPEEDUP:g}×)")
+        if n_bad or n_bad_joint:
+            failures.append(
+                f"{n_bad} polytope and {n_bad_joint} joint-limit barrier violations where pink "
+                f"kept the barrier"
+            )
+
+    if failures:
+        print("\nFAIL: " + "; ".join(failures))
+        return 1
+    print("\nOK")
+    return 0
+
+
+def _pink_version() -> str:
+    from importlib.metadata import version
+
+    return version("pin-pink")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
