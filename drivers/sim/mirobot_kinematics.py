@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mobile_arm.dh import dh_transform
+
 # (a_{i-1} mm, alpha_{i-1} rad, d_i mm, theta offset rad), joints J1..J6.
 FIRMWARE_DH = (
     (0.0, 0.0, 127.0, 0.0),
@@ -23,18 +25,10 @@ FIRMWARE_DH = (
 )
 
 
-def _mdh(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
-    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-    return np.array(
-        [[ct, -st, 0, a], [st * ca, ct * ca, -sa, -sa * d], [st * sa, ct * sa, ca, ca * d],
-         [0, 0, 0, 1.0]]
-    )
-
-
 def _transform(joints_deg: np.ndarray) -> np.ndarray:
     t = np.eye(4)
     for (a, alpha, d, off), q in zip(FIRMWARE_DH, np.radians(joints_deg), strict=True):
-        t = t @ _mdh(a, alpha, d, q + off)
+        t = t @ dh_transform(alpha, a, q + off, d)
     return t
 
 
