@@ -4,7 +4,7 @@ edge point stays in the safe set.
     u* = argmin ‖u − u_p‖²
          s.t.  ∇h_kj · J_k u ≥ −γ (h_kj − δ)   every edge point k, every face j that can bind,
                lo_i ≤ u_i ≤ hi_i                velocity limits ∩ joint-limit barriers,
-               |W M(yaw) u| ≤ w_max              Mecanum rim-speed limit (four rows).
+               |W M(yaw) u| ≤ w_max              Mecanum rim-speed limit (4 wheels, ± rows).
 
 h_kj is face j of the safe set eroded by edge point k's radius, δ a margin that absorbs the FK
 nonlinearity over one tick. With q ← q + u dt the linear rows need γ dt ≤ 1. The solution is
@@ -23,7 +23,7 @@ import numpy as np
 
 from mobile_arm.config import Config
 from mobile_arm.mecanum import MecanumKinematics
-from mobile_arm.qp import INFEASIBLE, NO_BOUND, OPTIMAL, least_violation, project
+from mobile_arm.qp import INFEASIBLE, OPTIMAL, least_violation, project
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import SafeSet
 
@@ -53,11 +53,12 @@ class _Rows:
     edge_names: tuple[str, ...]
     n_faces: int
     flat: np.ndarray  # (n,) edge point · n_faces + face
-    C: np.ndarray  # (n, nv) normalised rows
-    d: np.ndarray  # (n,)
+    C: np.ndarray  # (≥ n, nv) normalised rows, the barrier rows first
+    d: np.ndarray  # (≥ n,)
 
     def at_bound(self, u: np.ndarray, tol: float = 1e-7) -> list[tuple[str, int]]:
-        points, faces = divmod(self.flat[self.C @ u >= self.d - tol], self.n_faces)
+        n = len(self.flat)
+        points, faces = divmod(self.flat[self.C[:n] @ u >= self.d[:n] - tol], self.n_faces)
         return [(self.edge_names[k], int(j)) for k, j in zip(points, faces, strict=True)]
 
 
@@ -106,14 +107,18 @@ class SafetyFilter:
         self._qps: dict[int, object] = {}
         self._g_lo, self._g_hi = self.joint_gamma * self.q_lo, self.joint_gamma * self.q_hi
         self._H = np.eye(robot.nv)
-        self._wheel_up = np.full(4, self.mecanum.max_wheel_speed)
+        self._wheel_up = np.full(8, self.mecanum.max_wheel_speed)
+        self._gamma_margin = self.gamma * self.margin
         self._last_u: np.ndarray | None = None  # warm start of the active set
         self._wheels = self._wheel_terms()
 
-    def _wheel_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Rim-speed rows W M(yaw) = W_cos cos(yaw) + W_sin sin(yaw) + W_const, each (4, nv)."""
+    def _wheel_terms(self) -> np.ndarray | None:
+        """(8, nv, 3): rows ±W M(yaw) = terms @ (cos yaw, sin yaw, 1), from the base map."""
         terms = self.robot.base_velocity_terms()
-        return None if terms is None else tuple(self.mecanum.matrix @ M for M in terms)
+        if terms is None:
+            return None
+        W = np.stack([self.mecanum.matrix @ M for M in terms], axis=-1)  # (4, nv, 3)
+        return np.concatenate((W, -W))
 
     # -- public ------------------------------------------------------------------------------
     def filter(self, q: np.ndarray, u_nominal: np.ndarray, safe_set: SafeSet) -> FilterResult:
@@ -130,35 +135,34 @@ class SafetyFilter:
         if lb.max() > 0 or ub.min() < 0:  # q < lo or q > hi
             return self._brake(Status.BRAKE_OUTSIDE, margins, self._joint_outside(q, lb, ub))
 
-        # Barrier rows C u ≤ d; a row the velocity bounds cannot make bind is implied: drop it.
+        # Barrier rows C u ≤ d. A row that even |u| = v_max cannot make bind is implied: drop it.
         m = h.shape[1]
-        d = self.gamma * (h - self.margin)
-        reach = np.abs(C) @ np.maximum(-lb, ub)
-        keep = (reach > d).ravel()
-        kept = keep.nonzero()[0]  # flat (edge point, face) indices of the rows
+        C = C.reshape(-1, robot.nv)
+        d = h.ravel() * self.gamma - self._gamma_margin
+        reach = np.abs(C) @ self.v_max
+        kept = (reach > d).nonzero()[0]  # flat (edge point, face) indices of the rows
         n = len(kept)
-        C, d = C.reshape(-1, robot.nv)[kept], d.ravel()[kept]
-        if n and d.min() < ROW_TOL:  # a kept row with d < 0 that nothing moves cannot hold
-            stuck = reach.ravel()[kept] <= ROW_TOL
+        if n and d[kept].min() < ROW_TOL:  # a kept row with d < 0 that nothing moves cannot hold
+            stuck = reach[kept] <= ROW_TOL
             if stuck.any():
                 row = self._row_name(kept[stuck.argmax()], m)
                 return self._brake(Status.BRAKE_INFEASIBLE, margins, row + NO_JOINT_MOVES_IT)
-        if self._wheels is not None:  # two-sided rows −w_max ≤ W M(yaw) u ≤ w_max
-            C = np.concatenate((C, self._wheel_rows(q)))
-            d = np.concatenate((d, self._wheel_up))
+        if self._wheels is None:
+            C, d = C[kept], d[kept]
+        else:  # |W M(yaw) u| ≤ w_max as rows +W and −W
+            C = np.concatenate((C[kept], self._wheel_rows(q)))
+            d = np.concatenate((d[kept], self._wheel_up))
         scale = 1.0 / np.sqrt(np.einsum("ij,ij->i", C, C))
         C *= scale[:, None]
         d *= scale
-        lo = -d
-        lo[:n] = -NO_BOUND
 
         Cu = C @ u_p
-        if (u_p >= lb).all() and (u_p <= ub).all() and (Cu <= d).all() and (Cu >= lo).all():
+        if (u_p >= lb).all() and (u_p <= ub).all() and (Cu <= d).all():
             u, status = u_p.copy(), Status.NOMINAL
         else:
-            u, flag = project(u_p, C, lo, d, lb, ub, self._last_u)
+            u, flag = project(u_p, C, d, lb, ub, self._last_u)
             if flag == INFEASIBLE:
-                msg = self._conflict(kept, m, C, lo, d, lb, ub)
+                msg = self._conflict(kept, m, C, d, lb, ub)
                 return self._brake(Status.BRAKE_INFEASIBLE, margins, msg)
             if flag != OPTIMAL:
                 msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
@@ -170,7 +174,7 @@ class SafetyFilter:
         if next_margins.min() < 0:
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
             return self._brake(Status.BRAKE_POSTCHECK, margins, msg, next_margins)
-        rows = _Rows(robot.edge_names, m, kept, C[:n], d[:n])
+        rows = _Rows(robot.edge_names, m, kept, C, d)
         return FilterResult(u, status, margins, next_margins, None, n, rows)
 
     def _check_input(self, q: np.ndarray, u_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -198,10 +202,9 @@ class SafetyFilter:
         )
 
     def _wheel_rows(self, q: np.ndarray) -> np.ndarray:
-        """(4, nv) rim speeds as a function of u: W M(yaw), linear in (cos yaw, sin yaw)."""
-        W_cos, W_sin, W_const = self._wheels
+        """(8, nv) rows ±W M(yaw) u ≤ w_max of the rim speeds."""
         yaw = self.robot.base_yaw(q)
-        return W_cos * math.cos(yaw) + W_sin * math.sin(yaw) + W_const
+        return self._wheels @ np.array((math.cos(yaw), math.sin(yaw), 1.0))
 
     # -- reporting ---------------------------------------------------------------------------
     def _brake(self, status, margins, conflict, next_margins=None) -> FilterResult:
@@ -216,10 +219,10 @@ class SafetyFilter:
         i = int(np.argmin(h))
         return f"{self._row_name(i, h.shape[1])} {what} (barrier {h.flat[i]:.3g})"
 
-    def _conflict(self, kept, n_faces, C, lo, up, lb, ub) -> str:
+    def _conflict(self, kept, n_faces, C, up, lb, ub) -> str:
         """Name the constraints that stay violated at the least-violating command."""
-        violation, u = least_violation(C, lo, up, lb, ub)
-        excess = np.maximum(C @ u - up, lo - C @ u)
+        violation, u = least_violation(C, up, lb, ub)
+        excess = C @ u - up
         worst = np.flatnonzero(excess >= violation - 1e-7)
         names = [
             self._row_name(kept[i], n_faces) if i < len(kept) else "the Mecanum wheel-speed limit"

@@ -33,34 +33,26 @@ def solve_qp(
     """min ½ xᵀHx + fᵀx s.t. lower ≤ [x; A x] ≤ upper, where the first len(upper) − len(A)
     bounds are simple bounds on x. `start` warm-starts the active set from a primal guess.
     Returns (x, daqp exit flag: 1 optimal, −1 infeasible, other values failures)."""
-    sense = np.zeros(len(upper), dtype=np.intc)
-    if start is None:
-        x, _, flag, _ = daqp.solve(H, f, A, upper, lower, sense, **settings)
-    else:
-        x, _, flag, _ = daqp.solve(H, f, A, upper, lower, sense, primal_start=start, **settings)
+    sense = _zeros(len(upper))
+    if start is not None:
+        settings["primal_start"] = start
+    x, _, flag, _ = daqp.solve(H, f, A, upper, lower, sense, **settings)
     return np.asarray(x, dtype=float), int(flag)
 
 
 def project(
     target: np.ndarray,
     C: np.ndarray,
-    lo: np.ndarray,
     up: np.ndarray,
     lb: np.ndarray,
     ub: np.ndarray,
     start: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
-    """The closest x to `target` with lo ≤ C x ≤ up and lb ≤ x ≤ ub (the form of QP2).
+    """The closest x to `target` with C x ≤ up and lb ≤ x ≤ ub (the form of QP2).
     Returns (x, exit flag)."""
-    return solve_qp(
-        _identity(len(target)), -target, C, np.concatenate((ub, up)), np.concatenate((lb, lo)),
-        start,
-    )
-
-
-@functools.cache
-def _identity(n: int) -> np.ndarray:
-    return np.eye(n)  # daqp needs a writable buffer; nothing writes to it
+    n, m = len(target), len(up)
+    lower = np.concatenate((lb, _no_bound(m)))
+    return solve_qp(_identity(n), -target, C, np.concatenate((ub, up)), lower, start)
 
 
 def solve_lp(
@@ -72,29 +64,38 @@ def solve_lp(
     """min c·x s.t. C x ≤ u and lb ≤ x ≤ ub; the caller keeps it bounded.
     Returns (x, solved). daqp solves it by proximal-point outer iterations, exactly."""
     n, m = len(c), len(u)
-    lb, ub = bounds if bounds is not None else (np.full(0, 0.0), np.full(0, 0.0))
+    lb, ub = bounds if bounds is not None else (np.zeros(0), np.zeros(0))
     x, flag = solve_qp(
-        np.zeros((n, n)),
-        np.asarray(c, float),
-        np.asarray(C, float),
-        np.concatenate((ub, u)),
-        np.concatenate((lb, np.full(m, -NO_BOUND))),
-        eps_prox=1e-2,
+        np.zeros((n, n)), np.asarray(c, float), np.asarray(C, float),
+        np.concatenate((ub, u)), np.concatenate((lb, _no_bound(m))), eps_prox=1e-2,
     )
     return x, flag in (OPTIMAL, SOFT_OPTIMAL)
 
 
 def least_violation(
-    C: np.ndarray, lo: np.ndarray, up: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    C: np.ndarray, up: np.ndarray, lb: np.ndarray, ub: np.ndarray
 ) -> tuple[float, np.ndarray]:
-    """min t s.t. lo − t ≤ C x ≤ up + t, lb ≤ x ≤ ub, t ≥ 0: how far the rows are from being
-    satisfiable together (0 when they are). Returns (t*, x); t* = inf if the LP failed."""
+    """min t s.t. C x ≤ up + t, lb ≤ x ≤ ub, t ≥ 0: how far the rows are from being satisfiable
+    together (0 when they are). Returns (t*, x); t* = inf if the LP failed."""
     n, m = C.shape[1], len(up)
-    minus_t = -np.ones((m, 1))
-    C2 = np.vstack([np.hstack([C, minus_t]), np.hstack([-C, minus_t])])
-    u2 = np.concatenate([up, -lo])
-    keep = u2 < NO_BOUND / 2
     c = np.zeros(n + 1)
     c[n] = 1.0
-    x, solved = solve_lp(c, C2[keep], u2[keep], (np.r_[lb, 0.0], np.r_[ub, NO_BOUND]))
+    Ct = np.hstack([C, -np.ones((m, 1))])
+    x, solved = solve_lp(c, Ct, up, (np.r_[lb, 0.0], np.r_[ub, NO_BOUND]))
     return (float(x[n]) if solved else np.inf), x[:n]
+
+
+# Constant arrays, cached by size. daqp needs writable buffers; nothing writes to these.
+@functools.cache
+def _identity(n: int) -> np.ndarray:
+    return np.eye(n)
+
+
+@functools.cache
+def _zeros(n: int) -> np.ndarray:
+    return np.zeros(n, dtype=np.intc)
+
+
+@functools.cache
+def _no_bound(n: int) -> np.ndarray:
+    return np.full(n, -NO_BOUND)

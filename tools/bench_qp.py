@@ -25,15 +25,15 @@ from mobile_arm.qp import NO_BOUND, project
 
 
 def record_qps(n_problems: int, seed: int) -> list[tuple[np.ndarray, ...]]:
-    """QP2 instances (u_p, C, lo, up, lb, ub) the filter solves on random problems."""
+    """QP2 instances (u_p, C, up, lb, ub) the filter solves on random problems."""
     robot = MobileArm.load()
     f = SafetyFilter(robot)
     rng = np.random.default_rng(seed)
     recorded: list[tuple[np.ndarray, ...]] = []
 
-    def spy(u_p, C, lo, up, lb, ub, start=None):
-        recorded.append(tuple(np.array(a, dtype=float) for a in (u_p, C, lo, up, lb, ub)))
-        return project(u_p, C, lo, up, lb, ub, start)
+    def spy(u_p, C, up, lb, ub, start=None):
+        recorded.append(tuple(np.array(a, dtype=float) for a in (u_p, C, up, lb, ub)))
+        return project(u_p, C, up, lb, ub, start)
 
     cbf.project = spy
     for _ in range(n_problems):
@@ -48,11 +48,10 @@ def record_qps(n_problems: int, seed: int) -> list[tuple[np.ndarray, ...]]:
     return recorded
 
 
-def reference(u_p, C, lo, up, lb, ub) -> np.ndarray | None:
+def reference(u_p, C, up, lb, ub) -> np.ndarray | None:
     n = len(u_p)
-    finite = lo > -NO_BOUND / 2
-    G = np.vstack([C, -C[finite], np.eye(n), -np.eye(n)])
-    g = np.concatenate([up, -lo[finite], ub, -lb])
+    G = np.vstack([C, np.eye(n), -np.eye(n)])
+    g = np.concatenate([up, ub, -lb])
     try:
         return quadprog.solve_qp(np.eye(n), u_p, -G.T, -g, 0)[0]
     except ValueError:
@@ -78,22 +77,22 @@ def main() -> int:
     stats = {name: {"t": [], "err": [], "unsolved": 0} for name in ("proxqp", "daqp")}
     proxqps: dict[int, object] = {}
     last = None
-    for u_p, C, lo, up, lb, ub in qps:
-        ref = reference(u_p, C, lo, up, lb, ub)
+    for u_p, C, up, lb, ub in qps:
+        ref = reference(u_p, C, up, lb, ub)
         m, n = len(up), len(u_p)
         qp = proxqps.get(m)
         t0 = time.perf_counter()
         if qp is None:
             qp = proxqps[m] = make_proxqp(n, m)
-            qp.init(np.eye(n), -u_p, None, None, C, lo, up, lb, ub)
+            qp.init(np.eye(n), -u_p, None, None, C, np.full(m, -NO_BOUND), up, lb, ub)
         else:
             qp.settings.initial_guess = (
                 proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             )
-            qp.update(g=-u_p, C=C, l=lo, u=up, l_box=lb, u_box=ub, update_preconditioner=True)
+            qp.update(g=-u_p, C=C, u=up, l_box=lb, u_box=ub, update_preconditioner=True)
         qp.solve()
         t1 = time.perf_counter()
-        x_daqp, flag = project(u_p, C, lo, up, lb, ub, last)
+        x_daqp, flag = project(u_p, C, up, lb, ub, last)
         t2 = time.perf_counter()
         last = x_daqp if flag == 1 else None
         solved_prox = qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
