@@ -53,24 +53,30 @@ class _Rows:
     edge_names: tuple[str, ...]
     n_faces: int
     flat: np.ndarray  # (n,) edge point · n_faces + face
-    C: np.ndarray  # (≥ n, nv) normalised rows, the barrier rows first
+    C: np.ndarray  # (≥ n, nv) rows, the barrier rows first
     d: np.ndarray  # (≥ n,)
 
     def at_bound(self, u: np.ndarray, tol: float = 1e-7) -> list[tuple[str, int]]:
+        """Rows within `tol` (m/s along the face normal) of their bound at u."""
         n = len(self.flat)
-        points, faces = divmod(self.flat[self.C[:n] @ u >= self.d[:n] - tol], self.n_faces)
+        C, d = self.C[:n], self.d[:n]
+        hit = C @ u >= d - tol * np.linalg.norm(C, axis=1)
+        points, faces = divmod(self.flat[hit], self.n_faces)
         return [(self.edge_names[k], int(j)) for k, j in zip(points, faces, strict=True)]
 
 
 @dataclass
 class FilterResult:
-    """One filter step. `margins` (k,) are the edge points' barrier values at q (metres for a
-    polytope: distance of the point's ball to the nearest face), `next_margins` at q + u dt."""
+    """One filter step: the command `u` (nv,), its `status`, and what it is based on.
+
+    `margins` (k,) are the edge points' barrier values at q (metres for a polytope: the distance
+    of the point's ball to the nearest face), `next_margins` the same at q + u dt (exact FK).
+    """
 
     u: np.ndarray
     status: Status
-    margins: np.ndarray
-    next_margins: np.ndarray
+    barriers: np.ndarray  # (k, m) barrier values at q
+    next_barriers: np.ndarray  # (k, m) barrier values at q + u dt (at q when braking early)
     conflict: str | None = None  # what made it brake, naming the constraint
     n_rows: int = 0  # barrier rows kept after pruning
     rows: _Rows | None = field(default=None, repr=False)
@@ -78,6 +84,14 @@ class FilterResult:
     @property
     def braking(self) -> bool:
         return self.status.braking
+
+    @property
+    def margins(self) -> np.ndarray:
+        return self.barriers.min(axis=1)
+
+    @property
+    def next_margins(self) -> np.ndarray:
+        return self.next_barriers.min(axis=1)
 
     @property
     def active(self) -> list[tuple[str, int]]:
@@ -128,12 +142,11 @@ class SafetyFilter:
         radii = robot.edge_radii
         P, J = robot.kinematics(q)
         h, C = safe_set.barrier_rows(P, J, radii)
-        margins = h.min(axis=1)
-        if margins.min() < 0:
-            return self._brake(Status.BRAKE_OUTSIDE, margins, self._worst_face(h, "is outside"))
+        if h.min() < 0:
+            return self._brake(Status.BRAKE_OUTSIDE, h, self._worst_face(h, "is outside"))
         lb, ub = self._bounds(q)
         if lb.max() > 0 or ub.min() < 0:  # q < lo or q > hi
-            return self._brake(Status.BRAKE_OUTSIDE, margins, self._joint_outside(q, lb, ub))
+            return self._brake(Status.BRAKE_OUTSIDE, h, self._joint_outside(q, lb, ub))
 
         # Barrier rows C u ≤ d. A row that even |u| = v_max cannot make bind is implied: drop it.
         m = h.shape[1]
@@ -142,19 +155,16 @@ class SafetyFilter:
         reach = np.abs(C) @ self.v_max
         kept = (reach > d).nonzero()[0]  # flat (edge point, face) indices of the rows
         n = len(kept)
-        if n and d[kept].min() < ROW_TOL:  # a kept row with d < 0 that nothing moves cannot hold
+        if d.min() < ROW_TOL:  # a kept row with d < 0 that nothing moves cannot hold
             stuck = reach[kept] <= ROW_TOL
             if stuck.any():
                 row = self._row_name(kept[stuck.argmax()], m)
-                return self._brake(Status.BRAKE_INFEASIBLE, margins, row + NO_JOINT_MOVES_IT)
+                return self._brake(Status.BRAKE_INFEASIBLE, h, row + NO_JOINT_MOVES_IT)
         if self._wheels is None:
             C, d = C[kept], d[kept]
         else:  # |W M(yaw) u| ≤ w_max as rows +W and −W
             C = np.concatenate((C[kept], self._wheel_rows(q)))
             d = np.concatenate((d[kept], self._wheel_up))
-        scale = 1.0 / np.sqrt(np.einsum("ij,ij->i", C, C))
-        C *= scale[:, None]
-        d *= scale
 
         Cu = C @ u_p
         if (u_p >= lb).all() and (u_p <= ub).all() and (Cu <= d).all():
@@ -163,19 +173,17 @@ class SafetyFilter:
             u, flag = project(u_p, C, d, lb, ub, self._last_u)
             if flag == INFEASIBLE:
                 msg = self._conflict(kept, m, C, d, lb, ub)
-                return self._brake(Status.BRAKE_INFEASIBLE, margins, msg)
+                return self._brake(Status.BRAKE_INFEASIBLE, h, msg)
             if flag != OPTIMAL:
                 msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
-                return self._brake(Status.BRAKE_SOLVER, margins, msg)
+                return self._brake(Status.BRAKE_SOLVER, h, msg)
             status = Status.FILTERED
         self._last_u = u
         next_h = safe_set.barrier_values(robot.positions(q + u * self.dt), radii)
-        next_margins = next_h.min(axis=1)
-        if next_margins.min() < 0:
+        if next_h.min() < 0:
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
-            return self._brake(Status.BRAKE_POSTCHECK, margins, msg, next_margins)
-        rows = _Rows(robot.edge_names, m, kept, C, d)
-        return FilterResult(u, status, margins, next_margins, None, n, rows)
+            return self._brake(Status.BRAKE_POSTCHECK, h, msg, next_h)
+        return FilterResult(u, status, h, next_h, None, n, _Rows(robot.edge_names, m, kept, C, d))
 
     def _check_input(self, q: np.ndarray, u_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q, u_p) as float arrays; ValueError on a wrong shape or a NaN/inf entry."""
@@ -207,9 +215,9 @@ class SafetyFilter:
         return self._wheels @ np.array((math.cos(yaw), math.sin(yaw), 1.0))
 
     # -- reporting ---------------------------------------------------------------------------
-    def _brake(self, status, margins, conflict, next_margins=None) -> FilterResult:
-        nm = margins if next_margins is None else next_margins
-        return FilterResult(np.zeros(self.robot.nv), status, margins, nm, conflict)
+    def _brake(self, status, h, conflict, next_h=None) -> FilterResult:
+        nh = h if next_h is None else next_h
+        return FilterResult(np.zeros(self.robot.nv), status, h, nh, conflict)
 
     def _row_name(self, flat: int, n_faces: int) -> str:
         k, j = divmod(int(flat), n_faces)
@@ -221,6 +229,8 @@ class SafetyFilter:
 
     def _conflict(self, kept, n_faces, C, up, lb, ub) -> str:
         """Name the constraints that stay violated at the least-violating command."""
+        norm = np.linalg.norm(C, axis=1)  # in m/s along each face normal
+        C, up = C / norm[:, None], up / norm
         violation, u = least_violation(C, up, lb, ub)
         excess = C @ u - up
         worst = np.flatnonzero(excess >= violation - 1e-7)

@@ -149,8 +149,9 @@ class MobileArm:
         P = self._points()
         J = self._jac
         # J_lin + J_ang × p = J_lin − [p]× J_ang, for every point at once.
-        np.matmul(P[:, _SKEW_INDEX] * _SKEW_SIGN, self.data.J[3:], out=J)
-        J += self.data.J[:3]
+        J6 = self.data.J
+        np.matmul(P[:, _SKEW_INDEX] * _SKEW_SIGN, J6[3:], out=J)
+        J += J6[:3]
         J *= self._support
         return P, J
 

@@ -51,6 +51,7 @@ class Polytope:
     b: np.ndarray  # (m,)
     chebyshev_center: np.ndarray = field(init=False, repr=False)  # (3,)
     chebyshev_radius: float = field(init=False, repr=False)
+    _At: np.ndarray = field(init=False, repr=False)  # (3, m) Aᵀ, contiguous
 
     def __post_init__(self) -> None:
         A = np.array(self.A, dtype=float)
@@ -74,6 +75,7 @@ class Polytope:
         for name, value in (("A", A), ("b", b), ("chebyshev_center", center)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "_At", np.ascontiguousarray(A.T))
         object.__setattr__(self, "chebyshev_radius", radius)
 
     @classmethod
@@ -109,7 +111,9 @@ class Polytope:
         return Polytope(self.A, self.b - r)
 
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        return self.b - radii[:, None] - P @ self.A.T
+        h = self.b - P @ self._At
+        h -= radii[:, None]
+        return h
 
     def barrier_rows(self, P, J, radii) -> tuple[np.ndarray, np.ndarray]:
         return self.barrier_values(P, radii), np.matmul(self.A, J)
