@@ -324,11 +324,11 @@ def run_pink(
         f"solver {solver} via qpsolvers (default settings); ours: daqp, warm-started",
         "decision variable Δq = u dt (objective ½‖Δq − u_p dt‖² + 1e-12‖Δq‖² damping), "
         "same optimum as ours up to the 1e-12 damping",
-        f"all {len(barriers)}×{poly.n_faces} barrier rows, un-normalised; ours prunes rows the "
-        "velocity bounds already imply and normalises (same feasible set)",
+        f"all {len(barriers)}×{poly.n_faces} barrier rows; ours drops the rows the velocity "
+        "limits already imply (same feasible set)",
         "joint limits as velocity bounds u ≥ −γ_j(q − lo), u ≤ γ_j(hi − q) "
         "(ConfigurationLimit gain γ_j dt), same as ours",
-        "Mecanum rim-speed limit as a custom Limit (same 4 two-sided rows as ours)",
+        "Mecanum rim-speed limit as a custom Limit (the same 4 rim speeds, two-sided)",
         "no exact next-step check and no braking: on NoSolutionFound the harness brakes (u = 0); "
         "solve_ik(safety_break=False), so pink solves on if it leaves the joint limits",
         "barrier values/Jacobians cached while np.allclose(q, q_cached) (pink's own cache)",
