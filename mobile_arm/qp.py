@@ -4,10 +4,10 @@ daqp is a dual active-set method: it ends on an exact optimum or an exact infeas
 in microseconds at this size (9 variables, tens of rows). It replaced ProxQP, the solver first
 chosen, for a measured reason; `tools/bench_qp.py` repeats the comparison on the filter's own QPs
 against quadprog. ProxQP, warm-started with tight tolerances (eps_abs 1e-9, eps_primal_inf 1e-12,
-duality-gap check), was about ten times slower in median with a p99 of milliseconds, returned
-answers up to 1e-2 from the optimum while reporting success, left feasible degenerate problems
-unsolved or called them infeasible (even cold), and read uninitialised memory when warm-started
-before its first solve. daqp matched quadprog to 1e-13 on every instance.
+duality-gap check), is about ten times slower in median and leaves some feasible, degenerate
+problems unsolved or calls them infeasible, even from a cold start; with two-sided normalised
+rows it also returned answers up to 1e-2 from the optimum while reporting success, and it reads
+uninitialised memory when warm-started before its first solve. daqp matches quadprog to 1e-12.
 """
 
 from __future__ import annotations
