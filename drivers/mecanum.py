@@ -12,31 +12,26 @@ sending a stop. `recover()` clears it.
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import math
 import threading
 import time
 import warnings
 
 import numpy as np
-import serial
 
 from drivers import frames
 from drivers.config import DriversConfig
 from drivers.contracts import BaseFeedback, Pose2D
-from drivers.errors import DriverDisconnected, DriverError, DriverTimeout
+from drivers.errors import DriverError, DriverTimeout
+from drivers.link import SerialLink
 from mobile_arm.config import MecanumConfig
 from mobile_arm.mecanum import MecanumKinematics
 
-log = logging.getLogger(__name__)
-
-_READ_TIMEOUT = 0.005  # reader poll period (s)
 _WATCHDOG_TICK = 0.005  # watchdog check period (s)
 _MAX_ODOM_STEP = 0.2  # longest gap (s) integrated as one odometry step
 
 
-class MecanumDriver:
+class MecanumDriver(SerialLink):
     """Mecanum base controller on a serial port; opens it on construction."""
 
     def __init__(
@@ -44,72 +39,37 @@ class MecanumDriver:
         config: DriversConfig | None = None, kinematics: MecanumKinematics | None = None,
     ) -> None:
         self.cfg = config or DriversConfig()
-        self.port = port or self.cfg.base_port
-        self.baud = baud or self.cfg.base_baud
+        super().__init__("base", "mecanum", port or self.cfg.base_port,
+                         baud or self.cfg.base_baud)
         self.kinematics = kinematics or MecanumKinematics.from_config(MecanumConfig())
         self.stats = {"frames": 0, "charge_frames": 0, "rejected": 0, "skipped_bytes": 0,
                       "commands": 0, "watchdog_stops": 0, "saturated": 0}
         self.last_stop: float | None = None  # monotonic time of the last zero command
-        self.fault_time: float | None = None  # monotonic time the sticky fault was detected
-        self._lock = threading.Lock()
-        self._wlock = threading.Lock()
         self._frame_cv = threading.Condition(self._lock)
         self._latest: BaseFeedback | None = None
         self._pose = np.zeros(3)
         self._odom_stamp: float | None = None
-        self._fault: DriverError | None = None
         self._last_command = 0.0
         self._last_zero = 0.0
         self._opened = 0.0
-        self._serial: serial.Serial | None = None
-        self._threads: list[threading.Thread] = []
-        self._running = False
         self._open()
 
     # -- connection ----------------------------------------------------------------------------
 
     def _open(self) -> None:
-        try:
-            self._serial = serial.Serial(self.port, self.baud, timeout=_READ_TIMEOUT,
-                                         write_timeout=1.0)
-        except (serial.SerialException, OSError) as e:
-            raise DriverDisconnected(f"cannot open base port {self.port}: {e}") from e
-        self._serial.reset_input_buffer()
+        self._open_port(write_timeout=1.0)
         self._scanner = frames.FrameScanner()
         self._opened = self._last_command = time.monotonic()
-        self._running = True
-        self._threads = [threading.Thread(target=f, name=f"mecanum-{n}", daemon=True)
-                         for f, n in ((self._read_loop, "reader"), (self._watchdog, "watchdog"))]
-        for t in self._threads:
-            t.start()
-
-    def _shutdown(self) -> None:
-        self._running = False
-        for t in self._threads:
-            if t is not threading.current_thread():
-                t.join(timeout=1.0)
-        self._threads = []
-        if self._serial is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                self._serial.close()
-            self._serial = None
+        self._start_threads(reader=self._read_loop, watchdog=self._watchdog)
 
     def close(self) -> None:
         """Send zero velocity (if possible) and release the port."""
-        self._send_zero()
+        self._send_stop()
         self._shutdown()
-
-    def __enter__(self) -> MecanumDriver:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def recover(self) -> None:
         """Clear a fault: reopen the port if it died, else resume; raises if it cannot."""
-        with self._lock:
-            dead = isinstance(self._fault, DriverDisconnected) or self._serial is None
-        if dead:
+        if self._needs_reopen():
             self._shutdown()
             self._open()
         with self._lock:
@@ -118,12 +78,6 @@ class MecanumDriver:
             self._opened = time.monotonic()
 
     # -- BaseDriver ----------------------------------------------------------------------------
-
-    @property
-    def fault(self) -> DriverError | None:
-        """The sticky fault, if any."""
-        with self._lock:
-            return self._fault
 
     def send_velocity(self, velocity: np.ndarray) -> np.ndarray:
         """Command body velocity (3,) = vx, vy (m/s), ω (rad/s); returns what was sent after
@@ -159,14 +113,9 @@ class MecanumDriver:
         deadline = time.monotonic() + timeout
         with self._frame_cv:
             n = self.stats["frames"]
-            while self.stats["frames"] == n:
-                if self._fault is not None:
-                    raise self._fault
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise DriverTimeout(f"no feedback from the base on {self.port} "
-                                        f"within {timeout} s")
-                self._frame_cv.wait(left)
+            if not self._wait_locked(self._frame_cv, lambda: self.stats["frames"] != n, deadline):
+                raise DriverTimeout(f"no feedback from the base on {self.port} "
+                                    f"within {timeout} s")
             assert self._latest is not None
             return self._latest
 
@@ -185,29 +134,12 @@ class MecanumDriver:
     def stop(self) -> None:
         """Send zero velocity."""
         self._check()
-        self._send_zero()
+        self._send_stop()
         self._last_command = time.monotonic()
 
     # -- internals -----------------------------------------------------------------------------
 
-    def _check(self) -> None:
-        with self._lock:
-            if self._fault is not None:
-                raise self._fault
-
-    def _write(self, data: bytes) -> None:
-        with self._wlock:
-            ser = self._serial
-            if ser is None:
-                raise DriverDisconnected(f"base port {self.port} is closed")
-            try:
-                ser.write(data)
-            except (serial.SerialException, OSError) as e:
-                err = DriverDisconnected(f"base port {self.port} write failed: {e}")
-                self._set_fault(err, stop=False)
-                raise err from e
-
-    def _send_zero(self) -> None:
+    def _send_stop(self) -> None:
         """Write the zero command if the line is alive. Never raises."""
         try:
             self._write(frames.encode_command(np.zeros(3)))
@@ -215,16 +147,9 @@ class MecanumDriver:
             return
         self.last_stop = self._last_zero = time.monotonic()
 
-    def _set_fault(self, err: DriverError, *, stop: bool = True) -> None:
-        with self._lock:
-            if self._fault is not None:
-                return
-            self._fault = err
-            self.fault_time = time.monotonic()
-            self._frame_cv.notify_all()
-        log.error("base fault: %s", err)
-        if stop:
-            self._send_zero()
+    def _on_fault(self, err: DriverError) -> None:
+        """Wake `wait_feedback()` (caller holds the lock)."""
+        self._frame_cv.notify_all()
 
     def _integrate(self, fb: BaseFeedback) -> None:
         """Advance the odometry pose by one frame (midpoint heading; caller holds the lock)."""
@@ -237,15 +162,7 @@ class MecanumDriver:
         self._odom_stamp = fb.stamp
 
     def _read_loop(self) -> None:
-        ser = self._serial
-        while self._running and ser is not None:
-            try:
-                chunk = ser.read(ser.in_waiting or 1)
-            except (serial.SerialException, OSError, TypeError) as e:
-                if self._running:
-                    self._set_fault(DriverDisconnected(
-                        f"base port {self.port} disconnected: {e}"), stop=False)
-                return
+        for chunk in self._chunks():
             if not chunk:
                 continue
             now = time.monotonic()
@@ -276,7 +193,7 @@ class MecanumDriver:
             quiet = now - self._last_command > self.cfg.base_watchdog
             if quiet and now - self._last_zero > self.cfg.base_watchdog:
                 self.stats["watchdog_stops"] += 1
-                self._send_zero()
+                self._send_stop()
             if faulted:
                 continue
             last_frame = latest.stamp if latest is not None else self._opened

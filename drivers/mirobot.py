@@ -15,7 +15,6 @@ shortened when the firmware is behind, and rounding is carried over so nothing d
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import threading
@@ -24,7 +23,6 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-import serial
 
 from drivers import gcode
 from drivers.config import DriversConfig
@@ -39,11 +37,11 @@ from drivers.errors import (
     ProtocolError,
 )
 from drivers.gcode import ReplyKind
+from drivers.link import SerialLink
 from drivers.units import degs_to_rads, per_s_to_per_min, rads_to_degs
 
 log = logging.getLogger(__name__)
 
-_READ_TIMEOUT = 0.005  # reader poll period (s): fault detection latency
 _MAX_LINE = 512  # bytes without a newline before the buffer counts as garbage
 _RESET_GRACE = 2.0  # s after our own soft reset during which a banner is expected
 _SETTLE_DEG = 0.1  # a point-to-point move is done when Idle twice within this of the target
@@ -72,7 +70,7 @@ class _Stream:
     queue_end: float = 0.0  # predicted time the firmware finishes the sent blocks
 
 
-class MirobotDriver:
+class MirobotDriver(SerialLink):
     """Mirobot over a serial port. `MirobotDriver(port)` opens it and reads the boot banner."""
 
     def __init__(
@@ -80,45 +78,30 @@ class MirobotDriver:
         config: DriversConfig | None = None,
     ) -> None:
         self.cfg = config or DriversConfig()
-        self.port = port or self.cfg.arm_port
-        self.baud = baud or self.cfg.arm_baud
+        super().__init__("Mirobot", "mirobot", port or self.cfg.arm_port,
+                         baud or self.cfg.arm_baud)
         self.lo_deg = np.array(self.cfg.joint_min_deg)
         self.hi_deg = np.array(self.cfg.joint_max_deg)
         self.stats = {"lines": 0, "garbage": 0, "unsolicited": 0, "merged_ticks": 0,
                       "stops": 0, "banners": 0}
         self.last_stop: float | None = None  # monotonic time the last stop bytes were written
-        self.fault_time: float | None = None  # monotonic time the sticky fault was detected
-        self._lock = threading.Lock()
-        self._wlock = threading.Lock()
         self._status_cv = threading.Condition(self._lock)
         self._inflight: deque[_InFlight] = deque()
-        self._fault: DriverError | None = None
         self._latest: ArmStatus | None = None
         self._status_seq = 0
         self._banner = threading.Event()
         self._expect_reset_until = 0.0
         self._stream: _Stream | None = None
         self._last_poll = 0.0
-        self._serial: serial.Serial | None = None
-        self._reader: threading.Thread | None = None
-        self._running = False
         self._open()
 
     # -- connection ----------------------------------------------------------------------------
 
     def _open(self) -> None:
-        try:
-            self._serial = serial.Serial(self.port, self.baud, timeout=_READ_TIMEOUT,
-                                         write_timeout=self.cfg.reply_timeout)
-        except (serial.SerialException, OSError) as e:
-            raise DriverDisconnected(f"cannot open Mirobot port {self.port}: {e}") from e
-        self._serial.reset_input_buffer()
+        self._open_port(write_timeout=self.cfg.reply_timeout)
         self._banner.clear()
         self._expect_reset_until = time.monotonic() + self.cfg.banner_timeout
-        self._running = True
-        self._reader = threading.Thread(target=self._read_loop, name="mirobot-reader",
-                                        daemon=True)
-        self._reader.start()
+        self._start_threads(reader=self._read_loop)
         if not self._banner.wait(self.cfg.banner_timeout):
             log.info("no boot banner from %s within %.1f s", self.port, self.cfg.banner_timeout)
         try:
@@ -127,26 +110,10 @@ class MirobotDriver:
             self._shutdown()
             raise
 
-    def _shutdown(self) -> None:
-        self._running = False
-        if self._reader is not None and self._reader is not threading.current_thread():
-            self._reader.join(timeout=1.0)
-        self._reader = None
-        if self._serial is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                self._serial.close()
-            self._serial = None
-
     def close(self) -> None:
         """Stop streaming and release the port (the arm finishes what it already has)."""
         self._stream = None
         self._shutdown()
-
-    def __enter__(self) -> MirobotDriver:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def reconnect(self) -> ArmStatus:
         """Close and reopen the port; raises `DriverDisconnected` if the device is not there."""
@@ -162,9 +129,7 @@ class MirobotDriver:
     def recover(self) -> ArmStatus:
         """Clear a fault: reconnect if the line is dead, else stop (hold + soft reset), resync
         and query. Returns the status (the arm may need `home()` / `unlock()` afterwards)."""
-        with self._lock:
-            dead = isinstance(self._fault, DriverDisconnected) or self._serial is None
-        if dead:
+        if self._needs_reopen():
             return self.reconnect()
         self._send_stop(wait=True)
         with self._lock:
@@ -187,12 +152,6 @@ class MirobotDriver:
         with self._lock:
             return len(self._inflight)
 
-    @property
-    def fault(self) -> DriverError | None:
-        """The sticky fault, if any (cleared by `recover()` / `reconnect()`)."""
-        with self._lock:
-            return self._fault
-
     def status(self) -> ArmStatus:
         """Send `?` and return the next status report."""
         self._check()
@@ -201,13 +160,9 @@ class MirobotDriver:
         self._write(gcode.STATUS_QUERY)
         deadline = time.monotonic() + self.cfg.reply_timeout
         with self._status_cv:
-            while self._status_seq == seq:
-                self._raise_fault()
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise DriverTimeout(f"Mirobot on {self.port} sent no status within "
-                                        f"{self.cfg.reply_timeout} s: check power, cable, baud")
-                self._status_cv.wait(left)
+            if not self._wait_locked(self._status_cv, lambda: self._status_seq != seq, deadline):
+                raise DriverTimeout(f"Mirobot on {self.port} sent no status within "
+                                    f"{self.cfg.reply_timeout} s: check power, cable, baud")
             assert self._latest is not None
             return self._latest
 
@@ -313,18 +268,6 @@ class MirobotDriver:
                if not lo - 1e-9 <= v <= hi + 1e-9]
         return "joint target outside limits, nothing sent: " + "; ".join(bad)
 
-    def _write(self, data: bytes) -> None:
-        with self._wlock:
-            ser = self._serial
-            if ser is None:
-                raise DriverDisconnected(f"Mirobot port {self.port} is closed")
-            try:
-                ser.write(data)
-            except (serial.SerialException, OSError) as e:
-                err = DriverDisconnected(f"Mirobot port {self.port} write failed: {e}")
-                self._set_fault(err, stop=False)
-                raise err from e
-
     def _submit(self, line: str, *, expects_info: bool = False, streamed: bool = False
                 ) -> _InFlight:
         item = _InFlight(line, time.monotonic(), expects_info, streamed)
@@ -393,28 +336,16 @@ class MirobotDriver:
             self._stall(oldest)
             self._check()
 
-    def _raise_fault(self) -> None:
-        """Raise the sticky fault (caller holds the lock)."""
-        if self._fault is not None:
-            raise self._fault
-
     def _stall(self, item: _InFlight) -> None:
         self._set_fault(DriverTimeout(
             f"Mirobot did not acknowledge {item.line!r} within {self.cfg.ack_timeout} s; "
             "arm stopped, call recover()"))
 
-    def _set_fault(self, err: DriverError, *, stop: bool = True) -> None:
-        with self._lock:
-            if self._fault is not None:
-                return
-            self._fault = err
-            self.fault_time = time.monotonic()
-            self._fail_inflight(err)
-            self._status_cv.notify_all()
-        log.error("Mirobot fault: %s", err)
+    def _on_fault(self, err: DriverError) -> None:
+        """Fail the lines in flight, wake `status()`, end streaming (caller holds the lock)."""
+        self._fail_inflight(err)
+        self._status_cv.notify_all()
         self._stream = None
-        if stop:
-            self._send_stop()
 
     def _fail_inflight(self, err: DriverError) -> None:
         """Fail every line in flight (caller holds the lock)."""
@@ -427,15 +358,7 @@ class MirobotDriver:
 
     def _read_loop(self) -> None:
         buf = bytearray()
-        ser = self._serial
-        while self._running and ser is not None:
-            try:
-                chunk = ser.read(ser.in_waiting or 1)
-            except (serial.SerialException, OSError, TypeError) as e:
-                if self._running:
-                    self._set_fault(DriverDisconnected(
-                        f"Mirobot port {self.port} disconnected: {e}"), stop=False)
-                return
+        for chunk in self._chunks():
             if chunk:
                 buf += chunk
                 while (nl := buf.find(b"\n")) >= 0:

@@ -39,9 +39,8 @@ def base_sim(tmp_path: Path) -> Iterator[MecanumSim]:
 
 @pytest.fixture
 def arm(arm_sim: MirobotSim) -> Iterator[MirobotDriver]:
-    drv = MirobotDriver(arm_sim.path, config=FAST)
-    yield drv
-    drv.close()
+    with MirobotDriver(arm_sim.path, config=FAST) as drv:
+        yield drv
 
 
 @pytest.fixture
@@ -52,9 +51,8 @@ def homed_arm(arm: MirobotDriver) -> MirobotDriver:
 
 @pytest.fixture
 def base(base_sim: MecanumSim) -> Iterator[MecanumDriver]:
-    drv = MecanumDriver(base_sim.path, config=FAST)
-    yield drv
-    drv.close()
+    with MecanumDriver(base_sim.path, config=FAST) as drv:
+        yield drv
 
 
 @pytest.fixture

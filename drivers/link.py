@@ -1,0 +1,161 @@
+"""`SerialLink`: the serial-port machinery both drivers share (base class of each driver).
+
+It owns the port (open, serialised writes, close), the driver's worker threads and the sticky
+fault: the first `DriverError` recorded wins, every public call raises it until the driver
+clears it, and the thread that records it sends the device's stop bytes at once. A subclass
+supplies `_send_stop` (and may extend `_on_fault`); messages name the device by `label`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Self
+
+import serial
+
+from drivers.errors import DriverDisconnected, DriverError
+
+READ_TIMEOUT = 0.005  # reader poll period (s): fault detection latency
+
+
+class SerialLink:
+    """A serial port, the threads serving it, and a sticky fault guarded by `_lock`."""
+
+    def __init__(self, label: str, name: str, port: str, baud: int) -> None:
+        self._label = label  # device name in messages ("Mirobot", "base")
+        self.port = port
+        self.baud = baud
+        self.fault_time: float | None = None  # monotonic time the sticky fault was detected
+        self._name = name  # thread-name prefix
+        self._lock = threading.Lock()  # guards the fault and the subclass's shared state
+        self._wlock = threading.Lock()  # one writer at a time
+        self._fault: DriverError | None = None
+        self._serial: serial.Serial | None = None
+        self._threads: list[threading.Thread] = []
+        self._running = False
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the port (subclasses first stop the device as they see fit)."""
+        self._shutdown()
+
+    @property
+    def fault(self) -> DriverError | None:
+        """The sticky fault, if any (cleared by the driver's recovery)."""
+        with self._lock:
+            return self._fault
+
+    # -- port and threads ----------------------------------------------------------------------
+
+    def _open_port(self, write_timeout: float) -> None:
+        """Open the port and discard stale input; `DriverDisconnected` if it cannot."""
+        try:
+            self._serial = serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT,
+                                         write_timeout=write_timeout)
+        except (serial.SerialException, OSError) as e:
+            raise DriverDisconnected(f"cannot open {self._label} port {self.port}: {e}") from e
+        self._serial.reset_input_buffer()
+
+    def _start_threads(self, **loops: Callable[[], None]) -> None:
+        """Start one daemon thread per loop, named `<name>-<key>`."""
+        self._running = True
+        self._threads = [threading.Thread(target=f, name=f"{self._name}-{n}", daemon=True)
+                         for n, f in loops.items()]
+        for t in self._threads:
+            t.start()
+
+    def _shutdown(self) -> None:
+        """Stop and join the threads (not the calling one) and close the port."""
+        self._running = False
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=1.0)
+        self._threads = []
+        if self._serial is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                self._serial.close()
+            self._serial = None
+
+    def _write(self, data: bytes) -> None:
+        """Write `data`; a failure records (and raises) `DriverDisconnected`, without a stop."""
+        with self._wlock:
+            ser = self._serial
+            if ser is None:
+                raise DriverDisconnected(f"{self._label} port {self.port} is closed")
+            try:
+                ser.write(data)
+            except (serial.SerialException, OSError) as e:
+                err = DriverDisconnected(f"{self._label} port {self.port} write failed: {e}")
+                self._set_fault(err, stop=False)
+                raise err from e
+
+    def _chunks(self) -> Iterator[bytes]:
+        """For the reader thread: each poll's bytes (maybe none) until shutdown; a read failure
+        records `DriverDisconnected` and ends the iteration."""
+        ser = self._serial
+        while self._running and ser is not None:
+            try:
+                chunk = ser.read(ser.in_waiting or 1)
+            except (serial.SerialException, OSError, TypeError) as e:
+                if self._running:
+                    self._set_fault(DriverDisconnected(
+                        f"{self._label} port {self.port} disconnected: {e}"), stop=False)
+                return
+            yield chunk
+
+    # -- sticky fault --------------------------------------------------------------------------
+
+    def _check(self) -> None:
+        """Raise the sticky fault, if any."""
+        with self._lock:
+            self._raise_fault()
+
+    def _raise_fault(self) -> None:
+        """Raise the sticky fault (caller holds the lock)."""
+        if self._fault is not None:
+            raise self._fault
+
+    def _wait_locked(self, cv: threading.Condition, ready: Callable[[], bool],
+                     deadline: float) -> bool:
+        """Wait on `cv` (caller holds it) until `ready()`; raise the sticky fault if one is
+        recorded first; False if the monotonic `deadline` passes."""
+        while not ready():
+            self._raise_fault()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            cv.wait(left)
+        return True
+
+    def _needs_reopen(self) -> bool:
+        """Whether recovery must reopen the port (it was lost or is closed)."""
+        with self._lock:
+            return isinstance(self._fault, DriverDisconnected) or self._serial is None
+
+    def _set_fault(self, err: DriverError, *, stop: bool = True) -> None:
+        """Record `err` unless a fault is already recorded; then, with `stop`, send the stop."""
+        with self._lock:
+            if self._fault is not None:
+                return
+            self._fault = err
+            self.fault_time = time.monotonic()
+            self._on_fault(err)
+        logging.getLogger(type(self).__module__).error("%s fault: %s", self._label, err)
+        if stop:
+            self._send_stop()
+
+    def _on_fault(self, err: DriverError) -> None:
+        """Hook run when a fault is recorded (caller holds the lock): wake waiters, fail work."""
+
+    def _send_stop(self) -> None:
+        """Write the device's stop bytes if the line is alive. Never raises."""
+        raise NotImplementedError
