@@ -38,7 +38,7 @@ class Status(enum.Enum):
     FILTERED = "filtered"  # u_p was modified by the QP
     BRAKE_OUTSIDE = "brake: edge point or joint already outside its set"
     BRAKE_INFEASIBLE = "brake: no command satisfies every constraint"
-    BRAKE_SOLVER = "brake: the QP solver did not converge"
+    BRAKE_SOLVER = "brake: the QP solver failed"
     BRAKE_POSTCHECK = "brake: the command fails the exact next-step check"
 
     @property
@@ -118,9 +118,7 @@ class SafetyFilter:
         self.mecanum = MecanumKinematics.from_config((config or robot.config).mecanum)
         self.v_max = robot.velocity_limit
         self.q_lo, self.q_hi = robot.lower, robot.upper
-        self._qps: dict[int, object] = {}
         self._g_lo, self._g_hi = self.joint_gamma * self.q_lo, self.joint_gamma * self.q_hi
-        self._H = np.eye(robot.nv)
         self._wheel_up = np.full(8, self.mecanum.max_wheel_speed)
         self._gamma_margin = self.gamma * self.margin
         self._last_u: np.ndarray | None = None  # warm start of the active set

@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from mobile_arm.config import Config
 from mobile_arm.dh import EDGE_JOINTS
-from mobile_arm.urdf import ARM_JOINTS, BASE_JOINTS, mobile_arm_urdf
+from mobile_arm.urdf import BASE_JOINTS, mobile_arm_urdf
 
 #: Arm links as pairs of edge-point indices: J1-J2, J2-J3, J3-J5, J5-J6.
 LINKS = ((0, 1), (1, 2), (2, 3), (3, 4))
@@ -261,4 +261,4 @@ def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> tuple[coal.Capsule,
     return coal.Capsule(radius, length), coal.Transform3s(R, (a + b) / 2)
 
 
-__all__ = ["ARM_JOINTS", "LINKS", "BoxLike", "MobileArm"]
+__all__ = ["LINKS", "BoxLike", "MobileArm"]
