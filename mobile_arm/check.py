@@ -9,6 +9,7 @@ import numpy as np
 
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import Config
+from mobile_arm.recording import Recorder
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Polytope
 
@@ -20,9 +21,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Loads the model from the DH table and the config, prints the edge points "
         "at the neutral configuration, then runs the CBF safety filter closed-loop for --steps "
         "ticks in a box-shaped safe set with a nominal command that pushes into its walls, "
-        "and prints the step time. Exits 1 if any edge point left the set.",
+        "and prints the step time. Exits 1 if any edge point left the set. --record writes the "
+        "run (edge points, links, safe set, commands, margins, timing) as a Rerun .rrd file.",
     )
     p.add_argument("--steps", type=int, default=2000, help="filter ticks to run (default 2000)")
+    p.add_argument("--record", metavar="OUT.rrd", help="write the run as a Rerun recording")
     p.set_defaults(run=run)
 
 
@@ -41,6 +44,10 @@ def run(args: argparse.Namespace) -> int:
 
     f = SafetyFilter(robot)
     box = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
+    rec = Recorder(args.record) if args.record else None
+    if rec:
+        rec.set_time(0, 0.0)
+        rec.log_safe_set(box)
     t = np.arange(args.steps) * f.dt
     phase = np.linspace(0.0, np.pi, robot.nv)
     times, worst, statuses = [], np.inf, {}
@@ -50,12 +57,19 @@ def run(args: argparse.Namespace) -> int:
         res = f.filter(q, u_p, box)
         times.append(time.perf_counter_ns() - t0)
         statuses[res.status.name] = statuses.get(res.status.name, 0) + 1
+        if rec:
+            rec.set_time(k, float(t[k]))
+            rec.log_robot(robot, q)
+            rec.log_filter(robot, u_p, res, times[-1] / 1e6)
         q = q + res.u * f.dt
         worst = min(worst, float(box.barrier_values(robot.edge_points(q), robot.edge_radii).min()))
     us = np.array(times[len(times) // 10 :]) / 1e3
     print(f"filter: {args.steps} ticks, statuses {statuses}")
     print(f"filter step: median {np.median(us):.1f} µs, p99 {np.percentile(us, 99):.1f} µs")
     print(f"smallest edge-point margin over the run: {worst * 1000:.3f} mm")
+    if rec:
+        rec.close()
+        print(f"recording written to {args.record}")
     if worst < 0:
         print("FAIL: an edge point left the safe set")
         return 1

@@ -130,6 +130,13 @@ class Polytope:
         X = X[self.contains(X, tol=1e-9)]
         return np.unique(np.round(X, 12), axis=0)
 
+    def edges(self) -> np.ndarray:
+        """(e, 2, 3) edges: the vertex pairs that share two faces (for drawing the set)."""
+        V = self.vertices()
+        on = (np.abs(self.h(V)) <= 1e-9).astype(int)  # (v, m) vertex lies on face
+        i, j = np.nonzero(np.triu(on @ on.T >= 2, 1))
+        return np.stack([V[i], V[j]], axis=1)
+
 
 def _bounded(A: np.ndarray) -> bool:
     """True when {d : A d ≤ 0} = {0}: A has rank 3 and no extreme ray ±(a_i × a_j) is feasible."""
