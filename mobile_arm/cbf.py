@@ -27,7 +27,10 @@ from mobile_arm.qp import INFEASIBLE, OPTIMAL, least_violation, project
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import SafeSet
 
-ROW_TOL = 1e-12  # a barrier row with a smaller gradient cannot be moved by u
+ROW_TOL = 1e-12  # a row whose reach (max |C u| within v_max) is below this: u cannot move it
+JOINT_TOL = 1e-9  # rad or m: a joint this close past a limit is at the limit (rounding)
+FEASIBLE_TOL = 1e-8  # constraint violation accepted in the solver's answer (m/s, rad/s)
+MAX_NOMINAL = 1e3  # |u_p| beyond this many velocity limits is rejected as bad input
 NO_JOINT_MOVES_IT = " is within the margin and no joint moves it"
 
 
@@ -76,7 +79,9 @@ class FilterResult:
     u: np.ndarray
     status: Status
     barriers: np.ndarray  # (k, m) barrier values at q
-    next_barriers: np.ndarray  # (k, m) barrier values at q + u dt (at q when braking early)
+    # (k, m) barrier values at q + u dt for the solved command; for BRAKE_POSTCHECK those of the
+    # rejected command (u is 0), for the other brakes the values at q.
+    next_barriers: np.ndarray
     conflict: str | None = None  # what made it brake, naming the constraint
     n_rows: int = 0  # barrier rows kept after pruning
     rows: _Rows | None = field(default=None, repr=False)
@@ -118,8 +123,10 @@ class SafetyFilter:
         self.mecanum = MecanumKinematics.from_config((config or robot.config).mecanum)
         self.v_max = robot.velocity_limit
         self.q_lo, self.q_hi = robot.lower, robot.upper
-        self._g_lo, self._g_hi = self.joint_gamma * self.q_lo, self.joint_gamma * self.q_hi
+        self._joint_slack = self.joint_gamma * JOINT_TOL
+        self._q_lo_tol, self._q_hi_tol = self.q_lo - JOINT_TOL, self.q_hi + JOINT_TOL
         self._wheel_up = np.full(8, self.mecanum.max_wheel_speed)
+        self._max_nominal = MAX_NOMINAL * self.v_max
         self._gamma_margin = self.gamma * self.margin
         self._last_u: np.ndarray | None = None  # warm start of the active set
         self._wheels = self._wheel_terms()
@@ -140,10 +147,10 @@ class SafetyFilter:
         radii = robot.edge_radii
         P, J = robot.kinematics(q)
         h, C = safe_set.barrier_rows(P, J, radii)
-        if h.min() < 0:
+        if not (h >= 0).all():
             return self._brake(Status.BRAKE_OUTSIDE, h, self._worst_face(h, "is outside"))
         lb, ub = self._bounds(q)
-        if lb.max() > 0 or ub.min() < 0:  # q < lo or q > hi
+        if lb.max() > self._joint_slack or ub.min() < -self._joint_slack:  # q < lo or q > hi
             return self._brake(Status.BRAKE_OUTSIDE, h, self._joint_outside(q, lb, ub))
 
         # Barrier rows C u ≤ d. A row that even |u| = v_max cannot make bind is implied: drop it.
@@ -170,16 +177,22 @@ class SafetyFilter:
         else:
             u, flag = project(u_p, C, d, lb, ub, self._last_u)
             if flag == INFEASIBLE:
-                msg = self._conflict(kept, m, C, d, lb, ub)
-                return self._brake(Status.BRAKE_INFEASIBLE, h, msg)
-            if flag != OPTIMAL:
+                status, msg = self._conflict(kept, m, C, d, lb, ub)
+                return self._brake(status, h, msg)
+            if flag != OPTIMAL or not _satisfies(u, C, d, lb, ub):
                 msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
+                if flag == OPTIMAL:
+                    msg = f"the QP answer {u} breaks a velocity, wheel or barrier bound"
                 return self._brake(Status.BRAKE_SOLVER, h, msg)
             status = Status.FILTERED
         self._last_u = u
-        next_h = safe_set.barrier_values(robot.positions(q + u * self.dt), radii)
-        if next_h.min() < 0:
+        q_next = q + u * self.dt
+        next_h = safe_set.barrier_values(robot.positions(q_next), radii)
+        if not (next_h >= 0).all():
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
+            return self._brake(Status.BRAKE_POSTCHECK, h, msg, next_h)
+        if (q_next < self._q_lo_tol).any() or (q_next > self._q_hi_tol).any():
+            msg = f"q + u dt = {q_next} would leave the joint limits"
             return self._brake(Status.BRAKE_POSTCHECK, h, msg, next_h)
         return FilterResult(u, status, h, next_h, None, n, _Rows(robot.edge_names, m, kept, C, d))
 
@@ -188,20 +201,29 @@ class SafetyFilter:
         q = np.asarray(q, dtype=float)
         u_p = np.asarray(u_nominal, dtype=float)
         nv = self.robot.nv
-        # A NaN or inf anywhere makes the sum non-finite (so do entries near 1e308: absurd too).
-        if q.shape == u_p.shape == (nv,) and math.isfinite(q.sum() + u_p.sum()):
+        if (
+            q.shape == u_p.shape == (nv,)
+            and np.isfinite(q).all()
+            and (np.abs(u_p) <= self._max_nominal).all()  # False for NaN too
+        ):
             return q, u_p
         self.robot.check_configuration(q)
-        raise ValueError(f"u_nominal must be finite with shape ({nv},), got {u_p!r}")
+        if u_p.shape != (nv,) or not np.isfinite(u_p).all():
+            raise ValueError(f"u_nominal must be finite with shape ({nv},), got {u_p!r}")
+        raise ValueError(
+            f"u_nominal {u_p} exceeds {MAX_NOMINAL:g} times the velocity limits {self.v_max}"
+        )
 
     # -- constraints ------------------------------------------------------------------------
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity bounds ∩ joint-limit barriers: −γ_j (q − lo) ≤ u ≤ γ_j (hi − q)."""
-        gq = self.joint_gamma * q
-        return np.maximum(-self.v_max, self._g_lo - gq), np.minimum(self.v_max, self._g_hi - gq)
+        g = self.joint_gamma
+        return np.maximum(-self.v_max, g * (self.q_lo - q)), np.minimum(
+            self.v_max, g * (self.q_hi - q)
+        )
 
     def _joint_outside(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> str:
-        i = int(np.argmax((lb > 0) | (ub < 0)))
+        i = int(np.argmax((lb > self._joint_slack) | (ub < -self._joint_slack)))
         return (
             f"joint {self.robot.joint_names[i]} at {q[i]:.6g} is outside its limits "
             f"[{self.q_lo[i]:.6g}, {self.q_hi[i]:.6g}]"
@@ -225,18 +247,33 @@ class SafetyFilter:
         i = int(np.argmin(h))
         return f"{self._row_name(i, h.shape[1])} {what} (barrier {h.flat[i]:.3g})"
 
-    def _conflict(self, kept, n_faces, C, up, lb, ub) -> str:
-        """Name the constraints that stay violated at the least-violating command."""
+    def _conflict(self, kept, n_faces, C, up, lb, ub) -> tuple[Status, str]:
+        """(status, message) for a QP daqp called infeasible: name the constraints that stay
+        violated at the least-violating command, or report a solver failure if none does."""
         norm = np.linalg.norm(C, axis=1)  # in m/s along each face normal
         C, up = C / norm[:, None], up / norm
         violation, u = least_violation(C, up, lb, ub)
+        if violation <= FEASIBLE_TOL:
+            return Status.BRAKE_SOLVER, (
+                f"daqp called QP2 infeasible but its least violation is {violation:.3g} m/s"
+            )
         excess = C @ u - up
         worst = np.flatnonzero(excess >= violation - 1e-7)
         names = [
             self._row_name(kept[i], n_faces) if i < len(kept) else "the Mecanum wheel-speed limit"
             for i in worst
         ]
-        return (
+        return Status.BRAKE_INFEASIBLE, (
             f"{' and '.join(dict.fromkeys(names)) or 'the velocity bounds'} cannot all hold "
             f"with the velocity and joint limits (least violation {violation:.3g} m/s)"
         )
+
+
+def _satisfies(u: np.ndarray, C: np.ndarray, d: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
+    """True when u meets lb ≤ u ≤ ub and C u ≤ d within FEASIBLE_TOL (rows scaled by norm)."""
+    tol = FEASIBLE_TOL * (1.0 + np.abs(d))
+    return bool(
+        (u >= lb - FEASIBLE_TOL).all()
+        and (u <= ub + FEASIBLE_TOL).all()
+        and (C @ u <= d + tol).all()
+    )

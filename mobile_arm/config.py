@@ -27,6 +27,19 @@ class ConfigError(ValueError):
     """A config entry is missing, mistyped or out of range; the message names the key."""
 
 
+def require(section: str, key: str, value: Any, ok: bool, expected: str) -> None:
+    """Raise ConfigError naming `section.key` unless `ok`."""
+    if not ok:
+        raise ConfigError(f"{section}.{key} = {value!r}: expected {expected}")
+
+
+def _positive(section: str, obj: Any, *keys: str) -> None:
+    for key in keys:
+        v = getattr(obj, key)
+        values = v if isinstance(v, tuple) else (v,)
+        require(section, key, v, all(x > 0 for x in values), "positive value(s)")
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """Geometry of the mobile base, arm mount, link capsules, camera and tool."""
@@ -41,6 +54,10 @@ class RobotConfig:
     camera_rpy: tuple[float, float, float] = (-2 * math.pi / 3, math.pi / 2, 0.0)
     tool_offset: float = 0.0  # tool frame along J6 z beyond the flange
 
+    def __post_init__(self) -> None:
+        _positive("robot", self, "base_size")
+        require("robot", "link_radius", self.link_radius, self.link_radius >= 0, "≥ 0 m")
+
 
 @dataclass(frozen=True)
 class LimitsConfig:
@@ -52,6 +69,11 @@ class LimitsConfig:
     base_velocity: tuple[float, float, float] = (0.5, 0.5, 1.0)  # |x_dot|, |y_dot|, |yaw_dot|
     base_travel: tuple[float, float, float] = (50.0, 50.0, 100.0)  # |x|, |y| (m), |yaw| (rad)
 
+    def __post_init__(self) -> None:
+        n = len(self.joint_velocity)
+        require("limits", "joint_velocity", self.joint_velocity, n == 6, "6 values (J1..J6)")
+        _positive("limits", self, "joint_velocity", "base_velocity", "base_travel")
+
 
 @dataclass(frozen=True)
 class FilterConfig:
@@ -62,6 +84,10 @@ class FilterConfig:
     joint_gamma: float = 10.0  # class-K gain of the joint-limit barriers (1/s)
     margin: float = 0.001  # extra distance kept to every face (m)
 
+    def __post_init__(self) -> None:
+        _positive("filter", self, "dt", "gamma", "joint_gamma")
+        require("filter", "margin", self.margin, self.margin >= 0, "≥ 0 m")
+
 
 @dataclass(frozen=True)
 class MecanumConfig:
@@ -71,6 +97,10 @@ class MecanumConfig:
     half_track: float = 0.176  # b: centre to wheel contact, sideways (m)
     wheel_radius: float = 0.05  # m
     max_wheel_speed: float = 0.6  # rim speed limit of every wheel (m/s)
+
+    def __post_init__(self) -> None:
+        keys = ("half_wheelbase", "half_track", "wheel_radius", "max_wheel_speed")
+        _positive("mecanum", self, *keys)
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,9 @@
 
 Configuration ``q = [x, y, yaw, θ1 … θ6]`` (nq = nv = 9, u = q̇). Edge points are the paper's
 a_1..a_5 (centres of J1, J2, J3, J5, J6) followed by the eight corners of the base box; links
-are the segments between consecutive arm edge points, capsules of radius ``link_radius``.
+are the segments between consecutive arm edge points, capsules of radius ``link_radius``. As in
+the paper, only these capsules and the base box are protected: the camera body on link 3 and a
+gripper beyond J6 must fit inside them (choose ``link_radius`` accordingly).
 """
 
 from __future__ import annotations
@@ -187,9 +189,8 @@ class MobileArm:
         keep = set(BASE_JOINTS[:2]) | {self.joint_names[self.index(j)] for j in joints}
         lock = [self.model.getJointId(n) for n in self.joint_names if n not in keep]
         q_ref = self.neutral() if q_ref is None else self.check_configuration(q_ref)
-        yaw = float(q_ref[self.index("base_yaw")]) if "base_yaw" in self.joint_names else 0.0
         reduced = pin.buildReducedModel(self.model, lock, q_ref)
-        return MobileArm(reduced, self.config, locked_yaw=yaw if "base_yaw" not in keep else 0.0)
+        return MobileArm(reduced, self.config, locked_yaw=self.base_yaw(q_ref))
 
     def base_yaw(self, q: np.ndarray) -> float:
         """Base yaw (rad) at q: q's base_yaw, or the locked value in a reduced model."""

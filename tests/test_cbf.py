@@ -1,5 +1,5 @@
 """The safety filter (QP2) against an exact solver (quadprog's Goldfarb–Idnani dual method,
-independent of both ProxQP and the daqp fallback), safety properties, bad input."""
+independent of daqp, the filter's solver), safety properties, bad input."""
 
 from __future__ import annotations
 
@@ -327,3 +327,62 @@ def test_distances_follow_the_base_pose(robot: MobileArm) -> None:
         wall = Box(np.array([x + 0.05, q[1], 0.1]), np.array([0.05, 3.0, 1.0]), np.eye(3))
         d = robot.distances(q, [wall])
         assert abs(d[-1, 0] - gap) < 1e-9
+
+
+def test_twice_reduced_model_keeps_the_locked_yaw_for_the_wheel_limit(robot: MobileArm) -> None:
+    q_ref = robot.neutral()
+    q_ref[robot.index("base_yaw")] = np.pi / 4
+    once = robot.reduced(["J1", "J2"], q_ref)
+    twice = once.reduced(["J1"], once.neutral())
+    assert twice.locked_yaw == pytest.approx(np.pi / 4)
+    f = SafetyFilter(twice)
+    u_p = np.zeros(twice.nv)
+    u_p[twice.index("base_x")] = 0.5  # world x at 45° yaw: two wheels at 0.707 m/s
+    res = f.filter(twice.neutral(), u_p, Polytope.from_box([-5, -5, -1], [5, 5, 5]))
+    c, s = np.cos(np.pi / 4), np.sin(np.pi / 4)
+    vx, vy = res.u[0] * c + res.u[1] * s, -res.u[0] * s + res.u[1] * c
+    mk = MecanumKinematics.from_config(twice.config.mecanum)
+    assert res.status == Status.FILTERED
+    assert np.abs(mk.wheel_speeds(np.array([vx, vy, 0.0]))).max() <= mk.max_wheel_speed + 1e-9
+
+
+def test_joint_driven_into_its_limit_at_gamma_dt_one_is_never_stuck(robot: MobileArm) -> None:
+    """With joint_gamma·dt = 1 the bound lands the joint exactly on its limit: it must stay
+    usable (no spurious 'outside its limits'), and never pass the limit."""
+    cfg = Config(filter=dataclasses.replace(Config().filter, joint_gamma=50.0))
+    f = SafetyFilter(robot, config=cfg)
+    room = Polytope.from_box([-5, -5, -1], [5, 5, 5])
+    rng = np.random.default_rng(5)
+    for joint in ("J1", "J2", "J4", "J6", "base_yaw"):
+        i = robot.index(joint)
+        q = robot.neutral()
+        q[i] = robot.upper[i] - rng.uniform(0, 0.3)
+        u_p = np.zeros(robot.nv)
+        u_p[i] = 10 * robot.velocity_limit[i]
+        for _ in range(200):
+            res = f.filter(q, np.clip(u_p, -1e3, 1e3), room)
+            assert not res.braking, (joint, res.conflict)
+            q = q + res.u * f.dt
+            assert q[i] <= robot.upper[i] + 1e-9
+        back = -u_p
+        res = f.filter(q, back, room)
+        assert res.u[i] < 0  # it can leave the limit again
+
+
+def test_large_nominal_commands_still_respect_every_limit(robot: MobileArm) -> None:
+    f = SafetyFilter(robot)
+    mk = MecanumKinematics.from_config(robot.config.mecanum)
+    rng = np.random.default_rng(8)
+    room = Polytope.from_box([-5, -5, -1], [5, 5, 5])
+    for _ in range(200):
+        q = robot.random_configuration(rng, base_range=0.5)
+        q[3:] *= 0.5
+        u_p = rng.uniform(-900, 900, size=9) * robot.velocity_limit
+        res = f.filter(q, u_p, room)
+        if res.braking:
+            assert res.status != Status.BRAKE_INFEASIBLE, res.conflict  # u = 0 is feasible
+            continue
+        assert np.all(np.abs(res.u) <= robot.velocity_limit + 1e-8)
+        assert mk.within_limit(robot.base_velocity_map(q) @ res.u, tol=1e-8)
+    with pytest.raises(ValueError, match="exceeds"):
+        f.filter(robot.neutral(), robot.velocity_limit * 2e3, room)

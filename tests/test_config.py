@@ -37,6 +37,13 @@ def test_defaults_and_overrides(tmp_path: Path) -> None:
         ("[nonsense]\nx = 1\n", "nonsense"),
         ("[filter\n", "not valid TOML"),
         ("filter = 3\n", r"\[filter\] must be a table"),
+        ("[robot]\nlink_radius = -0.05\n", r"robot.link_radius = -0.05: expected ≥ 0"),
+        ("[filter]\nmargin = -0.5\n", "filter.margin"),
+        ("[filter]\ndt = 0\n", "filter.dt"),
+        ("[limits]\nbase_travel = [-1, 1, 1]\n", "limits.base_travel"),
+        ("[limits]\njoint_velocity = [0.5]\n", "limits.joint_velocity.*6 values"),
+        ("[limits]\njoint_velocity = [1, 1, 1, 1, 1, -1]\n", "limits.joint_velocity"),
+        ("[mecanum]\nhalf_track = 0\n", "mecanum.half_track"),
     ],
 )
 def test_bad_entries_name_the_key(tmp_path: Path, text: str, match: str) -> None:
