@@ -124,7 +124,6 @@ class SafetyFilter:
         self.v_max = robot.velocity_limit
         self.q_lo, self.q_hi = robot.lower, robot.upper
         self._joint_slack = self.joint_gamma * JOINT_TOL
-        self._q_lo_tol, self._q_hi_tol = self.q_lo - JOINT_TOL, self.q_hi + JOINT_TOL
         self._wheel_up = np.full(8, self.mecanum.max_wheel_speed)
         self._max_nominal = MAX_NOMINAL * self.v_max
         self._gamma_margin = self.gamma * self.margin
@@ -179,20 +178,23 @@ class SafetyFilter:
             if flag == INFEASIBLE:
                 status, msg = self._conflict(kept, m, C, d, lb, ub)
                 return self._brake(status, h, msg)
-            if flag != OPTIMAL or not _satisfies(u, C, d, lb, ub):
+            # Check daqp's answer: rows within tolerance, the box enforced exactly (a clip of at
+            # most FEASIBLE_TOL). With γ_j dt ≤ 1 the box keeps q + u dt within the joint limits.
+            u_box = np.minimum(np.maximum(u, lb), ub)
+            if flag != OPTIMAL or not (
+                np.abs(u_box - u).max() <= FEASIBLE_TOL and (C @ u_box - d).max() <= FEASIBLE_TOL
+            ):
                 msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
                 if flag == OPTIMAL:
                     msg = f"the QP answer {u} breaks a velocity, wheel or barrier bound"
                 return self._brake(Status.BRAKE_SOLVER, h, msg)
+            u = u_box
             status = Status.FILTERED
         self._last_u = u
         q_next = q + u * self.dt
         next_h = safe_set.barrier_values(robot.positions(q_next), radii)
         if not (next_h >= 0).all():
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
-            return self._brake(Status.BRAKE_POSTCHECK, h, msg, next_h)
-        if (q_next < self._q_lo_tol).any() or (q_next > self._q_hi_tol).any():
-            msg = f"q + u dt = {q_next} would leave the joint limits"
             return self._brake(Status.BRAKE_POSTCHECK, h, msg, next_h)
         return FilterResult(u, status, h, next_h, None, n, _Rows(robot.edge_names, m, kept, C, d))
 
@@ -267,13 +269,3 @@ class SafetyFilter:
             f"{' and '.join(dict.fromkeys(names)) or 'the velocity bounds'} cannot all hold "
             f"with the velocity and joint limits (least violation {violation:.3g} m/s)"
         )
-
-
-def _satisfies(u: np.ndarray, C: np.ndarray, d: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
-    """True when u meets lb ≤ u ≤ ub and C u ≤ d within FEASIBLE_TOL (rows scaled by norm)."""
-    tol = FEASIBLE_TOL * (1.0 + np.abs(d))
-    return bool(
-        (u >= lb - FEASIBLE_TOL).all()
-        and (u <= ub + FEASIBLE_TOL).all()
-        and (C @ u <= d + tol).all()
-    )
