@@ -146,7 +146,7 @@ class SafetyFilter:
         radii = robot.edge_radii
         P, J = robot.kinematics(q)
         h, C = safe_set.barrier_rows(P, J, radii)
-        if not (h >= 0).all():
+        if not h.min() >= 0:  # NaN-safe
             return self._brake(Status.BRAKE_OUTSIDE, h, self._worst_face(h, "is outside"))
         lb, ub = self._bounds(q)
         if lb.max() > self._joint_slack or ub.min() < -self._joint_slack:  # q < lo or q > hi
@@ -178,22 +178,19 @@ class SafetyFilter:
             if flag == INFEASIBLE:
                 status, msg = self._conflict(kept, m, C, d, lb, ub)
                 return self._brake(status, h, msg)
-            # Check daqp's answer: rows within tolerance, the box enforced exactly (a clip of at
-            # most FEASIBLE_TOL). With γ_j dt ≤ 1 the box keeps q + u dt within the joint limits.
-            u_box = np.minimum(np.maximum(u, lb), ub)
-            if flag != OPTIMAL or not (
-                np.abs(u_box - u).max() <= FEASIBLE_TOL and (C @ u_box - d).max() <= FEASIBLE_TOL
-            ):
+            # daqp's answer, made to meet the velocity box exactly (a clip of rounding size),
+            # must meet every row; with γ_j dt ≤ 1 the box keeps q + u dt within the joint limits.
+            u = np.minimum(np.maximum(u, lb), ub)
+            if flag != OPTIMAL or not (C @ u - d).max() <= FEASIBLE_TOL:
                 msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
                 if flag == OPTIMAL:
-                    msg = f"the QP answer {u} breaks a velocity, wheel or barrier bound"
+                    msg = f"the QP answer {u} breaks a wheel or barrier row"
                 return self._brake(Status.BRAKE_SOLVER, h, msg)
-            u = u_box
             status = Status.FILTERED
         self._last_u = u
         q_next = q + u * self.dt
         next_h = safe_set.barrier_values(robot.positions(q_next), radii)
-        if not (next_h >= 0).all():
+        if not next_h.min() >= 0:  # NaN-safe
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
             return self._brake(Status.BRAKE_POSTCHECK, h, msg, next_h)
         return FilterResult(u, status, h, next_h, None, n, _Rows(robot.edge_names, m, kept, C, d))
