@@ -63,8 +63,11 @@ class RobotConfig:
 class LimitsConfig:
     """Velocity limits: joints in rad/s (J1..J6), base in m/s and rad/s."""
 
+    # The smaller of the datasheet speeds (31, 65, 28, 110, 33, 66 °/s) and the firmware's
+    # factory max speeds ($11x in reset.xml: 30, 25, 30, 30, 25, 41.7 °/s): the arm must be able
+    # to follow every command the filter allows, or it lags behind the checked trajectory.
     joint_velocity: tuple[float, ...] = tuple(
-        math.radians(v) for v in (31.0, 65.0, 28.0, 110.0, 33.0, 66.0)
+        math.radians(v) for v in (30.0, 25.0, 28.0, 30.0, 25.0, 2500.0 / 60.0)
     )
     base_velocity: tuple[float, float, float] = (0.5, 0.5, 1.0)  # |x_dot|, |y_dot|, |yaw_dot|
     base_travel: tuple[float, float, float] = (50.0, 50.0, 100.0)  # |x|, |y| (m), |yaw| (rad)
