@@ -54,16 +54,24 @@ class Box:
         return Box(self.center, self.half_sizes + margin, self.rotation, self.uncertainty)
 
     def quaternion_xyzw(self) -> np.ndarray:
-        """(4,) unit quaternion of `rotation`, x, y, z, w."""
+        """(4,) unit quaternion of `rotation`, x, y, z, w (Shepperd's method, w >= 0)."""
         R = self.rotation
-        d = np.diag(R)
-        mags = np.sqrt(np.maximum(0.0, 1.0 + np.array([1, -1, -1]) * d[0]
-                                  + np.array([-1, 1, -1]) * d[1]
-                                  + np.array([-1, -1, 1]) * d[2])) / 2.0
-        signs = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-        w = np.sqrt(max(0.0, 1.0 + d.sum())) / 2.0
-        q = np.array([*np.copysign(mags, signs), w])
-        return q / np.linalg.norm(q)
+        trace = float(np.trace(R))
+        i = int(np.argmax([trace, R[0, 0], R[1, 1], R[2, 2]]))
+        if i == 0:
+            s = 2.0 * np.sqrt(1.0 + trace)
+            q = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], s * s / 4])
+        elif i == 1:
+            s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+            q = np.array([s * s / 4, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0], R[2, 1] - R[1, 2]])
+        elif i == 2:
+            s = 2.0 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+            q = np.array([R[0, 1] + R[1, 0], s * s / 4, R[1, 2] + R[2, 1], R[0, 2] - R[2, 0]])
+        else:
+            s = 2.0 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+            q = np.array([R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], s * s / 4, R[1, 0] - R[0, 1]])
+        q /= np.linalg.norm(q)
+        return -q if q[3] < 0 else q
 
 
 def aligned(box: Box, yaw: float) -> Box:

@@ -26,6 +26,7 @@ class Status(enum.StrEnum):
     NO_FRAME = "no_frame"  # the source delivered nothing in time
     STALE = "stale"  # the obstacle map has not been updated for too long
     ERROR = "error"  # an unexpected failure, caught so the control loop keeps running
+    BLOB_WITHOUT_DEPTH = "blob_without_depth"  # an obstacle-colour blob has no usable depth
 
 
 @dataclass(frozen=True)

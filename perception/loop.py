@@ -71,7 +71,7 @@ class PerceptionLoop:
             self.map.update(det, self.clock(), frame, T)
         except Exception as e:  # a map bug must not take the loop down either
             return self._result(Status.ERROR, f"obstacle map: {type(e).__name__}: {e}", frame)
-        if det.ok and det.target is not None:
+        if det.usable and det.target is not None:
             self.target = det.target
         return self._result(det.status, det.message, frame, T, det)
 

@@ -49,12 +49,15 @@ class ObstacleMap:
 
     def update(self, detection: Detection, now: float, frame: Frame | None = None,
                world_T_camera: np.ndarray | None = None) -> None:
-        """Merge `detection` (taken at `now`); a failed detection changes nothing.
+        """Merge `detection` (taken at `now`); an unusable one changes nothing.
 
+        An unusable detection (see `Detection.usable`, e.g. an obstacle blob without depth)
+        neither refreshes the map nor counts tracks as missed, so it can't make the map
+        forget obstacles; only usable ones keep the map from going stale.
         With the frame and its pose, tracks outside the view or hidden behind something
         closer are not counted as missed.
         """
-        if not detection.ok:
+        if not detection.usable:
             return
         m = self.config.map
         free = list(range(len(self.tracks)))

@@ -17,6 +17,11 @@ from perception.frame import Frame, Intrinsics, Status
 from perception.segmentation import Blob, color_mask, find_blobs, open_mask, to_hsv
 
 _PIXEL_CORNERS = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+_MM_DEPTH_MEDIAN = 20.0  # a valid-depth median above this (m) means depth is not in metres
+_MAX_POSE_ERROR = 1e-3  # |R^T R - I| up to this is re-orthonormalised; beyond, rejected
+_OUTSIDE_FRACTION = 0.01  # silhouette boxes missing more of their blob's points are refitted
+_OUTSIDE_SIGMAS = 3.0  # ... "missing": outside by more than this many sigmas
+_OUTSIDE_MARGIN = 0.005  # ... plus this (m)
 STAGES = ("validate", "hsv", "mask", "components", "depth", "deproject", "boxes")
 
 
@@ -52,6 +57,11 @@ class Detection:
     def ok(self) -> bool:
         return self.status is Status.OK
 
+    @property
+    def usable(self) -> bool:
+        """Whether the obstacles are complete: OK, or NaN depth that was treated as holes."""
+        return self.status in (Status.OK, Status.NAN_DEPTH)
+
 
 class Detector:
     """Frame → `Detection`, with the configuration's derived settings prepared once."""
@@ -79,8 +89,8 @@ class Detector:
         problem = frame.problem() if isinstance(frame, Frame) else "not a Frame"
         if problem is not None:
             return Detection(timing=timing, status=Status.BAD_FRAME, message=problem)
-        T = np.asarray(world_T_camera, dtype=np.float64)
-        if (problem := _pose_problem(T)) is not None:
+        T, problem = _checked_pose(world_T_camera)
+        if problem is not None:
             return Detection(timing=timing, status=Status.BAD_POSE, message=problem)
         depth, had_nan = sanitize(frame.depth_m)
         status, message = Status.OK, ""
@@ -89,6 +99,9 @@ class Detector:
         if not (depth > 0).any():
             return Detection(timing=clock.lap("validate"), status=Status.NO_DEPTH,
                              message="depth image holds no valid pixel (all 0 or non-finite)")
+        if (problem := _units_problem(depth, c.max_depth)) is not None:
+            return Detection(timing=clock.lap("validate"), status=Status.BAD_FRAME,
+                             message=problem)
         clock.lap("validate")
         hsv = to_hsv(frame.color_bgr)
         clock.lap("hsv")
@@ -125,8 +138,15 @@ class Detector:
         if bd is None or n < c.min_points:
             reason = (f"no depth in range [{c.min_depth}, {c.max_depth}] m" if bd is None
                       else f"only {n} valid depth pixels (< {c.min_points})")
+            far = _beyond_range(roi[blob.mask[::step, ::step]], c.max_depth, c.min_points)
+            if far:
+                reason = f"beyond the {c.max_depth} m range"
             det.blobs.append(BlobReport(blob.color, blob.bbox, blob.area, median, n, False,
                                         reason))
+            if obstacle and not far and det.status is not Status.BLOB_WITHOUT_DEPTH:
+                det.status = Status.BLOB_WITHOUT_DEPTH  # an obstacle we can't place: not OK
+                det.message = (f"{blob.color} obstacle blob at bbox (x, y, w, h) {blob.bbox}, "
+                               f"{blob.area} px, has {reason}")
             return None
         k = frame.intrinsics
         u, v = bd.cols * step + blob.x0, bd.rows * step + blob.y0
@@ -160,7 +180,7 @@ class Detector:
             sin_e = max((T[2, 3] - top) / z_med, 0.02)  # elevation of the view onto the top
             sigma = float(np.hypot(0.5 * pixel / sin_e, top_err / sin_e))
             box = fit_silhouette_box(T[:3, 3], rays, top, c.ground_z, c.min_half_size)
-            if box is not None and sigma < sigma_points:
+            if box is not None and sigma < sigma_points and _fits_points(box, pts, sigma):
                 return Box(box.center, box.half_sizes, box.rotation, sigma)
         bottom = c.ground_z if obstacle and c.extend_to_ground else None
         box = fit_ground_box(pts, c.trim_quantile, bottom, c.min_half_size)
@@ -202,15 +222,53 @@ def _outline_rays(blob: Blob, k: Intrinsics, T: np.ndarray) -> np.ndarray:
     return np.column_stack([hull, np.ones(len(hull))]) @ T[:3, :3].T
 
 
-def _pose_problem(T: np.ndarray) -> str | None:
+def _fits_points(box: Box, pts: np.ndarray, sigma: float) -> bool:
+    """Whether at most `_OUTSIDE_FRACTION` of the blob's points (n, 3) lie outside `box` by
+    more than `_OUTSIDE_SIGMAS` sigma + `_OUTSIDE_MARGIN` (e.g. touching boxes of different
+    heights merged into one blob: one top height doesn't fit them all)."""
+    margin = _OUTSIDE_SIGMAS * sigma + _OUTSIDE_MARGIN
+    local = (pts - box.center) @ box.rotation
+    outside = np.any(np.abs(local) > box.half_sizes + margin, axis=1)
+    return float(np.mean(outside)) <= _OUTSIDE_FRACTION
+
+
+def _units_problem(depth: np.ndarray, max_depth: float) -> str | None:
+    """Why `depth` looks like it is not in metres (median of a valid subsample far too big)."""
+    sub = depth[::4, ::4]
+    valid = sub[sub > 0]
+    if not valid.size:
+        return None
+    median = float(np.median(valid))
+    if median <= max(_MM_DEPTH_MEDIAN, 5.0 * max_depth):
+        return None
+    return (f"median valid depth is {median:.4g} m, far above max_depth {max_depth} m: depth "
+            "looks like millimetres (raw sensor units); multiply it by the depth scale "
+            "(e.g. 0.001) to get metres")
+
+
+def _checked_pose(world_T_camera: object) -> tuple[np.ndarray, str | None]:
+    """`world_T_camera` as a float (4, 4) with its rotation re-orthonormalised, or why not.
+
+    A rotation orthonormal to `_MAX_POSE_ERROR` (rounded or float32 poses) is replaced by its
+    nearest rotation (polar decomposition); beyond that, or mirrored, it is rejected.
+    """
+    try:
+        T = np.array(world_T_camera, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        return np.eye(4), f"world_T_camera must be a numeric 4x4 transform: {e}"
     if T.shape != (4, 4) or not np.isfinite(T).all():
-        return f"world_T_camera must be a finite 4x4 transform, got shape {T.shape}"
+        return T, f"world_T_camera must be a finite 4x4 transform, got shape {T.shape}"
     R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        return "world_T_camera rotation is not orthonormal with det +1"
+    error = float(np.abs(R.T @ R - np.eye(3)).max())
+    if error > _MAX_POSE_ERROR or np.linalg.det(R) <= 0:
+        return T, (f"world_T_camera rotation is not orthonormal with det +1 "
+                   f"(|R^T R - I| = {error:.2g}, det {np.linalg.det(R):.4g})")
     if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
-        return f"world_T_camera last row must be [0, 0, 0, 1], got {T[3].tolist()}"
-    return None
+        return T, f"world_T_camera last row must be [0, 0, 0, 1], got {T[3].tolist()}"
+    if error > 0.0:
+        U, _, Vt = np.linalg.svd(R)
+        T[:3, :3] = U @ Vt
+    return T, None
 
 
 class _Clock:
@@ -226,3 +284,10 @@ class _Clock:
         self.timing[stage] = self.timing.get(stage, 0.0) + ms if accumulate else ms
         self.t = now
         return self.timing
+
+
+def _beyond_range(depth: np.ndarray, max_depth: float, min_points: int) -> bool:
+    """True when a blob's measured depth (finite, > 0) is mostly beyond the range: the object is
+    known to be far, so it is no obstacle to place (unlike a blob with no depth at all)."""
+    valid = depth[np.isfinite(depth) & (depth > 0)]
+    return len(valid) >= min_points and float(np.median(valid)) > max_depth
