@@ -41,7 +41,9 @@ class DriversConfig:
     joint_max_deg: tuple[float, ...] = CLIENT_MAX_DEG
     firmware_joint_min_deg: tuple[float, ...] = FIRMWARE_MIN_DEG  # simulator's soft limits
     firmware_joint_max_deg: tuple[float, ...] = FIRMWARE_MAX_DEG
-    firmware_joint_speed_deg_min: tuple[float, ...] = FIRMWARE_SPEED_DEG_MIN  # simulator
+    # Firmware max joint speeds $11x: the simulator's, and the driver's per-joint cap (streamed
+    # velocities are scaled to it; point-to-point wait times use it). Set to the board's $11x.
+    firmware_joint_speed_deg_min: tuple[float, ...] = FIRMWARE_SPEED_DEG_MIN
     base_watchdog: float = 0.2  # host sends zero velocity after this long without a command
     feedback_timeout: float = 0.3  # no valid base feedback frame this long is a stall
 
@@ -63,6 +65,8 @@ class DriversConfig:
                      "move_feed_deg_min", "stream_max_feed_deg_min"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"drivers.{name} must be positive")
+        if min(self.firmware_joint_speed_deg_min) <= 0:
+            raise ConfigError("drivers.firmware_joint_speed_deg_min entries must be positive")
         if self.max_unacked < 1:
             raise ConfigError("drivers.max_unacked must be at least 1")
 

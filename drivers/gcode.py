@@ -22,7 +22,9 @@ EOL_OUT = "\n"  # host → arm line ending ([GMAN] §1); the firmware also accep
 EOL_IN = "\r\n"  # arm → host line ending
 
 # Real-time bytes. `?` is documented; the other three are Grbl's, UNVERIFIED for Mirobot (A.3).
-STATUS_QUERY = b"?\n"  # [GMAN] ends every command with \n; Grbl would accept a bare b"?"
+# `?` is a real-time byte: sent bare, since on Grbl 0.9 a "\n" after it is an empty line that
+# may draw its own `ok` and shift the acknowledgements. The simulator accepts both forms.
+STATUS_QUERY = b"?"
 FEED_HOLD = b"!"
 CYCLE_START = b"~"
 SOFT_RESET = b"\x18"
@@ -47,6 +49,7 @@ INFO_FOLLOWED_BY_OK = False
 ERROR_FORMAT = "Error, {code},{text}"
 ALARM_FORMAT = "ALARM: {code},{text}"
 E_UNSUPPORTED = ("E112", "Unsupported command")
+E_LINE_OVERFLOW = ("E112", "Line overflow")  # Grbl's text; the Mirobot code is a guess
 E_NO_FEED = ("E113", "Undefined feed rate")
 E_ANGLE_RANGE = ("E119", "Axis angle out of range")
 A_HARD_LIMIT = ("A101", "Hard limit")

@@ -4,6 +4,9 @@ It owns the port (open, serialised writes, close), the driver's worker threads a
 fault: the first `DriverError` recorded wins, every public call raises it until the driver
 clears it, and the thread that records it sends the device's stop bytes at once. A subclass
 supplies `_send_stop` (and may extend `_on_fault`); messages name the device by `label`.
+
+Lock order: `_wlock` (writer) before `_lock` (state). Code holding `_lock` never writes, so a
+writer may take `_lock` (to check the fault, register work) and write as one step.
 """
 
 from __future__ import annotations
@@ -88,15 +91,19 @@ class SerialLink:
     def _write(self, data: bytes) -> None:
         """Write `data`; a failure records (and raises) `DriverDisconnected`, without a stop."""
         with self._wlock:
-            ser = self._serial
-            if ser is None:
-                raise DriverDisconnected(f"{self._label} port {self.port} is closed")
-            try:
-                ser.write(data)
-            except (serial.SerialException, OSError) as e:
-                err = DriverDisconnected(f"{self._label} port {self.port} write failed: {e}")
-                self._set_fault(err, stop=False)
-                raise err from e
+            self._write_locked(data)
+
+    def _write_locked(self, data: bytes) -> None:
+        """`_write` for a caller that holds `_wlock` (and not `_lock`)."""
+        ser = self._serial
+        if ser is None:
+            raise DriverDisconnected(f"{self._label} port {self.port} is closed")
+        try:
+            ser.write(data)
+        except (serial.SerialException, OSError) as e:
+            err = DriverDisconnected(f"{self._label} port {self.port} write failed: {e}")
+            self._set_fault(err, stop=False)
+            raise err from e
 
     def _chunks(self) -> Iterator[bytes]:
         """For the reader thread: each poll's bytes (maybe none) until shutdown; a read failure

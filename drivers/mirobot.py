@@ -8,9 +8,14 @@ is alive, sends the stop bytes at once. Every public call raises that error unti
 
 Velocity streaming (`stream_velocity`) turns each control tick's joint velocity into one short
 incremental block (`M21 G91 G01 … F…`) whose feed makes it last one tick, so the arm runs one
-tick behind the command and the planner never fills: at most `max_unacked` lines are ever
+tick behind the command and the planner never fills: a tick's velocity is scaled down
+uniformly (same direction) so no joint exceeds its firmware max speed
+(`DriversConfig.firmware_joint_speed_deg_min`), at most `max_unacked` lines are ever
 unacknowledged (a tick that finds the window full is merged into the next one), blocks are
 shortened when the firmware is behind, and rounding is carried over so nothing drifts.
+
+A line is registered and written under the write lock after re-checking the fault, so no
+command line ever follows the stop bytes of a recorded fault (lock order: `drivers.link`).
 """
 
 from __future__ import annotations
@@ -82,8 +87,9 @@ class MirobotDriver(SerialLink):
                          baud or self.cfg.arm_baud)
         self.lo_deg = np.array(self.cfg.joint_min_deg)
         self.hi_deg = np.array(self.cfg.joint_max_deg)
+        self.vmax_deg_s = np.array(self.cfg.firmware_joint_speed_deg_min) / 60.0
         self.stats = {"lines": 0, "garbage": 0, "unsolicited": 0, "merged_ticks": 0,
-                      "stops": 0, "banners": 0}
+                      "scaled_ticks": 0, "stops": 0, "banners": 0}
         self.last_stop: float | None = None  # monotonic time the last stop bytes were written
         self._status_cv = threading.Condition(self._lock)
         self._inflight: deque[_InFlight] = deque()
@@ -93,6 +99,7 @@ class MirobotDriver(SerialLink):
         self._expect_reset_until = 0.0
         self._stream: _Stream | None = None
         self._last_poll = 0.0
+        self._speed_warned = False
         self._open()
 
     # -- connection ----------------------------------------------------------------------------
@@ -185,6 +192,8 @@ class MirobotDriver(SerialLink):
         q_deg = rads_to_degs(q)
         if q_deg.shape != (6,) or not np.all(np.isfinite(q_deg)):
             raise ValueError(f"joint target must be 6 finite angles, got {q!r}")
+        if speed is not None and not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"move speed must be a positive number of rad/s, got {speed!r}")
         start = rads_to_degs(self.status().joints)
         target = start + q_deg if relative else q_deg
         self.check_limits(degs_to_rads(target))
@@ -193,19 +202,31 @@ class MirobotDriver(SerialLink):
         self._command(gcode.joint_move(q_deg, relative=relative, feed_deg_min=feed),
                       self.cfg.reply_timeout)
         if wait:
-            distance = float(np.linalg.norm(target - start))
-            self._wait_idle(target, distance / (feed / 60.0) + self.cfg.reply_timeout + 1.0)
+            expected = self._block_time(target - start, feed)
+            self._wait_idle(target, expected + self.cfg.reply_timeout + 1.0)
 
     def stream_velocity(self, qdot: np.ndarray, dt: float) -> None:
-        """Follow joint velocity qdot (6,) rad/s for the next `dt` s (call once per tick)."""
+        """Follow joint velocity qdot (6,) rad/s for the next `dt` s (call once per tick).
+        A qdot beyond a joint's firmware max speed is scaled down uniformly (counted in
+        `stats["scaled_ticks"]`, warned once): the arm follows the scaled command."""
         self._check()
         now = time.monotonic()
+        qdot_deg = rads_to_degs(qdot)
+        if qdot_deg.shape != (6,) or not np.all(np.isfinite(qdot_deg * dt)):
+            raise ValueError(f"joint velocity must be 6 finite values, got {qdot!r}")
+        peak = float(np.max(np.abs(qdot_deg) / self.vmax_deg_s))
+        if peak > 1.0:
+            qdot_deg = qdot_deg / peak
+            self.stats["scaled_ticks"] += 1
+            if not self._speed_warned:
+                self._speed_warned = True
+                log.warning("streamed joint velocity is %.2f× a firmware max joint speed; "
+                            "scaled down uniformly (further ticks counted in "
+                            "stats['scaled_ticks'], not logged)", peak)
         if self._stream is None:
             self._stream = _Stream(origin=rads_to_degs(self.status().joints), queue_end=now)
         st = self._stream
-        step = rads_to_degs(qdot) * dt
-        if step.shape != (6,) or not np.all(np.isfinite(step)):
-            raise ValueError(f"joint velocity must be 6 finite values, got {qdot!r}")
+        step = qdot_deg * dt
         target = st.origin + st.commanded + step
         outward = ((target < self.lo_deg) & (step < 0)) | ((target > self.hi_deg) & (step > 0))
         if np.any(outward):
@@ -229,7 +250,7 @@ class MirobotDriver(SerialLink):
         line = gcode.joint_move(delta, relative=True, feed_deg_min=feed)
         self._submit(line, streamed=True)
         st.sent = st.sent + delta
-        st.queue_end = max(now, st.queue_end) + length / (math.ceil(feed) / 60.0)
+        st.queue_end = max(now, st.queue_end) + self._block_time(delta, math.ceil(feed))
 
     def end_stream(self) -> None:
         """Forget streaming state (the next `stream_velocity` starts from a fresh status)."""
@@ -268,12 +289,22 @@ class MirobotDriver(SerialLink):
                if not lo - 1e-9 <= v <= hi + 1e-9]
         return "joint target outside limits, nothing sent: " + "; ".join(bad)
 
+    def _block_time(self, delta_deg: np.ndarray, feed_deg_min: float) -> float:
+        """Firmware time (s) of a G01 joint block: the feed along the joint vector, each joint
+        capped at its firmware max speed."""
+        return max(float(np.linalg.norm(delta_deg)) / (feed_deg_min / 60.0),
+                   float(np.max(np.abs(delta_deg) / self.vmax_deg_s)))
+
     def _submit(self, line: str, *, expects_info: bool = False, streamed: bool = False
                 ) -> _InFlight:
-        item = _InFlight(line, time.monotonic(), expects_info, streamed)
-        with self._lock:
-            self._inflight.append(item)
-        self._write((line + gcode.EOL_OUT).encode("ascii"))
+        """Register and write one line, or raise the recorded fault: both under `_wlock`, so a
+        line is written before a fault's stop bytes or not at all."""
+        with self._wlock:
+            with self._lock:
+                self._raise_fault()
+                item = _InFlight(line, time.monotonic(), expects_info, streamed)
+                self._inflight.append(item)
+            self._write_locked((line + gcode.EOL_OUT).encode("ascii"))
         return item
 
     def _command(self, line: str, timeout: float, *, expects_info: bool = False) -> gcode.Reply:
@@ -307,7 +338,10 @@ class MirobotDriver(SerialLink):
             if settled >= 2:
                 return
             time.sleep(0.05)
-        raise DriverTimeout(f"Mirobot did not reach the target within {timeout:.1f} s")
+        err = DriverTimeout(f"Mirobot did not reach the target within {timeout:.1f} s; arm "
+                            "stopped, call recover()")
+        self._set_fault(err)
+        raise err
 
     def _send_stop(self, *, wait: bool = False) -> None:
         """Feed hold + soft reset, if the line is alive; with `wait`, also wait (up to

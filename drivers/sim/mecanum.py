@@ -5,7 +5,8 @@ ramps each body-velocity component toward the target with acceleration limits (t
 target smoothing), clamps every wheel to ±3.5 m/s through the firmware's inverse kinematics,
 reports the forward kinematics of the wheel speeds, and streams 24-byte feedback frames at
 20 Hz with IMU (gravity on z, yaw rate on gyro z, zero while stopped) and battery voltage. More
-than 1 s without a valid command zeroes the target, like the firmware watchdog. The power-on
+than 1 s without a valid velocity command zeroes the target, like the firmware watchdog
+(flags 1–2 carry a velocity too, other flags are ignored: `MOTION_FLAGS`). The power-on
 dead time (commands ignored) is `startup_delay`, 0 by default (the real board: ~12 s).
 
 Run standalone: ``python -m drivers.sim.mecanum`` prints the device path first, then serves.
@@ -32,6 +33,8 @@ PHYSICS_HZ = 100.0  # balance_task rate
 WATCHDOG_S = 1.0  # command_lostcount > 100 ticks of 100 Hz
 FIRMWARE_MAX_SPEED = 3.5  # limt_max_speed (m/s), per wheel and per target component
 GRAVITY = 9.8
+# Command byte 1 values whose velocity drives the base (B.2): 0 normal, 1–2 auto-recharge.
+MOTION_FLAGS = (frames.FLAG_NORMAL, 1, 2)
 
 
 class MecanumSim(PtyDevice):
@@ -74,16 +77,26 @@ class MecanumSim(PtyDevice):
 
     def on_data(self, data: bytes, now: float) -> None:
         for _, raw in self.scanner.feed(data):
-            decoded = frames.decode_command(raw)
-            if decoded is None or now - self.power_on < self.startup_delay:
-                continue
-            flag, v = decoded
-            self.commands_ok += 1
-            self.last_command = now
-            self.command_log.append((now, v))
-            if flag == frames.FLAG_NORMAL:
-                self.target = np.clip(v, -FIRMWARE_MAX_SPEED, FIRMWARE_MAX_SPEED)
+            try:
+                self._command(raw, now)
+            except Exception:  # a simulator bug: report it, drop the frame, keep serving
+                self.report_error()
         self.commands_bad = self.scanner.rejected
+
+    def _command(self, raw: bytes, now: float) -> None:
+        """Apply one command frame. Flags in `MOTION_FLAGS` carry a velocity (the recharge
+        modes drive like a normal command: no dock is simulated); any other flag (3 = docking
+        speed) is counted but ignored entirely, so it does not feed the watchdog either."""
+        decoded = frames.decode_command(raw)
+        if decoded is None or now - self.power_on < self.startup_delay:
+            return
+        flag, v = decoded
+        self.commands_ok += 1
+        if flag not in MOTION_FLAGS:
+            return
+        self.last_command = now
+        self.command_log.append((now, v))
+        self.target = np.clip(v, -FIRMWARE_MAX_SPEED, FIRMWARE_MAX_SPEED)
 
     def on_tick(self, now: float) -> None:
         step = 1.0 / PHYSICS_HZ

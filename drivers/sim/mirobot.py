@@ -5,10 +5,12 @@ port (the real board resets on open), `Alarm` (locked) until `$H` or `M50`, join
 M21 mode (G90/G91, G00 at the per-joint maximum speed, G01 at feed F in °/min along the joint
 vector, both capped by the per-joint maximum), Cartesian moves in M20 mode, a 16-block planner
 whose `ok` is sent when a line is accepted (so a full planner delays `ok`: Grbl flow control),
-firmware soft limits rejected with an error line, `?` status at any time (also during motion),
-feed hold `!`, cycle start `~`, soft reset Ctrl-X, `$$` / `$n=v` settings, `M3S` / `M4E` tool
-PWM. Commands are case-insensitive, with or without spaces, ended by `\\n` or `\\r\\n`; replies
-end in `\\r\\n`. Reply texts are the constants of `drivers.gcode`.
+firmware soft limits rejected with an error line (a rejected line changes no modal state; a
+line over `RX_LINE_MAX` characters is refused whole), `G04 P<s>` answered when the dwell ends,
+`?` status at any time (also during motion), feed hold `!`, cycle start `~`, soft reset Ctrl-X
+(also `%`), `$$` / `$n=v` settings, `M3S` / `M4E` tool PWM. Commands are case-insensitive,
+with or without spaces, ended by `\\n` or `\\r\\n`; replies end in `\\r\\n`.
+Reply texts are the constants of `drivers.gcode`.
 
 Run standalone: ``python -m drivers.sim.mirobot`` prints the device path first, then serves.
 """
@@ -35,6 +37,10 @@ PLANNER_SLOTS = 16  # Grbl 0.9 planner blocks
 # every connection. Off by default, so a session can span several connections (CLI calls).
 RESET_ON_CONNECT = False
 RAIL_SPEED_MM_MIN = 500.0  # $113
+RX_LINE_MAX = 256  # receive buffer (characters per line); a longer line is refused whole
+# Modal state a line may change; a rejected line restores it (Grbl checks a block before acting).
+_MODAL = ("locked", "joint_mode", "relative", "rapid", "feed", "pump", "valve", "dwell_until",
+          "dwell_ok")
 _WORD_RE = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
 _SETTING_RE = re.compile(r"^\$(\d+)=([-+]?(?:\d+\.?\d*|\.\d+))$")
 _AXES = "XYZABCD"
@@ -123,10 +129,12 @@ class MirobotSim(PtyDevice):
         self.pump = 0
         self.valve = 0
         self.planner: deque[_Segment] = deque()
-        self.pending: deque[str] = deque()
+        self.pending: deque[str | None] = deque()  # None: a line that overflowed the buffer
         self.rx = bytearray()
+        self.rx_overflow = False
         self.hold_at: float | None = None
         self.dwell_until = 0.0
+        self.dwell_ok = False  # a G04's `ok` is due when the dwell ends
 
     def on_connect(self, now: float) -> None:
         if self.reset_on_connect:
@@ -153,11 +161,17 @@ class MirobotSim(PtyDevice):
             elif ch == "\n":
                 line = self.rx.decode("ascii", "replace").strip()
                 self.rx.clear()
-                if line:
+                if self.rx_overflow:
+                    self.rx_overflow = False
+                    self._log(now, "line", line[:40] + "... (overflow)")
+                    self.pending.append(None)
+                elif line:
                     self._log(now, "line", line)
                     self.pending.append(line)
-            elif len(self.rx) < 256:
+            elif len(self.rx) < RX_LINE_MAX:
                 self.rx.append(byte)
+            else:
+                self.rx_overflow = True
         self._run_pending(now)
 
     def on_tick(self, now: float) -> None:
@@ -210,6 +224,7 @@ class MirobotSim(PtyDevice):
         self.pending.clear()
         self.hold_at = None
         self.dwell_until = 0.0
+        self.dwell_ok = False
 
     def _feed_hold(self, now: float) -> None:
         if self.hold_at is None and self.planner and self.planner[0].start is not None:
@@ -225,6 +240,7 @@ class MirobotSim(PtyDevice):
         moving = bool(self.planner) and self.hold_at is None  # a held arm has stopped
         self._halt(now)
         self.rx.clear()
+        self.rx_overflow = False
         self.relative, self.rapid = False, True
         if moving:
             self.locked = True  # position after an aborted cycle is not trusted
@@ -243,13 +259,28 @@ class MirobotSim(PtyDevice):
     # -- line execution ------------------------------------------------------------------------
 
     def _run_pending(self, now: float) -> None:
-        while self.pending and now >= self.dwell_until:
-            if not self._execute(self.pending[0], now):
+        while now >= self.dwell_until:
+            if self.dwell_ok:
+                self.dwell_ok = False
+                self._reply("ok", now)
+            if not self.pending:
+                return
+            line = self.pending.popleft()  # popped first: executing it may reset (`%`)
+            try:
+                done = self._execute(line, now)
+            except Exception:  # a simulator bug: report it, refuse the line, keep serving
+                self.report_error()
+                self._reply(gcode.format_error(gcode.E_UNSUPPORTED), now)
+                continue
+            if not done:
+                self.pending.appendleft(line)
                 return  # blocked: planner full or waiting for motion to finish
-            self.pending.popleft()
 
-    def _execute(self, line: str, now: float) -> bool:
+    def _execute(self, line: str | None, now: float) -> bool:
         """Run one line; False if it must wait (nothing replied yet)."""
+        if line is None:
+            self._reply(gcode.format_error(gcode.E_LINE_OVERFLOW), now)
+            return True
         text = line.upper().replace(" ", "").replace("\t", "")
         idle = not self.planner and self.hold_at is None
         if text.startswith("@"):  # RS-485 address prefix
@@ -281,6 +312,7 @@ class MirobotSim(PtyDevice):
 
     def _apply(self, m_codes: list[int], g_codes: list[int], values: dict[str, float],
                axes: dict[str, float], now: float) -> bool:
+        saved = {name: getattr(self, name) for name in _MODAL}
         info = None
         for m in m_codes:
             if m == 50:
@@ -299,15 +331,20 @@ class MirobotSim(PtyDevice):
                 self.relative = g == 91
             elif g in (0, 1):
                 self.rapid = g == 0
-            elif g == 4:
+            elif g == 4:  # `ok` when the dwell ends (`_run_pending`)
                 self.dwell_until = now + values.get("P", 0.0)
+                self.dwell_ok = True
         if "F" in values:
             self.feed = values["F"] if values["F"] > 0 else self.feed
         if axes:
             error = self._queue_motion(axes, now)
             if error is not None:
+                for name, value in saved.items():
+                    setattr(self, name, value)
                 self._reply(error, now)
                 return True
+        if self.dwell_ok:
+            return True
         only_info = info is not None and len(m_codes) == 1 and not g_codes and not values
         if only_info:
             self._reply(info, now)
@@ -339,7 +376,7 @@ class MirobotSim(PtyDevice):
             sol = kin.solve(cart, base[:6])
             if sol is None:
                 return gcode.format_error(("E118", "Outside workspace"))
-            rail = base[6] + axes["D"] if self.relative else axes["D"] if "D" in axes else base[6]
+            rail = base[6] + axes.get("D", 0.0) if self.relative else axes.get("D", base[6])
             target = np.concatenate([sol, [rail]])
         if self.settings[20] and not self._within_limits(target):
             return gcode.format_error(gcode.E_ANGLE_RANGE)

@@ -9,6 +9,9 @@ driver can reconnect after `disconnect()`.
 
 Faults (all thread-safe, applied to what the device sends): `inject` raw bytes, `corrupt_rate`
 bit flips, `delay` latency, `drop(n)` replies, `mute(seconds)`, `disconnect()`.
+
+An exception raised by a hook is a simulator bug: its traceback goes to stderr (at most one a
+second), it is counted in `hook_errors`, and the device keeps serving.
 """
 
 from __future__ import annotations
@@ -20,10 +23,13 @@ import os
 import random
 import select
 import signal
+import sys
 import threading
 import time
+import traceback
 import tty
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Self
 
@@ -43,6 +49,8 @@ class PtyDevice:
         self.delay = 0.0  # latency added to every reply (s)
         self.bytes_in = 0
         self.bytes_out = 0
+        self.hook_errors = 0
+        self._last_error_report = -1.0
         self._drop = 0
         self._mute_until = 0.0
         self._outbox: deque[tuple[float, bytes]] = deque()
@@ -63,6 +71,11 @@ class PtyDevice:
     def pty_path(self) -> str:
         """The current pty slave path (changes on `replug`)."""
         return self._slave_name
+
+    @property
+    def alive(self) -> bool:
+        """Whether the serving thread (started by `start`) is running."""
+        return self._thread is not None and self._thread.is_alive()
 
     def start(self) -> Self:
         """Serve in a daemon thread."""
@@ -221,16 +234,34 @@ class PtyDevice:
                     self.on_connect(now)
                 if data:
                     self.bytes_in += len(data)
-                    self.on_data(data, now)
+                    self._guarded(self.on_data, data, now)
                 while self._outbox and self._outbox[0][0] <= now:
                     self._write(self._outbox.popleft()[1])
-                self.on_tick(now)
+                self._guarded(self.on_tick, now)
             if hup:
                 time.sleep(self.TICK)  # poll returns at once while nobody holds the slave
 
 
+    def _guarded(self, hook: Callable[..., None], *args: object) -> None:
+        """Run a hook; an exception is reported (see the module docstring), not fatal."""
+        try:
+            hook(*args)
+        except Exception:
+            self.report_error()
+
+    def report_error(self) -> None:
+        """Count the exception being handled; print its traceback unless one was printed in
+        the last second."""
+        self.hook_errors += 1
+        now = time.monotonic()
+        if now - self._last_error_report >= 1.0:
+            self._last_error_report = now
+            traceback.print_exc(file=sys.stderr)
+
+
 def serve_until_killed(*sims: PtyDevice, labels: tuple[str, ...] = ()) -> int:
-    """Print each simulator's path (labelled when `labels` given), serve until SIGINT/SIGTERM."""
+    """Print each simulator's path (labelled when `labels` given), serve until SIGINT/SIGTERM.
+    Returns 0, or 1 if a serving thread died."""
     for i, sim in enumerate(sims):
         print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
         sim.start()
@@ -242,8 +273,12 @@ def serve_until_killed(*sims: PtyDevice, labels: tuple[str, ...] = ()) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    while not stop:
+    while not stop and all(sim.alive for sim in sims):
         time.sleep(0.05)
+    dead = [type(sim).__name__ for sim in sims if not sim.alive]
     for sim in sims:
         sim.stop()
+    if dead:
+        print(f"simulator thread died: {', '.join(dead)}", file=sys.stderr, flush=True)
+        return 1
     return 0
