@@ -6,19 +6,25 @@ copied from the datasheet and firmware tables; the driver converts them once.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from mobile_arm.config import ConfigError, load_section
+from mobile_arm.dh import FIRMWARE_SPEED_DEG_S, MIROBOT_DH
 
-# Paper DH-table ranges ∩ firmware soft limits (PROTOCOLS.md A.6), J1..J6, degrees.
-CLIENT_MIN_DEG = (-100.0, -30.0, -170.0, -180.0, -180.0, -180.0)
-CLIENT_MAX_DEG = (100.0, 70.0, 50.0, 180.0, 36.0, 180.0)
 # Firmware soft limits $14x / $13x (PROTOCOLS.md A.6), J1..J6, degrees. UNVERIFIED reference point.
 FIRMWARE_MIN_DEG = (-100.0, -30.0, -170.0, -350.0, -205.0, -360.0)
 FIRMWARE_MAX_DEG = (160.0, 70.0, 60.0, 350.0, 36.0, 360.0)
-# Firmware max joint speeds $11x from reset.xml (PROTOCOLS.md A.6), J1..J6, deg/min.
-FIRMWARE_SPEED_DEG_MIN = (1800.0, 1500.0, 1800.0, 1800.0, 1500.0, 2500.0)
+# Client-side limits: the paper's DH-table ranges (mobile_arm.dh) ∩ the firmware soft limits.
+CLIENT_MIN_DEG = tuple(
+    max(math.degrees(row.lower), lo) for row, lo in zip(MIROBOT_DH, FIRMWARE_MIN_DEG, strict=True)
+)
+CLIENT_MAX_DEG = tuple(
+    min(math.degrees(row.upper), hi) for row, hi in zip(MIROBOT_DH, FIRMWARE_MAX_DEG, strict=True)
+)
+# Firmware max joint speeds $11x from reset.xml (mobile_arm.dh), J1..J6, deg/min.
+FIRMWARE_SPEED_DEG_MIN = tuple(60.0 * v for v in FIRMWARE_SPEED_DEG_S)
 
 
 @dataclass(frozen=True)

@@ -108,7 +108,8 @@ class SafetyFilter:
     """QP2 for one robot model, solved exactly by daqp, warm-started from the last command."""
 
     def __init__(self, robot: MobileArm, dt: float | None = None, config: Config | None = None):
-        cfg = (config or robot.config).filter
+        config = config or robot.config
+        cfg = config.filter
         self.robot = robot
         self.dt = float(cfg.dt if dt is None else dt)
         self.gamma, self.joint_gamma, self.margin = cfg.gamma, cfg.joint_gamma, cfg.margin
@@ -120,7 +121,7 @@ class SafetyFilter:
                     f"filter.{name} = {g} with dt = {self.dt}: need 0 < {name}·dt ≤ 1 for the "
                     f"discrete-time barrier to hold"
                 )
-        self.mecanum = MecanumKinematics.from_config((config or robot.config).mecanum)
+        self.mecanum = MecanumKinematics.from_config(config.mecanum)
         self.v_max = robot.velocity_limit
         self.q_lo, self.q_hi = robot.lower, robot.upper
         self._joint_slack = self.joint_gamma * JOINT_TOL

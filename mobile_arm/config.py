@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from mobile_arm.dh import DATASHEET_SPEED_DEG_S, FIRMWARE_SPEED_DEG_S
+
 T = TypeVar("T")
 
 #: Top-level sections of the config file; a section not listed here is an error.
@@ -63,11 +65,11 @@ class RobotConfig:
 class LimitsConfig:
     """Velocity limits: joints in rad/s (J1..J6), base in m/s and rad/s."""
 
-    # The smaller of the datasheet speeds (31, 65, 28, 110, 33, 66 °/s) and the firmware's
-    # factory max speeds ($11x in reset.xml: 30, 25, 30, 30, 25, 41.7 °/s): the arm must be able
-    # to follow every command the filter allows, or it lags behind the checked trajectory.
+    # The smaller of the datasheet and the firmware max speeds (mobile_arm.dh): the arm must
+    # follow every command the filter allows, or it lags behind the checked trajectory.
     joint_velocity: tuple[float, ...] = tuple(
-        math.radians(v) for v in (30.0, 25.0, 28.0, 30.0, 25.0, 2500.0 / 60.0)
+        math.radians(min(speeds))
+        for speeds in zip(DATASHEET_SPEED_DEG_S, FIRMWARE_SPEED_DEG_S, strict=True)
     )
     base_velocity: tuple[float, float, float] = (0.5, 0.5, 1.0)  # |x_dot|, |y_dot|, |yaw_dot|
     base_travel: tuple[float, float, float] = (50.0, 50.0, 100.0)  # |x|, |y| (m), |yaw| (rad)
