@@ -22,7 +22,10 @@ from mobile_arm.dh import DATASHEET_SPEED_DEG_S, FIRMWARE_SPEED_DEG_S
 T = TypeVar("T")
 
 #: Top-level sections of the config file; a section not listed here is an error.
-SECTIONS = ("robot", "limits", "filter", "mecanum", "perception", "drivers")
+SECTIONS = (
+    "robot", "limits", "filter", "mecanum", "perception", "drivers",
+    "planner", "grasp", "recording", "daemon",
+)
 
 
 class ConfigError(ValueError):

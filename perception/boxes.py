@@ -2,76 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import cv2
 import numpy as np
+
+from mobile_arm.box import Box, yaw_rotation
 
 _MAX_HULL_POINTS = 4000  # the rectangle's orientation is fitted on at most this many points
 _COARSE_YAWS = np.radians(np.arange(0.0, 90.0, 1.5))
 _FINE_YAWS = np.radians(np.arange(-1.5, 1.55, 0.05))
-
-
-def yaw_rotation(yaw: float) -> np.ndarray:
-    """(3, 3) rotation about world z by `yaw` (rad)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-@dataclass(frozen=True)
-class Box:
-    """Oriented box: `center` (3,), `half_sizes` (3,) along the columns of `rotation` (3, 3).
-
-    `uncertainty` (m) is the measured standard deviation of the box's faces; 0 for exact boxes.
-    """
-
-    center: np.ndarray
-    half_sizes: np.ndarray
-    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
-    uncertainty: float = 0.0
-
-    @property
-    def yaw(self) -> float:
-        """Rotation about world z (rad), for boxes standing on the ground."""
-        return float(np.arctan2(self.rotation[1, 0], self.rotation[0, 0]))
-
-    def corners(self) -> np.ndarray:
-        """(8, 3) corner points."""
-        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
-        return self.center + (signs * self.half_sizes) @ self.rotation.T
-
-    def contains(self, points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-        """(n,) bool: which of points (n, 3) lie inside the box (within `tol`)."""
-        local = (np.atleast_2d(points) - self.center) @ self.rotation
-        return np.all(np.abs(local) <= self.half_sizes + tol, axis=1)
-
-    def contains_box(self, other: Box, tol: float = 1e-9) -> bool:
-        """Whether `other` lies entirely inside this box."""
-        return bool(np.all(self.contains(other.corners(), tol)))
-
-    def inflated(self, margin: float) -> Box:
-        """The box grown by `margin` (m) on every face."""
-        return Box(self.center, self.half_sizes + margin, self.rotation, self.uncertainty)
-
-    def quaternion_xyzw(self) -> np.ndarray:
-        """(4,) unit quaternion of `rotation`, x, y, z, w (Shepperd's method, w >= 0)."""
-        R = self.rotation
-        trace = float(np.trace(R))
-        i = int(np.argmax([trace, R[0, 0], R[1, 1], R[2, 2]]))
-        if i == 0:
-            s = 2.0 * np.sqrt(1.0 + trace)
-            q = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], s * s / 4])
-        elif i == 1:
-            s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-            q = np.array([s * s / 4, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0], R[2, 1] - R[1, 2]])
-        elif i == 2:
-            s = 2.0 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
-            q = np.array([R[0, 1] + R[1, 0], s * s / 4, R[1, 2] + R[2, 1], R[0, 2] - R[2, 0]])
-        else:
-            s = 2.0 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
-            q = np.array([R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], s * s / 4, R[1, 0] - R[0, 1]])
-        q /= np.linalg.norm(q)
-        return -q if q[3] < 0 else q
 
 
 def aligned(box: Box, yaw: float) -> Box:

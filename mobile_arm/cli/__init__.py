@@ -1,4 +1,9 @@
-"""The `mobile-arm` command: one entry point, subcommands registered by each package."""
+"""The `mobile-arm` command: one entry point, subcommands registered by each package.
+
+Every command module exposes ``register(sub)``; it imports only the standard library at module
+level so that ``mobile-arm --help`` starts fast, and imports what its command needs in its
+``run`` function.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,9 @@ from collections.abc import Sequence
 
 import drivers.cli
 import perception.cli
-from mobile_arm import check
+from mobile_arm.cli import check, config, inspect, run, sim
+
+COMMANDS = (check, sim, inspect, run, config, drivers.cli, perception.cli)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,9 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--config", help="TOML config file (default: built-in defaults)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    check.register(sub)
-    drivers.cli.register(sub)
-    perception.cli.register(sub)
+    for module in COMMANDS:
+        module.register(sub)
     return parser
 
 
