@@ -13,7 +13,7 @@ from pathlib import Path
 from mobile_arm.config import ConfigError, load_section
 from mobile_arm.dh import FIRMWARE_SPEED_DEG_S, MIROBOT_DH
 
-# Firmware soft limits $14x / $13x (PROTOCOLS.md A.6), J1..J6, degrees. UNVERIFIED reference point.
+# Firmware soft limits $14x / $13x (drivers/README.md), J1..J6, degrees. UNVERIFIED reference.
 FIRMWARE_MIN_DEG = (-100.0, -30.0, -170.0, -350.0, -205.0, -360.0)
 FIRMWARE_MAX_DEG = (160.0, 70.0, 60.0, 350.0, 36.0, 360.0)
 # Client-side limits: the paper's DH-table ranges (mobile_arm.dh) ∩ the firmware soft limits.

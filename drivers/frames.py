@@ -1,4 +1,4 @@
-"""WHEELTEC base controller binary frames (PROTOCOLS.md B.2–B.4) and a resynchronising scanner.
+"""WHEELTEC base controller binary frames (drivers/README.md) and a resynchronising scanner.
 
 Command, host → base, 11 bytes: 7B flag 00 vx vy ωz BCC 7D (int16 big-endian, mm/s and mrad/s).
 Feedback, base → host, 24 bytes: 7B stop vx vy ωz ax ay az gx gy gz mV BCC 7D. BCC is the XOR
@@ -114,7 +114,7 @@ COMMAND = FrameKind(HEADER, TAIL, COMMAND_LEN)
 @dataclass
 class FrameScanner:
     """Rolling-buffer scanner: at each header byte wait for a whole frame, accept it if tail and
-    BCC match, otherwise drop only that one byte and search again (PROTOCOLS.md B.4). Bytes that
+    BCC match, otherwise drop only that one byte and search again (drivers/README.md). Bytes that
     start no valid frame are counted in `skipped`; header bytes whose frame failed in `rejected`.
     Never raises on any input."""
 

@@ -1,4 +1,4 @@
-"""Mirobot G-code vocabulary (PROTOCOLS.md part A): command text, reply text, status line.
+"""Mirobot G-code vocabulary (drivers/README.md): command text, reply text, status line.
 
 Shared by the driver and the firmware simulator, so each UNVERIFIED detail is one constant or
 one function here: banner text, error/alarm line formats, the status-query bytes, the real-time

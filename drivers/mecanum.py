@@ -1,4 +1,4 @@
-"""WHEELTEC-style Mecanum base driver over pyserial (PROTOCOLS.md part B). Implements `BaseDriver`.
+"""WHEELTEC-style Mecanum base driver over pyserial (drivers/README.md). Implements `BaseDriver`.
 
 `send_velocity` scales the body velocity down to the shared wheel-speed limit
 (`mobile_arm.mecanum.MecanumKinematics.saturate`, the same rows the SafetyFilter uses), encodes

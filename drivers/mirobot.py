@@ -1,4 +1,4 @@
-"""WLKATA Mirobot driver over pyserial (G-code, PROTOCOLS.md part A). Implements `ArmDriver`.
+"""WLKATA Mirobot driver over pyserial (G-code, drivers/README.md). Implements `ArmDriver`.
 
 One reader thread owns the input side: it classifies every line (`drivers.gcode.classify`),
 matches `ok` / `Info` / error replies to the lines in flight (first in, first out), keeps the

@@ -17,7 +17,7 @@ from drivers.sim.mecanum import MecanumSim
 from drivers.sim.mirobot import MirobotSim
 
 PERIOD = 0.02  # control period of the tests (50 Hz)
-# The regex of PROTOCOLS.md A.4 ([MPY]/[WMP]), as a third-party client would use it.
+# The status-line regex of the mirobot-py / wlkata-mirobot-python clients, used as they use it.
 STATUS_RE = re.compile(
     r"<([^,]*),Angle\(ABCDXYZ\):([-\.\d,]*),Cartesian coordinate\(XYZ RxRyRz\):([-.\d,]*),"
     r"Pump PWM:(\d+),Valve PWM:(\d+),Motion_MODE:(\d)>"

@@ -1,4 +1,4 @@
-"""The Mirobot simulator at byte level, as a third-party client following PROTOCOLS.md sees it."""
+"""The Mirobot simulator at byte level, as a third-party client following the protocol sees it."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from tests.drivers_fixtures import STATUS_RE, ask, read_until, wait_for
 
 
 def angles(line: str) -> list[float]:
-    """J1..J6 from a status line via the PROTOCOLS.md regex (slot order J4 J5 J6 D J1 J2 J3)."""
+    """J1..J6 from a status line via the clients' regex (slot order J4 J5 J6 D J1 J2 J3)."""
     m = STATUS_RE.search(line)
     assert m, line
     v = [float(x) for x in m.group(2).split(",")]

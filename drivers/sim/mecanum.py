@@ -1,4 +1,4 @@
-"""WHEELTEC Mecanum base controller simulator on a pseudo-terminal (PROTOCOLS.md part B).
+"""WHEELTEC Mecanum base controller simulator on a pseudo-terminal (drivers/README.md).
 
 Receives 11-byte command frames (resynchronising; bad tail/BCC frames are dropped and counted),
 ramps each body-velocity component toward the target with acceleration limits (the firmware's
@@ -38,8 +38,9 @@ MOTION_FLAGS = (frames.FLAG_NORMAL, 1, 2)
 
 
 class MecanumSim(PtyDevice):
-    """Simulated base. Inspect `velocity`, `pose` (true x, y, yaw), `commands_ok`, `commands_bad`,
-    `command_log` ((time, velocity) of valid commands); set `stopped` for the enable switch."""
+    """Simulated base. Observe `body_velocity`, `target_velocity`, `wheel_speeds`, `true_pose`
+    (thread-safe copies), `commands_ok`, `commands_bad`, `command_log` ((time, velocity) of valid
+    commands); set `stopped` for the enable switch; fault hooks are those of `PtyDevice`."""
 
     def __init__(
         self,
@@ -63,6 +64,35 @@ class MecanumSim(PtyDevice):
         self.command_log: deque[tuple[float, np.ndarray]] = deque(maxlen=10000)
         super().__init__(link=link, seed=seed)
         self.on_power_up(time.monotonic())
+
+    # -- observer (thread-safe copies, SI units) ------------------------------------------------
+
+    @property
+    def body_velocity(self) -> np.ndarray:
+        """Actual body velocity (3,): vx, vy (m/s), wz (rad/s), the forward kinematics of the
+        wheel speeds after the firmware's ramp and clamp; integrate it for the true base pose."""
+        with self.lock:
+            return self.velocity.copy()
+
+    @property
+    def target_velocity(self) -> np.ndarray:
+        """Commanded body velocity (3,) after the firmware clamp (the ramp's target); zero while
+        the enable switch is off or the watchdog has expired."""
+        with self.lock:
+            return np.zeros(3) if self.stopped else self.target.copy()
+
+    @property
+    def wheel_speeds(self) -> np.ndarray:
+        """Actual wheel rim speeds (4,) m/s, in `MecanumKinematics` wheel order."""
+        with self.lock:
+            return self.kinematics.wheel_speeds(self.velocity)
+
+    @property
+    def true_pose(self) -> np.ndarray:
+        """Ground-truth pose (3,): x, y (m), yaw (rad), integrated from the actual velocity at
+        `PHYSICS_HZ` since power-up."""
+        with self.lock:
+            return self.pose.copy()
 
     def on_power_up(self, now: float) -> None:
         self.power_on = now

@@ -1,4 +1,4 @@
-"""Mirobot firmware simulator on a pseudo-terminal (PROTOCOLS.md part A).
+"""Mirobot firmware simulator on a pseudo-terminal (protocol notes: drivers/README.md).
 
 Behaves like the Grbl-derived controller over real bytes: boot banner when a client opens the
 port (the real board resets on open), `Alarm` (locked) until `$H` or `M50`, joint moves in
@@ -60,7 +60,8 @@ class _Segment:
 
 
 class MirobotSim(PtyDevice):
-    """Simulated Mirobot controller. Thread-safe inspection: `joints_deg()`, `state`, `events`."""
+    """Simulated Mirobot controller. Thread-safe inspection: `joints` (rad), `joints_deg()`,
+    `state`, `events`; fault hooks: `trigger_alarm()` and those of `PtyDevice`."""
 
     def __init__(
         self,
@@ -94,6 +95,11 @@ class MirobotSim(PtyDevice):
         """Current joint angles J1..J6 (deg)."""
         with self.lock:
             return self._pose(time.monotonic() if now is None else now)[:6].copy()
+
+    @property
+    def joints(self) -> np.ndarray:
+        """Actual joint angles J1..J6 (6,) in rad, now (a copy; thread-safe)."""
+        return np.radians(self.joints_deg())
 
     @property
     def state(self) -> str:

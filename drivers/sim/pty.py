@@ -5,10 +5,13 @@ path (e.g. ``/dev/pts/7``) with pyserial like a real port. It notices when a cli
 closes the port (the master reports POLLHUP while no client holds the slave), so a subclass can
 behave like a board that resets when the host opens it. Optionally a symlink (``link``) names
 the current slave, like a udev alias: `replug()` makes a new pty and repoints the link, so a
-driver can reconnect after `disconnect()`.
+driver can reconnect after `disconnect()`. The link is created only where nothing exists
+(`LinkExistsError` otherwise: a file, a device node or someone else's link is never replaced),
+and only a link that still points at this device's pty is repointed or removed.
 
-Faults (all thread-safe, applied to what the device sends): `inject` raw bytes, `corrupt_rate`
-bit flips, `delay` latency, `drop(n)` replies, `mute(seconds)`, `disconnect()`.
+Faults (all public and thread-safe, applied to what the device sends): `inject` raw bytes,
+`garbage(n)` a line of random bytes, `corrupt_rate` bit flips, `delay` latency, `drop(n)` replies,
+`mute(seconds)`, `disconnect()` (then `replug()`).
 
 An exception raised by a hook is a simulator bug: its traceback goes to stderr (at most one a
 second), it is counted in `hook_errors`, and the device keeps serving.
@@ -34,6 +37,10 @@ from pathlib import Path
 from typing import Self
 
 
+class LinkExistsError(FileExistsError):
+    """The requested link path is taken by something the simulator did not create."""
+
+
 class PtyDevice:
     """Base class: subclasses implement `on_connect`, `on_data`, `on_tick` and call `send`."""
 
@@ -56,6 +63,7 @@ class PtyDevice:
         self._outbox: deque[tuple[float, bytes]] = deque()
         self._master: int | None = None
         self._slave_name = ""
+        self._linked_to: str | None = None  # the pty our link points at, while we own it
         self._running = False
         self._thread: threading.Thread | None = None
         self._open_pty()
@@ -108,6 +116,11 @@ class PtyDevice:
     def inject(self, data: bytes) -> None:
         """Write raw bytes to the client now (a burst of garbage, a stray frame)."""
         self._write(data)
+
+    def garbage(self, n: int = 32) -> None:
+        """Send a line of `n` random bytes now (line noise, then CR LF), seeded by `seed`."""
+        with self.lock:
+            self._write(bytes(self.rng.randrange(256) for _ in range(n)) + b"\r\n")
 
     def drop(self, n: int) -> None:
         """Silently drop the next `n` replies."""
@@ -173,20 +186,46 @@ class PtyDevice:
         self._poll = select.poll()
         self._poll.register(master, select.POLLIN | select.POLLHUP | select.POLLERR)
         if self.link is not None:
-            tmp = self.link.with_name(self.link.name + ".tmp")
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            tmp.symlink_to(self._slave_name)
-            tmp.replace(self.link)
+            try:
+                self._make_link()
+            except OSError:
+                os.close(master)
+                self._master = None
+                raise
+
+    def _make_link(self) -> None:
+        """Point `link` at the current slave. Only where nothing exists: `os.symlink` refuses
+        atomically, so a file or device node that appears meanwhile is never replaced."""
+        assert self.link is not None
+        try:
+            os.symlink(self._slave_name, self.link)
+        except FileExistsError:
+            raise LinkExistsError(
+                f"{self.link} already exists and was not created by this simulator; it is left "
+                "untouched: choose another path, or remove it yourself if it is a stale link "
+                "of an earlier simulator") from None
+        except OSError as e:
+            raise OSError(f"cannot create the link {self.link}: {e.strerror}") from None
+        self._linked_to = self._slave_name
+
+    def _owns_link(self) -> bool:
+        """Whether `link` is still the symlink this device made (pointing at its last pty)."""
+        if self.link is None or self._linked_to is None:
+            return False
+        try:
+            return os.readlink(self.link) == self._linked_to
+        except OSError:
+            return False
 
     def _close_pty(self) -> None:
         if self._master is not None:
             with contextlib.suppress(OSError):
                 os.close(self._master)
             self._master = None
-        if self.link is not None and self.link.is_symlink():
+        if self._owns_link():
             with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
+                os.unlink(self.link)  # type: ignore[arg-type]
+        self._linked_to = None
         self._outbox.clear()
 
     def _write(self, data: bytes) -> None:
