@@ -45,23 +45,51 @@ def _positive(section: str, obj: Any, *keys: str) -> None:
         require(section, key, v, all(x > 0 for x in values), "positive value(s)")
 
 
+#: `RobotConfig.protect` choices: every body the robot carries, or the paper's abstraction.
+PROTECT_CHOICES = ("whole_robot", "paper")
+
+
 @dataclass(frozen=True)
 class RobotConfig:
-    """Geometry of the mobile base, arm mount, link capsules, camera and tool."""
+    """Geometry of the mobile base, arm mount, link capsules, camera and tool.
+
+    `protect = "whole_robot"` (default) makes the corners of the base, camera and tool boxes
+    edge points; `"paper"` keeps the paper's abstraction (joint points J1, J2, J3, J5, J6 with
+    their capsules, and the base corners), leaving camera and gripper unprotected.
+    """
 
     base_size: tuple[float, float, float] = (0.42, 0.40, 0.20)  # box length x, width y, height z
     arm_mount: tuple[float, float, float] = (0.10, 0.0, 0.20)  # arm base frame in base frame
-    link_radius: float = 0.03  # capsule radius of every arm link
+    link_radius: float = 0.03  # capsule radius of every arm link (m), unless link_radii is set
+    # Per-link capsule radii J1-J2, J2-J3, J3-J5, J5-J6 (m); empty: link_radius for all four.
+    link_radii: tuple[float, ...] = ()
     # Camera on the link between J3 and J4, as xyz (m) and rpy (rad) in the J3 frame: on top of
     # the forearm (x3 is "up" at the zero pose, y3 along the forearm), looking along the forearm
     # and tilted 30° down.
     camera_xyz: tuple[float, float, float] = (0.045, 0.06, 0.0)
     camera_rpy: tuple[float, float, float] = (-2 * math.pi / 3, math.pi / 2, 0.0)
-    tool_offset: float = 0.0  # tool frame along J6 z beyond the flange
+    # RealSense D435 body (m) along the camera axes x (width), y (height), z (depth); centred on
+    # the optical frame in x and y, reaching from the front glass (z = 0) back to z = −depth.
+    camera_size: tuple[float, float, float] = (0.090, 0.025, 0.025)
+    # Gripper box (m): x and y across the J6 frame, and its length beyond J6 (away from J5).
+    tool_size: tuple[float, float, float] = (0.05, 0.03, 0.06)
+    tool_offset: float = 0.0  # tool frame beyond J6 (away from J5, along −z6), m
+    protect: str = "whole_robot"  # "whole_robot" | "paper"
 
     def __post_init__(self) -> None:
-        _positive("robot", self, "base_size")
+        _positive("robot", self, "base_size", "camera_size", "tool_size")
         require("robot", "link_radius", self.link_radius, self.link_radius >= 0, "≥ 0 m")
+        radii = self.link_radii
+        ok = len(radii) in (0, 4) and all(r >= 0 for r in radii)
+        require("robot", "link_radii", radii, ok, "[] or 4 radii ≥ 0 m (J1-J2 … J5-J6)")
+        ok = self.protect in PROTECT_CHOICES
+        require("robot", "protect", self.protect, ok, f"one of {list(PROTECT_CHOICES)}")
+
+    @property
+    def capsule_radii(self) -> tuple[float, float, float, float]:
+        """Radii (m) of the four arm link capsules J1-J2, J2-J3, J3-J5, J5-J6."""
+        radii = self.link_radii or (self.link_radius,) * 4
+        return (radii[0], radii[1], radii[2], radii[3])
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,20 @@
 """The mobile arm as a Pinocchio model: edge points, their Jacobians, frames and exact distances.
 
 Configuration ``q = [x, y, yaw, θ1 … θ6]`` (nq = nv = 9, u = q̇). Edge points are the paper's
-a_1..a_5 (centres of J1, J2, J3, J5, J6) followed by the eight corners of the base box; links
-are the segments between consecutive arm edge points, capsules of radius ``link_radius``. As in
-the paper, only these capsules and the base box are protected: the camera body on link 3 and a
-gripper beyond J6 must fit inside them (choose ``link_radius`` accordingly).
+a_1..a_5 (centres of J1, J2, J3, J5, J6), then the eight corners of every box the robot carries:
+``base_corner_<i>``, ``camera_corner_<i>`` (camera body on link 3), ``tool_corner_<i>`` (gripper
+beyond J6). Links are capsules between pairs of edge points (J1-J2, J2-J3, J3-J5, J5-J6), each
+with its own radius; an edge point's ball has the largest radius of its links, so a safe set
+that holds the balls holds the capsules (it is convex), and one that holds a box's corners holds
+the box. ``[robot] protect = "paper"`` drops the camera and tool corners (the paper's model).
+
+Any other model names its edge points explicitly (the rod of the maze: two points, one link):
+``MobileArm(model, config, edge_frames=(...), edge_radii=(...), links=((0, 1),))``.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 import re
 from collections.abc import Sequence
@@ -19,13 +25,18 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from mobile_arm.config import Config
+from mobile_arm.config import Config, RobotConfig
 from mobile_arm.dh import EDGE_JOINTS
 from mobile_arm.urdf import BASE_JOINTS, mobile_arm_urdf
 
-#: Arm links as pairs of edge-point indices: J1-J2, J2-J3, J3-J5, J5-J6.
-LINKS = ((0, 1), (1, 2), (2, 3), (3, 4))
+#: The mobile arm's links as pairs of edge-point indices: J1-J2, J2-J3, J3-J5, J5-J6.
+ARM_LINKS = ((0, 1), (1, 2), (2, 3), (3, 4))
+LINKS = ARM_LINKS  # the former name
 
+#: Boxes whose corners are edge points by default; "paper" keeps only the base.
+CARRIED_BOXES = {"whole_robot": ("base", "camera", "tool"), "paper": ("base",)}
+_CORNER = re.compile(r"(\w+)_corner_(\d+)")
+Z_EXTRUSION = 10.0  # m: a planar (n = 2) obstacle is a prism over |z| ≤ this for `distances`
 
 # −[p]× = [[0, p2, −p1], [−p2, 0, p0], [p1, −p0, 0]] as P[:, index] * sign.
 _SKEW_INDEX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
@@ -40,41 +51,95 @@ class BoxLike(Protocol):
     rotation: np.ndarray
 
 
+def default_edge_points(
+    model: pin.Model, robot: RobotConfig
+) -> tuple[tuple[str, ...], np.ndarray, tuple[tuple[int, int], ...], np.ndarray]:
+    """The mobile arm's (edge frames, edge radii (k,), links, link radii) found in `model`:
+    J1, J2, J3, J5, J6 with the config's capsule radii, then the corners of the carried boxes
+    (radius 0) that `robot.protect` selects."""
+    names = [f.name for f in model.frames]
+    links, link_radii = ARM_LINKS, np.array(robot.capsule_radii)
+    joint_radii = [max(r for (i, j), r in zip(links, link_radii, strict=True) if k in (i, j))
+                   for k in range(len(EDGE_JOINTS))]
+    corners = []
+    for body in CARRIED_BOXES[robot.protect]:
+        found = [(int(m[2]), n) for n in names if (m := _CORNER.fullmatch(n)) and m[1] == body]
+        corners += [n for _, n in sorted(found)]
+    radii = np.array([*joint_radii, *[0.0] * len(corners)])
+    return (*EDGE_JOINTS, *corners), radii, links, link_radii
+
+
 class MobileArm:
-    """Kinematics of the mobile arm (or of a reduced model of it) from Pinocchio."""
+    """Kinematics of the mobile arm (or of a reduced model of it, or of any model whose edge
+    points are named) from Pinocchio.
+
+    `edge_frames` (k names of model frames), `edge_radii` (k,) in m, `links` (pairs of edge-point
+    indices) and `link_radii` (one per link, m; default: the smaller radius of its two ends) are
+    discovered for the mobile arm when `edge_frames` is None. Frames named ``<body>_corner_<i>``
+    (i = 0..7, ordered as `mobile_arm.urdf.box_corners`) form the box `body` for `distances`.
+    """
 
     def __init__(
-        self, model: pin.Model, config: Config | None = None, locked_yaw: float = 0.0
+        self,
+        model: pin.Model,
+        config: Config | None = None,
+        locked_yaw: float = 0.0,
+        *,
+        edge_frames: Sequence[str] | None = None,
+        edge_radii: Sequence[float] | np.ndarray | None = None,
+        links: Sequence[tuple[int, int]] | None = None,
+        link_radii: Sequence[float] | np.ndarray | None = None,
     ) -> None:
         self.model = model
         self.locked_yaw = locked_yaw  # base yaw (rad) when base_yaw is not a joint of the model
         self.data = model.createData()
         self.config = config or Config()
-        names = [f.name for f in model.frames]
-        corners = [n for n in names if re.fullmatch(r"base_corner_\d+", n)]
-        self.edge_names: tuple[str, ...] = (*EDGE_JOINTS, *corners)
+        if edge_frames is None:
+            edge_frames, edge_radii, links, link_radii = default_edge_points(
+                model, self.config.robot
+            )
+        self.edge_names: tuple[str, ...] = tuple(edge_frames)
+        #: (k,) radius (m) around each edge point that must stay free (0 at box corners).
+        self.edge_radii = _radii("edge_radii", edge_radii, len(self.edge_names))
+        #: Links as pairs of edge-point indices, and their capsule radii (m).
+        self.links: tuple[tuple[int, int], ...] = _links(links, len(self.edge_names))
+        self.link_radii = self._link_radii(link_radii)
+        missing = [n for n in self.edge_names if not model.existFrame(n)]
+        if missing or not self.edge_names:
+            raise ValueError(f"edge frames {missing or '()'} are not frames of the model")
         self.edge_frame_ids = [model.getFrameId(n) for n in self.edge_names]
-        r = self.config.robot.link_radius
-        #: (k,) radius around each edge point that must stay free (0 at the exact box corners).
-        self.edge_radii = np.array([r] * len(EDGE_JOINTS) + [0.0] * len(corners))
+        #: Boxes made of edge points: body name → indices of its 8 corners in `edge_names`.
+        self.boxes = _corner_boxes(self.edge_names)
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
         self._parent_joints = [model.frames[i].parentJoint for i in self.edge_frame_ids]
-        # Edge points as homogeneous points (k, 4) in their parent joint's frame, grouped so
-        # that FK reads each parent placement once.
-        self._joints = sorted(set(self._parent_joints))
-        self._group = np.array([self._joints.index(j) for j in self._parent_joints])
-        self._local = np.array(
-            [[*model.frames[i].placement.translation, 1.0] for i in self.edge_frame_ids]
-        )
+        self._placements = _placement_view(model, self.data)  # (njoints, 4, 3), zero copy
+        # Edge points = L @ placements: row k holds the point's homogeneous coordinates in its
+        # parent joint's frame, in that joint's 4 columns.
+        L = np.zeros((len(self.edge_names), model.njoints, 4))
+        for k, fid in enumerate(self.edge_frame_ids):
+            L[k, self._parent_joints[k]] = [*model.frames[fid].placement.translation, 1.0]
+        self._lift = L.reshape(len(self.edge_names), -1)
         # (k, 1, nv) 1 where joint velocity v moves edge point k (v supports its parent joint).
         support = np.zeros((len(self.edge_names), 1, model.nv))
         for k, j in enumerate(self._parent_joints):
             for s in model.supports[j][1:]:
                 iv, nv = model.joints[s].idx_v, model.joints[s].nv
                 support[k, 0, iv : iv + nv] = 1.0
-        self._support = support
+        self.support = support
         self._jac = np.empty((len(self.edge_names), 3, model.nv))
         self._base_idx = {n: self.index(n) for n in BASE_JOINTS if n in self.joint_names}
+
+    def _link_radii(self, link_radii: Sequence[float] | np.ndarray | None) -> np.ndarray:
+        ends = np.array([min(self.edge_radii[i], self.edge_radii[j]) for i, j in self.links])
+        if link_radii is None:
+            return ends
+        radii = _radii("link_radii", link_radii, len(self.links))
+        if np.any(radii > ends + 1e-12):
+            raise ValueError(
+                f"link_radii {radii.tolist()} exceed the radii of their edge points "
+                f"{ends.tolist()}: the safe set would not hold those capsules"
+            )
+        return radii
 
     @classmethod
     def load(cls, urdf: str | Path | None = None, config: Config | None = None) -> MobileArm:
@@ -154,8 +219,15 @@ class MobileArm:
         J6 = self.data.J
         np.matmul(P[:, _SKEW_INDEX] * _SKEW_SIGN, J6[3:], out=J)
         J += J6[:3]
-        J *= self._support
+        J *= self.support
         return P, J
+
+    def motion(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Edge points (k, 3) and the world-frame joint Jacobian (6, nv) (linear rows, then
+        angular) of one FK pass: edge point k moves at ``(J[:3] + J[3:] × p_k) * support[k]``.
+        Both are Pinocchio's or reused buffers, valid until the next call (q is not checked)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        return self._points(), self.data.J
 
     def positions(self, q: np.ndarray) -> np.ndarray:
         """(k, 3) edge points from FK alone (no Jacobians; q is not checked)."""
@@ -164,9 +236,7 @@ class MobileArm:
 
     def _points(self) -> np.ndarray:
         """(k, 3) edge points from the joint placements of the last FK."""
-        oMi = self.data.oMi.tolist()
-        H = np.array([oMi[j].homogeneous for j in self._joints])[self._group]
-        return np.einsum("kij,kj->ki", H[:, :3], self._local)
+        return self._lift.dot(self._placements.reshape(-1, 3))
 
     def edge_points(self, q: np.ndarray) -> np.ndarray:
         """(k, 3) world positions of the edge points, order `edge_names`."""
@@ -190,7 +260,10 @@ class MobileArm:
         lock = [self.model.getJointId(n) for n in self.joint_names if n not in keep]
         q_ref = self.neutral() if q_ref is None else self.check_configuration(q_ref)
         reduced = pin.buildReducedModel(self.model, lock, q_ref)
-        return MobileArm(reduced, self.config, locked_yaw=self.base_yaw(q_ref))
+        return MobileArm(
+            reduced, self.config, locked_yaw=self.base_yaw(q_ref), edge_frames=self.edge_names,
+            edge_radii=self.edge_radii, links=self.links, link_radii=self.link_radii,
+        )
 
     def base_yaw(self, q: np.ndarray) -> float:
         """Base yaw (rad) at q: q's base_yaw, or the locked value in a reduced model."""
@@ -221,9 +294,10 @@ class MobileArm:
 
     # -- exact distances (coal) ------------------------------------------------------------
     def body_names(self) -> list[str]:
-        """Names of the bodies `distances` reports: the four arm links, then the base."""
-        names = [f"{self.edge_names[i]}-{self.edge_names[j]}" for i, j in LINKS]
-        return [*names, "base"] if self.has_base else names
+        """Names of the bodies `distances` reports: the links ("J1-J2", ...), then the boxes
+        made of edge points ("base", "camera", "tool")."""
+        names = [f"{self.edge_names[i]}-{self.edge_names[j]}" for i, j in self.links]
+        return [*names, *self.boxes]
 
     @property
     def has_base(self) -> bool:
@@ -231,26 +305,64 @@ class MobileArm:
 
     def distances(self, q: np.ndarray, boxes: Sequence[BoxLike]) -> np.ndarray:
         """(n_bodies, n_boxes) exact distances (m, negative = penetration depth) from each link
-        capsule and the base box to each oriented box, by coal."""
-        q = self.check_configuration(q)
+        capsule and each box of corner edge points to each oriented box, by coal. Obstacles are
+        `mobile_arm.box.Box` (n = 2 is extruded over |z| ≤ Z_EXTRUSION) or any BoxLike."""
         P = self.edge_points(q)
-        bodies = [_capsule(P[i], P[j], self.config.robot.link_radius) for i, j in LINKS]
-        if self.has_base:
-            base = pin.updateFramePlacement(
-                self.model, self.data, self.model.getFrameId("base_link")
-            )
-            size = np.array(self.config.robot.base_size)
-            center = base.act(np.array([0.0, 0.0, size[2] / 2]))
-            bodies.append((coal.Box(*size), coal.Transform3s(base.rotation, center)))
+        bodies = [
+            _capsule(P[i], P[j], float(r)) for (i, j), r in zip(self.links, self.link_radii,
+                                                                strict=True)
+        ]
+        bodies += [_box_from_corners(P[idx]) for idx in self.boxes.values()]
         out = np.empty((len(bodies), len(boxes)))
         req, res = coal.DistanceRequest(), coal.DistanceResult()
         for j, b in enumerate(boxes):
-            shape = coal.Box(*(2.0 * np.asarray(b.half_sizes, dtype=float)))
-            tf = coal.Transform3s(np.asarray(b.rotation, dtype=float), np.asarray(b.center, float))
+            shape, tf = _obstacle(b)
             for i, (geom, gtf) in enumerate(bodies):
                 res.clear()
                 out[i, j] = coal.distance(geom, gtf, shape, tf, req, res)
         return out
+
+
+def _radii(name: str, values: Sequence[float] | np.ndarray | None, n: int) -> np.ndarray:
+    r = np.array(values if values is not None else [], dtype=float).reshape(-1)
+    if r.shape != (n,) or not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise ValueError(f"{name} must be {n} finite radii ≥ 0 m, got {r.tolist()}")
+    return r
+
+
+def _links(links: Sequence[tuple[int, int]] | None, k: int) -> tuple[tuple[int, int], ...]:
+    pairs = tuple((int(i), int(j)) for i, j in (links or ()))
+    bad = [p for p in pairs if not (0 <= p[0] < k and 0 <= p[1] < k and p[0] != p[1])]
+    if bad:
+        raise ValueError(f"links {bad} must be pairs of distinct edge-point indices in [0, {k})")
+    return pairs
+
+
+def _corner_boxes(edge_names: Sequence[str]) -> dict[str, np.ndarray]:
+    """Body name → (8,) indices of its corners 0..7, for every complete set of corners."""
+    found: dict[str, dict[int, int]] = {}
+    for k, name in enumerate(edge_names):
+        if m := _CORNER.fullmatch(name):
+            found.setdefault(m[1], {})[int(m[2])] = k
+    complete = {b: c for b, c in found.items() if set(c) == set(range(8))}
+    return {b: np.array([c[i] for i in range(8)]) for b, c in complete.items()}
+
+
+def _placement_view(model: pin.Model, data: pin.Data) -> np.ndarray:
+    """(njoints, 4, 3) view of ``data.oMi``, without copying: per joint the rotation's columns,
+    then the translation (Pinocchio stores each SE3 as 12 contiguous doubles, column-major)."""
+    n = model.njoints
+    address = data.oMi[0].rotation.__array_interface__["data"][0]
+    view = np.frombuffer((ctypes.c_double * (12 * n)).from_address(address), dtype=float)
+    view = view.reshape(n, 4, 3)
+    q = pin.integrate(model, pin.neutral(model), np.linspace(0.1, 0.9, model.nv))
+    pin.forwardKinematics(model, data, q)
+    for j in range(n):
+        M = data.oMi[j]
+        if not (np.array_equal(view[j, :3].T, M.rotation)
+                and np.array_equal(view[j, 3], M.translation)):
+            raise RuntimeError("Pinocchio's joint placements are not 12 contiguous doubles each")
+    return view
 
 
 def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> tuple[coal.Capsule, coal.Transform3s]:
@@ -262,4 +374,21 @@ def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> tuple[coal.Capsule,
     return coal.Capsule(radius, length), coal.Transform3s(R, (a + b) / 2)
 
 
-__all__ = ["LINKS", "BoxLike", "MobileArm"]
+def _box_from_corners(C: np.ndarray) -> tuple[coal.Box, coal.Transform3s]:
+    """coal box through corners C (8, 3) ordered as `mobile_arm.urdf.box_corners`."""
+    edges = np.column_stack([C[0] - C[2], C[0] - C[1], C[4] - C[0]])  # x, y, z edges
+    size = np.linalg.norm(edges, axis=0)
+    R = edges / size
+    return coal.Box(*size), coal.Transform3s(R, C.mean(axis=0))
+
+
+def _obstacle(b: BoxLike) -> tuple[coal.Box, coal.Transform3s]:
+    center, half, R = (np.asarray(v, dtype=float) for v in (b.center, b.half_sizes, b.rotation))
+    if center.shape == (2,):  # a planar Box: the prism over it
+        R3 = np.eye(3)
+        R3[:2, :2] = R
+        center, half, R = np.r_[center, 0.0], np.r_[half, Z_EXTRUSION], R3
+    return coal.Box(*(2.0 * half)), coal.Transform3s(R, center)
+
+
+__all__ = ["ARM_LINKS", "LINKS", "BoxLike", "MobileArm", "default_edge_points"]

@@ -4,9 +4,11 @@
 `MobileArm.load()` builds its model from the same text, so the model always matches the config.
 
 Frames (fixed links): edge points ``J1, J2, J3, J5, J6`` at the DH frame origins, ``camera`` on
-link 3 (RealSense axes: x right, y down, z forward), ``tool`` on link 6, and the eight corners
-``base_corner_0..7`` of the base box. URDF has no capsule primitive, so each link capsule is
-written as a cylinder plus a sphere at each end (their union is the capsule).
+link 3 (RealSense axes: x right, y down, z forward), ``tool`` on link 6, and the eight corners of
+each carried box: ``base_corner_0..7`` (base), ``camera_corner_0..7`` (camera body, on link 3),
+``tool_corner_0..7`` (gripper, on link 6), ordered as `box_corners`. URDF has no capsule
+primitive, so each link capsule is written as a cylinder plus a sphere at each end (their union
+is the capsule).
 """
 
 from __future__ import annotations
@@ -21,12 +23,30 @@ ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 7))
 BASE_JOINTS = ("base_x", "base_y", "base_yaw")
 
 
+def box_corners(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """(8, 3) corners of the box lower ≤ p ≤ upper, index 4 i_z + 2 i_x + i_y with i_z = 0 at
+    the lower z and i_x, i_y = 0 at the upper x, y: corners 0-2, 0-1, 0-4 are its x, y, z edges."""
+    (x0, y0, z0), (x1, y1, z1) = lower, upper
+    return np.array([[x, y, z] for z in (z0, z1) for x in (x1, x0) for y in (y1, y0)], float)
+
+
 def base_corners(size: tuple[float, float, float]) -> np.ndarray:
     """(8, 3) corners of the base box in the base frame (z from 0 to height)."""
     lx, ly, h = size
-    return np.array(
-        [[sx * lx / 2, sy * ly / 2, z] for z in (0.0, h) for sx in (1, -1) for sy in (1, -1)]
-    )
+    return box_corners(np.array([-lx / 2, -ly / 2, 0.0]), np.array([lx / 2, ly / 2, h]))
+
+
+def camera_corners(size: tuple[float, float, float]) -> np.ndarray:
+    """(8, 3) corners of the camera body in the camera frame (behind the optical frame)."""
+    wx, wy, depth = size
+    return box_corners(np.array([-wx / 2, -wy / 2, -depth]), np.array([wx / 2, wy / 2, 0.0]))
+
+
+def tool_corners(size: tuple[float, float, float]) -> np.ndarray:
+    """(8, 3) corners of the gripper box in the link-6 frame: J6 is the origin, and the gripper
+    points along −z6 (away from J5, which sits at +0.02 z6)."""
+    wx, wy, length = size
+    return box_corners(np.array([-wx / 2, -wy / 2, -length]), np.array([wx / 2, wy / 2, 0.0]))
 
 
 def joint_origin(i: int) -> np.ndarray:
@@ -118,10 +138,11 @@ def camera_pose(robot: RobotConfig) -> np.ndarray:
 def arm_urdf_body(robot: RobotConfig, limits: LimitsConfig, root: str) -> str:
     """Links and joints of the 6R arm below link `root` (the arm base frame)."""
     out, parent = [], root
-    capsules = dict(link_segments())
+    radii = robot.capsule_radii
+    capsules = {body: (end, r) for (body, end), r in zip(link_segments(), radii, strict=True)}
     for i, row in enumerate(MIROBOT_DH):
         link = f"link{i + 1}"
-        body = _capsule(capsules[i + 1], robot.link_radius) if i + 1 in capsules else ""
+        body = _capsule(*capsules[i + 1]) if i + 1 in capsules else ""
         out.append(_link(link, body))
         limit = (row.lower, row.upper, limits.joint_velocity[i])
         out.append(
@@ -131,8 +152,14 @@ def arm_urdf_body(robot: RobotConfig, limits: LimitsConfig, root: str) -> str:
     for j in EDGE_JOINTS:
         out.append(_fixed(j, f"link{j[1]}", np.eye(4)))
     out.append(_fixed("camera", "link3", camera_pose(robot)))
-    out.append(_fixed("tool", "link6", _pose(np.array([0.0, 0.0, robot.tool_offset]))))
+    out.append(_fixed("tool", "link6", _pose(np.array([0.0, 0.0, -robot.tool_offset]))))
+    out += _corner_frames("camera", "camera", camera_corners(robot.camera_size))
+    out += _corner_frames("tool", "link6", tool_corners(robot.tool_size))
     return "".join(out)
+
+
+def _corner_frames(body: str, parent: str, corners: np.ndarray) -> list[str]:
+    return [_fixed(f"{body}_corner_{i}", parent, _pose(c)) for i, c in enumerate(corners)]
 
 
 def mirobot_urdf(robot: RobotConfig, limits: LimitsConfig) -> str:
@@ -157,8 +184,7 @@ def mobile_arm_urdf(robot: RobotConfig, limits: LimitsConfig) -> str:
         ("base_yaw", "revolute", "base_y_link", "base_link", "0 0 1", (-tyaw, tyaw, vyaw)),
     ]
     out += [_movable(n, k, p, c, np.eye(4), ax, lim) for n, k, p, c, ax, lim in chain]
-    for i, c in enumerate(base_corners(robot.base_size)):
-        out.append(_fixed(f"base_corner_{i}", "base_link", _pose(c)))
+    out += _corner_frames("base", "base_link", base_corners(robot.base_size))
     out.append(_fixed("arm_base", "base_link", _pose(np.array(robot.arm_mount))))
     out.append(arm_urdf_body(robot, limits, "arm_base"))
     return _document("mobile_arm", "".join(out))

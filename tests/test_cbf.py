@@ -239,12 +239,15 @@ def test_distances_agree_with_the_safe_set(robot: MobileArm) -> None:
 
     q = robot.neutral()
     P = robot.edge_points(q)
-    top = P[:5, 2].max() + robot.config.robot.link_radius
+    top = (P[:, 2] + robot.edge_radii).max()  # the camera's top corner
     box = Box(np.array([0.0, 0.0, top + 0.5 + 0.01]), np.array([2.0, 2.0, 0.5]), np.eye(3))
-    d = robot.distances(q, [box])
-    assert d.shape == (5, 1)
-    np.testing.assert_allclose(d[:4, 0].min(), 0.01, atol=1e-9)  # the highest link
-    np.testing.assert_allclose(d[4, 0], top + 0.01 - robot.config.robot.base_size[2], atol=1e-9)
+    d = robot.distances(q, [box])[:, 0]
+    assert robot.body_names() == ["J1-J2", "J2-J3", "J3-J5", "J5-J6", "base", "camera", "tool"]
+    np.testing.assert_allclose(d.min(), 0.01, atol=1e-9)
+    np.testing.assert_allclose(d[5], 0.01, atol=1e-9)  # the camera is the highest body
+    np.testing.assert_allclose(d[4], top + 0.01 - robot.config.robot.base_size[2], atol=1e-9)
+    capsule_top = P[:5, 2].max() + robot.config.robot.link_radius
+    np.testing.assert_allclose(d[:4].min(), top + 0.01 - capsule_top, atol=1e-9)
 
 
 # -- bad input ---------------------------------------------------------------------------------
@@ -321,12 +324,12 @@ def test_distances_follow_the_base_pose(robot: MobileArm) -> None:
     for _ in range(50):
         q = robot.random_configuration(rng)
         q[3:] = 0.0
-        corners = robot.edge_points(q)[5:]
+        corners = robot.edge_points(q)[robot.boxes["base"]]
         gap = rng.uniform(0.001, 0.2)
         x = corners[:, 0].max() + gap
         wall = Box(np.array([x + 0.05, q[1], 0.1]), np.array([0.05, 3.0, 1.0]), np.eye(3))
         d = robot.distances(q, [wall])
-        assert abs(d[-1, 0] - gap) < 1e-9
+        assert abs(d[robot.body_names().index("base"), 0] - gap) < 1e-9
 
 
 def test_twice_reduced_model_keeps_the_locked_yaw_for_the_wheel_limit(robot: MobileArm) -> None:

@@ -11,7 +11,14 @@ import pytest
 
 from mobile_arm import Config
 from mobile_arm.robot import MobileArm
-from mobile_arm.urdf import base_corners, mirobot_urdf, mobile_arm_urdf
+from mobile_arm.urdf import (
+    base_corners,
+    camera_corners,
+    camera_pose,
+    mirobot_urdf,
+    mobile_arm_urdf,
+    tool_corners,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -94,10 +101,13 @@ def test_committed_urdfs_are_current() -> None:
 
 
 def test_edge_points_follow_dh_on_the_mobile_base(robot: MobileArm) -> None:
-    """Edge points = base pose · mount · DH frame origins; corners = base pose · box corners."""
+    """Edge points = base pose · mount · DH frame origins; corners = base pose · box corners,
+    DH frame 3 · camera pose · camera corners, DH frame 6 · gripper corners."""
     rng = np.random.default_rng(2)
-    mount = np.array(robot.config.robot.arm_mount)
-    corners = base_corners(robot.config.robot.base_size)
+    cfg = robot.config.robot
+    mount = np.array(cfg.arm_mount)
+    corners = base_corners(cfg.base_size)
+    cam = camera_pose(cfg)
     for _ in range(200):
         q = robot.random_configuration(rng)
         x, y, yaw = q[:3]
@@ -109,6 +119,10 @@ def test_edge_points_follow_dh_on_the_mobile_base(robot: MobileArm) -> None:
         ]
         expected = [arm[i][:3, 3] for i in (0, 1, 2, 4, 5)]
         expected += [(base @ np.append(c, 1.0))[:3] for c in corners]
+        expected += [(arm[2] @ cam @ np.append(c, 1)[:, None])[:3, 0] for c in camera_corners(
+            cfg.camera_size
+        )]
+        expected += [(arm[5] @ np.append(c, 1.0))[:3] for c in tool_corners(cfg.tool_size)]
         np.testing.assert_allclose(robot.edge_points(q), np.array(expected), atol=1e-12)
 
 
@@ -120,6 +134,8 @@ def test_edge_names_order(robot: MobileArm) -> None:
         "J5",
         "J6",
         *(f"base_corner_{i}" for i in range(8)),
+        *(f"camera_corner_{i}" for i in range(8)),
+        *(f"tool_corner_{i}" for i in range(8)),
     )
     assert robot.nq == robot.nv == 9
     assert robot.joint_names[:3] == ("base_x", "base_y", "base_yaw")
