@@ -1,0 +1,516 @@
+"""IRIS convex regions of free space (Deits & Tedrake 2015), n = 2 (rod maze) or 3 dimensions.
+
+``iris(obstacles, seeds, lower, upper, radius)`` grows a polytope {x : A x ≤ b} around the seed
+points by alternating two steps, starting from a small ball at the seeds' mean:
+
+1. Separating hyperplanes. In the metric of the current ellipsoid E = {C u + d : ‖u‖ ≤ 1}, the
+   exact closest point x* of every obstacle box (the point minimising ‖C⁻¹(x − d)‖ over the box,
+   found by enumerating the box's faces) gives a tangent plane a·x = a·x* that separates the box
+   from E. Nearest obstacle first, each plane is moved `radius` toward E (so every face lies at
+   distance ≥ radius from every obstacle: the region is eroded inside the loop) and every
+   obstacle it already keeps out, by ≥ radius, gets no plane of its own. A plane that would cut a
+   seed off is replaced by the max-margin plane between the seeds and that box; if none leaves
+   `radius` of room, the obstacle is reported (ValueError). The workspace bounds are faces too.
+2. The maximum-volume ellipsoid inscribed in the polytope, by a log-det barrier method (Newton
+   steps with an exact feasible line search, numpy only).
+
+It stops when the ellipsoid's volume grows by less than `tolerance` (relative), or after
+`max_iterations` rounds, and says which in ``Region.stop_reason``.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import combinations, product
+
+import numpy as np
+
+from mobile_arm.box import Box
+from mobile_arm.qp import INFEASIBLE, NO_BOUND, solve_lp, solve_qp
+from mobile_arm.safe_sets import Polytope
+
+CONVERGED, ITERATION_LIMIT = "converged", "iteration_limit"
+_GAP = 1e-7  # MVIE barrier: log-det suboptimality at the end (relative volume ~1e-7)
+
+
+@dataclass(frozen=True)
+class Region:
+    """A convex region {x : A x ≤ b} (A (m, n) unit rows, b (m,)) and its maximum-volume
+    inscribed ellipsoid {C u + d : ‖u‖ ≤ 1} (C (n, n) symmetric positive definite, d (n,)).
+
+    `iterations` counts IRIS rounds (planes + ellipsoid); `stop_reason` is "converged" (volume
+    gain below the tolerance) or "iteration_limit".
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    C: np.ndarray
+    d: np.ndarray
+    iterations: int
+    stop_reason: str
+
+    @property
+    def dim(self) -> int:
+        return self.A.shape[1]
+
+    def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """(k,) bool: which of points (k, n) (or one (n,)) satisfy A x ≤ b + tol."""
+        P = np.asarray(points, dtype=float).reshape(-1, self.dim)
+        return np.all(self.b + tol >= P @ self.A.T, axis=1)
+
+    def vertices(self) -> np.ndarray:
+        """(v, n) vertices of the region."""
+        return polytope_vertices(self.A, self.b)
+
+    def volume(self) -> float:
+        """Area (n = 2, m²) or volume (n = 3, m³) of the region."""
+        return polytope_volume(self.A, self.b)
+
+    def ellipsoid_volume(self) -> float:
+        """Area or volume of the inscribed ellipsoid."""
+        return _unit_ball_volume(self.dim) * float(np.linalg.det(self.C))
+
+    def polytope(self, z: tuple[float, float] | None = None) -> Polytope:
+        """The 3-D `Polytope` the SafetyFilter takes. A planar region is lifted to a prism with
+        faces at heights z = (lo, hi) (default (−1, 1) m); a 3-D one is cut by them if given."""
+        A, b = self.A, self.b
+        if self.dim == 2:
+            A = np.hstack([A, np.zeros((len(b), 1))])
+            z = (-1.0, 1.0) if z is None else z
+        if z is not None:
+            lo, hi = float(z[0]), float(z[1])
+            if not lo < hi:
+                raise ValueError(f"polytope z needs lo < hi, got {z}")
+            A = np.vstack([A, [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+            b = np.concatenate([b, [hi, -lo]])
+        return Polytope(A, b)
+
+    def intersection(self, other: Region) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b) of this region ∩ `other` (stacked faces; may be empty)."""
+        if other.dim != self.dim:
+            raise ValueError(f"cannot intersect a {self.dim}-D region with a {other.dim}-D one")
+        return np.vstack([self.A, other.A]), np.concatenate([self.b, other.b])
+
+
+def iris(
+    obstacles: Sequence[Box],
+    seeds: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    radius: float = 0.0,
+    *,
+    max_iterations: int = 20,
+    tolerance: float = 2e-2,
+) -> Region:
+    """An IRIS region holding every seed, inside lower ≤ x ≤ upper, at distance ≥ `radius` (m)
+    from every obstacle.
+
+    obstacles: boxes of dimension n = len(lower); seeds (m, n) (or one (n,)), each strictly
+    inside the bounds and farther than `radius` from every obstacle; lower, upper (n,).
+    `tolerance`: stop when the inscribed ellipsoid's volume grows by less than this fraction.
+    Raises ValueError for bad input or when no convex region can hold all the seeds.
+    """
+    lo, hi, S, r = _check_input(obstacles, seeds, lower, upper, radius, max_iterations, tolerance)
+    obs = _Obstacles.of(obstacles, lo, hi, r)
+    n = len(lo)
+    A_bounds = np.vstack([np.eye(n), -np.eye(n)])
+    b_bounds = np.concatenate([hi, -lo])
+    C, d = 1e-3 * float(np.min(hi - lo)) * np.eye(n), S.mean(axis=0)
+    log_det = float(np.linalg.slogdet(C)[1])
+    best: Region | None = None
+    for iteration in range(1, max_iterations + 1):
+        A_planes, b_planes = _separating_planes(obs, C, d, S, r)
+        A, b = np.vstack([A_planes, A_bounds]), np.concatenate([b_planes, b_bounds])
+        C_new, d_new = inscribed_ellipsoid(A, b, start=(C, d))
+        new_log_det = float(np.linalg.slogdet(C_new)[1])
+        gain = np.expm1(new_log_det - log_det)
+        if best is not None and gain < 0:  # the last planes shrank it: keep the previous region
+            return _replace(best, iteration, CONVERGED)
+        best = Region(A, b, C_new, d_new, iteration, ITERATION_LIMIT)
+        if iteration > 1 and gain < tolerance:
+            return _replace(best, iteration, CONVERGED)
+        C, d, log_det = C_new, d_new, new_log_det
+    assert best is not None
+    return best
+
+
+def _replace(region: Region, iterations: int, stop_reason: str) -> Region:
+    return Region(region.A, region.b, region.C, region.d, iterations, stop_reason)
+
+
+# -- input ------------------------------------------------------------------------------------
+
+
+def _check_input(
+    obstacles: Sequence[Box],
+    seeds: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    radius: float,
+    max_iterations: int,
+    tolerance: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    lo = np.array(lower, dtype=float).reshape(-1)
+    hi = np.array(upper, dtype=float).reshape(-1)
+    n = len(lo)
+    if n not in (2, 3) or hi.shape != (n,):
+        raise ValueError(f"lower and upper must both have 2 or 3 entries, got {lo} and {hi}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
+        raise ValueError(f"bounds need finite lower < upper, got {lo.tolist()}, {hi.tolist()}")
+    S = np.array(seeds, dtype=float)
+    S = S.reshape(1, -1) if S.ndim == 1 else S
+    if S.ndim != 2 or S.shape[1] != n or len(S) == 0:
+        raise ValueError(f"seeds must be (m, {n}) with m ≥ 1, got shape {np.shape(seeds)}")
+    if not np.all(np.isfinite(S)):
+        raise ValueError(f"seeds must be finite, got {S.tolist()}")
+    outside = np.flatnonzero(np.any((lo >= S) | (hi <= S), axis=1))
+    if len(outside):
+        i = int(outside[0])
+        raise ValueError(
+            f"seed {i} {S[i].tolist()} is not strictly inside the bounds "
+            f"{lo.tolist()}..{hi.tolist()}"
+        )
+    r = float(radius)
+    if not (np.isfinite(r) and r >= 0):
+        raise ValueError(f"radius must be a finite distance ≥ 0 m, got {radius}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, int | np.integer) \
+            or max_iterations < 1:
+        raise ValueError(f"max_iterations must be an integer ≥ 1, got {max_iterations!r}")
+    if not (np.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f"tolerance must be a positive fraction, got {tolerance}")
+    for j, box in enumerate(obstacles):
+        if not isinstance(box, Box) or box.dim != n:
+            raise ValueError(f"obstacle {j} must be a {n}-D Box, got {box!r}")
+        dist = box.distance(S)
+        if np.any(dist <= r):
+            i = int(np.argmin(dist))
+            where = "inside" if dist[i] == 0 else f"{dist[i]:.4g} m from"
+            raise ValueError(
+                f"seed {i} {S[i].tolist()} lies {where} obstacle {j}; seeds must be farther "
+                f"than radius {r} m from every obstacle"
+            )
+    return lo, hi, S, r
+
+
+@dataclass(frozen=True)
+class _Obstacles:
+    """The obstacle boxes stacked: centers (N, n), half sizes (N, n), rotations (N, n, n),
+    corners (N, 2ⁿ, n); only the boxes the bounds don't already keep out (by ≥ radius)."""
+
+    centers: np.ndarray
+    half: np.ndarray
+    R: np.ndarray
+    corners: np.ndarray
+    index: np.ndarray  # (N,) position of each in the caller's list
+
+    @classmethod
+    def of(cls, boxes: Sequence[Box], lo: np.ndarray, hi: np.ndarray, r: float) -> _Obstacles:
+        n = len(lo)
+        if len(boxes) == 0:
+            return cls(*(np.zeros((0, n)),) * 2, np.zeros((0, n, n)), np.zeros((0, 2**n, n)),
+                       np.zeros(0, dtype=int))
+        corners = np.stack([box.corners() for box in boxes])
+        inside = np.all(corners.max(axis=1) > lo - r, axis=1) & np.all(
+            corners.min(axis=1) < hi + r, axis=1
+        )
+        keep = [box for box, k in zip(boxes, inside, strict=True) if k]
+        return cls(
+            np.array([box.center for box in keep]).reshape(-1, n),
+            np.array([box.half_sizes for box in keep]).reshape(-1, n),
+            np.array([box.rotation for box in keep]).reshape(-1, n, n),
+            corners[inside],
+            np.flatnonzero(inside),
+        )
+
+    def support(self, a: np.ndarray) -> np.ndarray:
+        """(N,) min over each box of a·x, for a direction a (n,)."""
+        return self.centers @ a - np.sum(self.half * np.abs(np.einsum("nik,i->nk", self.R, a)),
+                                         axis=1)
+
+
+# -- separating hyperplanes -------------------------------------------------------------------
+
+
+@functools.cache
+def _face_patterns(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The 3ⁿ faces of an n-box (of every dimension): signs (3ⁿ, n) in {−1, 0, +1}, 0 = free
+    coordinate, and the free mask (3ⁿ, n)."""
+    signs = np.array(list(product((-1.0, 0.0, 1.0), repeat=n)))
+    return signs, signs == 0
+
+
+def closest_points(obs: _Obstacles, C: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact closest points x* (N, n) of the boxes to d in the metric ‖C⁻¹(x − d)‖, and those
+    distances (N,).
+
+    With x = c + R z (z the box coordinates, |z| ≤ h) the objective is ‖M z + e‖², M = C⁻¹R,
+    e = C⁻¹(c − d): a strictly convex least-squares problem over a box. Its minimiser is the
+    minimiser over the affine hull of one of the 3ⁿ faces, so every face's candidate is solved
+    (free coordinates from the normal equations, fixed ones at ±h) and the best feasible kept.
+    """
+    n = len(d)
+    signs, free = _face_patterns(n)
+    C_inv = np.linalg.inv(C)
+    M = C_inv @ obs.R  # (N, n, n)
+    e = (obs.centers - d) @ C_inv.T  # (N, n)
+    G = np.swapaxes(M, 1, 2) @ M  # (N, n, n)
+    g = np.einsum("nji,nj->ni", M, e)  # (N, n)  Mᵀe
+    K = np.where(free[None, :, :, None], G[:, None, :, :], np.eye(n)[None, None])  # (N, F, n, n)
+    rhs = np.where(free[None], -g[:, None, :], signs[None] * obs.half[:, None, :])  # (N, F, n)
+    z = np.linalg.solve(K, rhs[..., None])[..., 0]
+    feasible = np.all(np.abs(z) <= obs.half[:, None, :] * (1 + 1e-9) + 1e-12, axis=2)
+    resid = np.einsum("nij,nfj->nfi", M, z) + e[:, None, :]
+    cost = np.where(feasible, np.einsum("nfi,nfi->nf", resid, resid), np.inf)
+    best = np.argmin(cost, axis=1)
+    rows = np.arange(len(best))
+    z_star = np.clip(z[rows, best], -obs.half, obs.half)
+    x_star = obs.centers + np.einsum("nij,nj->ni", obs.R, z_star)
+    return x_star, np.sqrt(cost[rows, best])
+
+
+def _separating_planes(
+    obs: _Obstacles, C: np.ndarray, d: np.ndarray, seeds: np.ndarray, r: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Faces (A (p, n) unit rows, b (p,)) keeping every obstacle out by ≥ r, nearest obstacle
+    (in the ellipsoid's metric) first, skipping the ones an earlier face already keeps out."""
+    n = len(d)
+    if len(obs.index) == 0:
+        return np.zeros((0, n)), np.zeros(0)
+    x_star, dist = closest_points(obs, C, d)
+    metric = np.linalg.inv(C @ C.T)
+    excluded = np.zeros(len(dist), dtype=bool)
+    rows, offsets = [], []
+    for j in np.argsort(dist, kind="stable"):
+        if excluded[j]:
+            continue
+        a = metric @ (x_star[j] - d)
+        norm = float(np.linalg.norm(a))
+        if dist[j] > 1e-12 and norm > 0:
+            a /= norm
+            b = float(obs.support(a)[j]) - r
+        if dist[j] <= 1e-12 or norm == 0 or np.max(seeds @ a) > b:
+            a, b = _max_margin_plane(seeds, obs.corners[j], r, int(obs.index[j]))
+        rows.append(a)
+        offsets.append(b)
+        excluded |= obs.support(a) >= b + r
+        excluded[j] = True
+    return np.array(rows), np.array(offsets)
+
+
+def _max_margin_plane(
+    seeds: np.ndarray, corners: np.ndarray, r: float, j: int
+) -> tuple[np.ndarray, float]:
+    """The face a·x ≤ b (unit a) with every seed inside and the box (its corners (2ⁿ, n)) at
+    distance ≥ r beyond it, from the max-margin separator min ‖w‖² s.t. w·s + β ≤ −1 (seeds),
+    w·c + β ≥ 1 (corners). Raises ValueError naming obstacle j if there is none."""
+    n = seeds.shape[1]
+    H = np.diag(np.r_[np.ones(n), 0.0])
+    rows = np.vstack([np.hstack([seeds, np.ones((len(seeds), 1))]),
+                      -np.hstack([corners, np.ones((len(corners), 1))])])
+    upper = -np.ones(len(rows))
+    w, flag = solve_qp(H, np.zeros(n + 1), rows, upper, np.full(len(rows), -NO_BOUND),
+                       eps_prox=1e-6)
+    norm = float(np.linalg.norm(w[:n]))
+    if flag == INFEASIBLE or not np.isfinite(norm) or norm == 0:
+        raise ValueError(f"the seeds' convex hull meets obstacle {j}: no convex region holds them")
+    a = w[:n] / norm
+    box_side = float(np.min(corners @ a))
+    gap = box_side - float(np.max(seeds @ a))
+    if gap < r:
+        raise ValueError(
+            f"the seeds' convex hull comes {gap:.4g} m from obstacle {j}, closer than the "
+            f"radius {r} m: no region holds them"
+        )
+    return a, box_side - r
+
+
+# -- maximum-volume inscribed ellipsoid -------------------------------------------------------
+
+
+@functools.cache
+def _symmetric_basis(n: int) -> np.ndarray:
+    """(p, n, n) basis of the symmetric n×n matrices, p = n(n + 1)/2."""
+    basis = []
+    for i, j in combinations(range(n), 2):
+        E = np.zeros((n, n))
+        E[i, j] = E[j, i] = 1.0
+        basis.append(E)
+    for i in range(n):
+        E = np.zeros((n, n))
+        E[i, i] = 1.0
+        basis.append(E)
+    return np.array(basis)
+
+
+def inscribed_ellipsoid(
+    A: np.ndarray, b: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Maximum-volume ellipsoid {C u + d : ‖u‖ ≤ 1} inside the bounded {x : A x ≤ b}.
+
+    A (m, n), b (m,). Returns C (n, n) symmetric positive definite and d (n,). `start` (C₀, d₀)
+    is a guess, used when d₀ is strictly inside. Maximises log det B subject to
+    ‖B a_i‖ ≤ b_i − a_i·d by the barrier method: centring Newton steps on
+    −t log det B − Σ log((b_i − a_i·d)² − ‖B a_i‖²) for growing t, ending at a log-det gap
+    below 1e-7. The problem is first mapped affinely so that the start is the unit ball.
+    Raises ValueError if the polytope has no interior.
+    """
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    C0, d0 = _start(A, b, start)
+    # x = C0 x' + d0 maps the start ellipsoid to the unit ball: A' = A C0, b' = b − A d0.
+    B, dx = _barrier_newton(A @ C0, b - A @ d0)
+    w, V = np.linalg.eigh(C0 @ B @ B @ C0.T)
+    return (V * np.sqrt(w)) @ V.T, d0 + C0 @ dx
+
+
+def _start(
+    A: np.ndarray, b: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A strictly inscribed ellipsoid: `start` scaled to fit, else a ball at the Chebyshev
+    centre."""
+    norms = np.linalg.norm(A, axis=1)
+    if start is not None:
+        C, d = np.asarray(start[0], dtype=float), np.asarray(start[1], dtype=float)
+        slack = b - A @ d
+        if np.all(slack > 1e-9 * norms):
+            scale = 0.9 * float(np.min(slack / np.linalg.norm(A @ C, axis=1)))
+            return scale * C, d
+    n = A.shape[1]
+    big = np.full(n + 1, NO_BOUND)
+    x, ok = solve_lp(np.r_[np.zeros(n), -1.0], np.hstack([A, norms[:, None]]), b,
+                     (np.r_[-big[:n], 0.0], big))
+    if not ok or x[n] <= 1e-12:
+        raise ValueError("the region has no interior: no ellipsoid fits")
+    return 0.9 * x[n] * np.eye(n), x[:n]
+
+
+def _barrier_newton(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Barrier method from B = I, d = 0 (strictly feasible: ‖a_i‖ < b_i). Returns (B, d)."""
+    m, n = A.shape
+    S = _symmetric_basis(n)
+    p = len(S)
+    G = np.einsum("kij,mj->mik", S, A)  # (m, n, p): column k is S_k a_i
+    GtG = np.einsum("mip,miq->mpq", G, G)  # (m, p, p)
+    aat = A[:, :, None] * A[:, None, :]  # (m, n, n)
+    theta_B = np.concatenate([np.zeros(p - n), np.ones(n)])
+    d = np.zeros(n)
+    t, mu = 1.0, 12.0
+    while True:
+        for _ in range(100):
+            B = np.tensordot(theta_B, S, axes=1)
+            X = A @ B  # (m, n) rows B a_i
+            s = b - A @ d
+            w = s * s - np.einsum("mi,mi->m", X, X)
+            B_inv = np.linalg.inv(B)
+            BS = B_inv @ S  # (p, n, n)
+            gx = np.einsum("mip,mi->mp", G, X)  # (m, p)  G_iᵀ x_i
+            grad = np.concatenate([
+                -t * np.einsum("kii->k", BS) + 2.0 * (gx.T @ (1.0 / w)),
+                2.0 * (A.T @ (s / w)),
+            ])
+            H = np.empty((p + n, p + n))
+            w2 = w * w
+            H[:p, :p] = t * np.einsum("kij,lji->kl", BS, BS) + np.tensordot(2.0 / w, GtG, 1) \
+                + (gx * (4.0 / w2)[:, None]).T @ gx
+            H[:p, p:] = (gx * (4.0 * s / w2)[:, None]).T @ A
+            H[p:, :p] = H[:p, p:].T
+            H[p:, p:] = np.tensordot(2.0 * (s * s + (s * s - w)) / w2, aat, 1)
+            step = -np.linalg.solve(H, grad)
+            decrement = -float(grad @ step)
+            if decrement < 1e-10:
+                break
+            alpha = _line_search(A, b, S, t, theta_B, d, step, p, B_inv, X, s, w, grad @ step)
+            theta_B = theta_B + alpha * step[:p]
+            d = d + alpha * step[p:]
+        if 2.0 * m / t < _GAP:
+            return np.tensordot(theta_B, S, axes=1), d
+        t *= mu
+
+
+def _line_search(A, b, S, t, theta_B, d, step, p, B_inv, X, s, w, slope) -> float:
+    """Backtracking (Armijo) step length keeping B positive definite and every cone strict."""
+    dB = np.tensordot(step[:p], S, axes=1)
+    lam = np.linalg.eigvals(B_inv @ dB).real
+    dX = A @ dB
+    ds = -A @ step[p:]
+    f0 = -np.sum(np.log(w))
+    alpha = 1.0
+    for _ in range(60):
+        grow = 1.0 + alpha * lam
+        s_new = s + alpha * ds
+        X_new = X + alpha * dX
+        w_new = s_new * s_new - np.einsum("mi,mi->m", X_new, X_new)
+        if np.all(grow > 0) and np.all(s_new > 0) and np.all(w_new > 0):
+            f = -t * np.sum(np.log(grow)) - np.sum(np.log(w_new))
+            if f <= f0 + 0.25 * alpha * slope:
+                return alpha
+        alpha *= 0.5
+    return alpha
+
+
+# -- polytope geometry ------------------------------------------------------------------------
+
+
+def polytope_vertices(A: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """(v, n) vertices of the bounded {x : A x ≤ b} (n = 2 or 3), by solving every n-subset of
+    faces and keeping the feasible points."""
+    m, n = A.shape
+    idx = np.array(list(combinations(range(m), n)))
+    if len(idx) == 0:
+        return np.zeros((0, n))
+    M = A[idx]
+    ok = np.abs(np.linalg.det(M)) > 1e-12
+    X = np.linalg.solve(M[ok], b[idx[ok]][..., None])[..., 0]
+    X = X[np.all(b + tol * (1 + np.abs(b)) >= X @ A.T, axis=1)]
+    return np.unique(np.round(X, 12), axis=0)
+
+
+def polytope_volume(A: np.ndarray, b: np.ndarray) -> float:
+    """Area (n = 2) or volume (n = 3) of the bounded {x : A x ≤ b} (unit rows): the sum of the
+    pyramids from an interior point over the faces, (1/n) Σ height_i · area(face_i)."""
+    A = np.asarray(A, dtype=float)
+    norms = np.linalg.norm(A, axis=1)
+    A, b = A / norms[:, None], np.asarray(b, dtype=float) / norms
+    V = polytope_vertices(A, b)
+    n = A.shape[1]
+    if len(V) <= n:
+        return 0.0
+    center = V.mean(axis=0)
+    total = 0.0
+    for a, beta in zip(A, b, strict=True):
+        face = V[np.abs(V @ a - beta) <= 1e-9 * (1 + abs(beta))]
+        total += (beta - a @ center) * _face_area(face, a)
+    return total / n
+
+
+def _face_area(face: np.ndarray, a: np.ndarray) -> float:
+    """(n − 1)-volume of a convex face given by its vertices (k, n) with unit normal a."""
+    if len(face) < face.shape[1]:
+        return 0.0
+    if face.shape[1] == 2:
+        return float(np.linalg.norm(face.max(axis=0) - face.min(axis=0)))
+    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    P = (face - face.mean(axis=0)) @ np.column_stack([u, v])
+    P = P[np.argsort(np.arctan2(P[:, 1], P[:, 0]))]
+    x, y = P[:, 0], P[:, 1]
+    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+
+def _unit_ball_volume(n: int) -> float:
+    return np.pi if n == 2 else 4.0 * np.pi / 3.0
+
+
+__all__ = [
+    "CONVERGED",
+    "ITERATION_LIMIT",
+    "Region",
+    "closest_points",
+    "inscribed_ellipsoid",
+    "iris",
+    "polytope_vertices",
+    "polytope_volume",
+]
