@@ -11,8 +11,8 @@ points by alternating two steps, starting from a small ball at the seeds' mean:
    obstacle it already keeps out, by ≥ radius, gets no plane of its own. A plane that would cut a
    seed off is replaced by the max-margin plane between the seeds and that box; if none leaves
    `radius` of room, the obstacle is reported (ValueError). The workspace bounds are faces too.
-2. The maximum-volume ellipsoid inscribed in the polytope, by a log-det barrier method (Newton
-   steps with an exact feasible line search, numpy only).
+2. The maximum-volume ellipsoid inscribed in the polytope (log det, primal-dual Newton steps,
+   numpy only).
 
 It stops when the ellipsoid's volume grows by less than `tolerance` (relative), or after
 `max_iterations` rounds, and says which in ``Region.stop_reason``.
@@ -32,7 +32,6 @@ from mobile_arm.qp import INFEASIBLE, NO_BOUND, solve_lp, solve_qp
 from mobile_arm.safe_sets import Polytope
 
 CONVERGED, ITERATION_LIMIT = "converged", "iteration_limit"
-_GAP = 1e-7  # MVIE barrier: log-det suboptimality at the end (relative volume ~1e-7)
 
 
 @dataclass(frozen=True)
@@ -329,125 +328,96 @@ def _max_margin_plane(
 # -- maximum-volume inscribed ellipsoid -------------------------------------------------------
 
 
-@functools.cache
-def _symmetric_basis(n: int) -> np.ndarray:
-    """(p, n, n) basis of the symmetric n×n matrices, p = n(n + 1)/2."""
-    basis = []
-    for i, j in combinations(range(n), 2):
-        E = np.zeros((n, n))
-        E[i, j] = E[j, i] = 1.0
-        basis.append(E)
-    for i in range(n):
-        E = np.zeros((n, n))
-        E[i, i] = 1.0
-        basis.append(E)
-    return np.array(basis)
-
-
 def inscribed_ellipsoid(
     A: np.ndarray, b: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Maximum-volume ellipsoid {C u + d : ‖u‖ ≤ 1} inside the bounded {x : A x ≤ b}.
 
-    A (m, n), b (m,). Returns C (n, n) symmetric positive definite and d (n,). `start` (C₀, d₀)
-    is a guess, used when d₀ is strictly inside. Maximises log det B subject to
-    ‖B a_i‖ ≤ b_i − a_i·d by the barrier method: centring Newton steps on
-    −t log det B − Σ log((b_i − a_i·d)² − ‖B a_i‖²) for growing t, ending at a log-det gap
-    below 1e-7. The problem is first mapped affinely so that the start is the unit ball.
-    Raises ValueError if the polytope has no interior.
+    A (m, n), b (m,). Returns C (n, n) symmetric positive definite and d (n,). `start`
+    (C₀, d₀), e.g. the previous IRIS ellipsoid, gives the interior point d₀ when it is well
+    inside; otherwise the Chebyshev centre is used. Raises ValueError if there is no interior.
+
+    Primal-dual Newton method on the optimality conditions of max log det C s.t.
+    ‖C a_i‖ ≤ b_i − a_i·d (the method of Zhang & Gao 2003): with weights y > 0 the ellipsoid is
+    C² = (Aᵀ diag(y) A)⁻¹, and (d, y, slack z) solve Aᵀ(y ∘ h) = 0, b − A d − h = z,
+    y ∘ z = μ → 0, h_i = ‖C a_i‖. The answer is scaled to lie exactly inside.
     """
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
-    C0, d0 = _start(A, b, start)
-    # x = C0 x' + d0 maps the start ellipsoid to the unit ball: A' = A C0, b' = b − A d0.
-    B, dx = _barrier_newton(A @ C0, b - A @ d0)
-    w, V = np.linalg.eigh(C0 @ B @ B @ C0.T)
-    return (V * np.sqrt(w)) @ V.T, d0 + C0 @ dx
+    d0 = _interior_point(A, b, start)
+    A_s = A / (b - A @ d0)[:, None]  # around d0, with every face at b = 1
+    E2, dx = _primal_dual(A_s)
+    w, V = np.linalg.eigh(E2)
+    C = (V * np.sqrt(w)) @ V.T
+    slack = 1.0 - A_s @ dx
+    C *= min(1.0, float(np.min(slack / np.linalg.norm(A_s @ C, axis=1))))
+    return C, d0 + dx
 
 
-def _start(
+def _interior_point(
     A: np.ndarray, b: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """A strictly inscribed ellipsoid: `start` scaled to fit, else a ball at the Chebyshev
-    centre."""
-    norms = np.linalg.norm(A, axis=1)
+) -> np.ndarray:
+    """d₀ of `start` when every face is at least half its ellipsoid's extent away, else the
+    Chebyshev centre (largest inscribed ball, by LP)."""
     if start is not None:
         C, d = np.asarray(start[0], dtype=float), np.asarray(start[1], dtype=float)
-        slack = b - A @ d
-        if np.all(slack > 1e-9 * norms):
-            scale = 0.9 * float(np.min(slack / np.linalg.norm(A @ C, axis=1)))
-            return scale * C, d
+        if np.all(b - A @ d >= 0.5 * np.linalg.norm(A @ C, axis=1)):
+            return d
     n = A.shape[1]
     big = np.full(n + 1, NO_BOUND)
+    norms = np.linalg.norm(A, axis=1)
     x, ok = solve_lp(np.r_[np.zeros(n), -1.0], np.hstack([A, norms[:, None]]), b,
                      (np.r_[-big[:n], 0.0], big))
-    if not ok or x[n] <= 1e-12:
+    if not ok or x[n] <= 1e-9 * (1.0 + float(np.max(np.abs(b)))):
         raise ValueError("the region has no interior: no ellipsoid fits")
-    return 0.9 * x[n] * np.eye(n), x[:n]
+    return x[:n]
 
 
-def _barrier_newton(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Barrier method from B = I, d = 0 (strictly feasible: ‖a_i‖ < b_i). Returns (B, d)."""
+def _primal_dual(A: np.ndarray, tol: float = 1e-10, max_steps: int = 100):
+    """Newton steps on the MVIE optimality conditions for {x : A x ≤ 1} (0 strictly inside).
+    Returns (C² (n, n), centre (n,))."""
     m, n = A.shape
-    S = _symmetric_basis(n)
-    p = len(S)
-    G = np.einsum("kij,mj->mik", S, A)  # (m, n, p): column k is S_k a_i
-    GtG = np.einsum("mip,miq->mpq", G, G)  # (m, p, p)
-    aat = A[:, :, None] * A[:, None, :]  # (m, n, n)
-    theta_B = np.concatenate([np.zeros(p - n), np.ones(n)])
-    d = np.zeros(n)
-    t, mu = 1.0, 12.0
-    while True:
-        for _ in range(100):
-            B = np.tensordot(theta_B, S, axes=1)
-            X = A @ B  # (m, n) rows B a_i
-            s = b - A @ d
-            w = s * s - np.einsum("mi,mi->m", X, X)
-            B_inv = np.linalg.inv(B)
-            BS = B_inv @ S  # (p, n, n)
-            gx = np.einsum("mip,mi->mp", G, X)  # (m, p)  G_iᵀ x_i
-            grad = np.concatenate([
-                -t * np.einsum("kii->k", BS) + 2.0 * (gx.T @ (1.0 / w)),
-                2.0 * (A.T @ (s / w)),
-            ])
-            H = np.empty((p + n, p + n))
-            w2 = w * w
-            H[:p, :p] = t * np.einsum("kij,lji->kl", BS, BS) + np.tensordot(2.0 / w, GtG, 1) \
-                + (gx * (4.0 / w2)[:, None]).T @ gx
-            H[:p, p:] = (gx * (4.0 * s / w2)[:, None]).T @ A
-            H[p:, :p] = H[:p, p:].T
-            H[p:, p:] = np.tensordot(2.0 * (s * s + (s * s - w)) / w2, aat, 1)
-            step = -np.linalg.solve(H, grad)
-            decrement = -float(grad @ step)
-            if decrement < 1e-10:
-                break
-            alpha = _line_search(A, b, S, t, theta_B, d, step, p, B_inv, X, s, w, grad @ step)
-            theta_B = theta_B + alpha * step[:p]
-            d = d + alpha * step[p:]
-        if 2.0 * m / t < _GAP:
-            return np.tensordot(theta_B, S, axes=1), d
-        t *= mu
+    x = np.zeros(n)
+    y = np.ones(m)
+    h = np.sqrt(np.einsum("mi,ij,mj->m", A, np.linalg.inv(A.T @ A), A))
+    t = float(np.min(1.0 / h))
+    y /= t * t  # the ellipsoid of these weights touches the nearest face
+    z = np.maximum(0.1, 1.0 - t * h)
+    J = np.zeros((n + 2 * m, n + 2 * m))
+    i = np.arange(m)
+    J[n + i, n + m + i] = -1.0
+    J[n:n + m, :n] = -A
+    for _ in range(max_steps):
+        slack = 1.0 - A @ x
+        E2 = np.linalg.inv(A.T @ (A * y[:, None]))
+        Q = A @ E2 @ A.T
+        h = np.sqrt(np.diag(Q))
+        yz = y * z
+        gap = float(yz.mean())
+        mu = max(min(0.5, gap) * gap, 1e-14)
+        F = np.concatenate([A.T @ (y * h), slack - h - z, yz - mu])
+        residual = float(np.max(np.abs(F)))
+        if residual < tol and mu <= 1e-13:
+            break
+        D = Q * Q / (2.0 * h[:, None])  # −∂h/∂y
+        J[:n, n:n + m] = A.T * h - (A.T * y) @ D
+        J[n:n + m, n:n + m] = D
+        J[n + m + i, n + i] = z
+        J[n + m + i, n + m + i] = y
+        step = np.linalg.solve(J, -F)
+        dx, dy, dz = step[:n], step[n:n + m], step[n + m:]
+        alpha = min(1.0, max(0.75, 1.0 - residual) * min(
+            _to_boundary(slack, -A @ dx), _to_boundary(y, dy), _to_boundary(z, dz)))
+        x += alpha * dx
+        y += alpha * dy
+        z += alpha * dz
+    return np.linalg.inv(A.T @ (A * y[:, None])), x
 
 
-def _line_search(A, b, S, t, theta_B, d, step, p, B_inv, X, s, w, slope) -> float:
-    """Backtracking (Armijo) step length keeping B positive definite and every cone strict."""
-    dB = np.tensordot(step[:p], S, axes=1)
-    lam = np.linalg.eigvals(B_inv @ dB).real
-    dX = A @ dB
-    ds = -A @ step[p:]
-    f0 = -np.sum(np.log(w))
-    alpha = 1.0
-    for _ in range(60):
-        grow = 1.0 + alpha * lam
-        s_new = s + alpha * ds
-        X_new = X + alpha * dX
-        w_new = s_new * s_new - np.einsum("mi,mi->m", X_new, X_new)
-        if np.all(grow > 0) and np.all(s_new > 0) and np.all(w_new > 0):
-            f = -t * np.sum(np.log(grow)) - np.sum(np.log(w_new))
-            if f <= f0 + 0.25 * alpha * slope:
-                return alpha
-        alpha *= 0.5
-    return alpha
+def _to_boundary(v: np.ndarray, dv: np.ndarray) -> float:
+    """Largest α with v + α dv ≥ 0 (v > 0)."""
+    neg = dv < 0
+    return float(np.min(-v[neg] / dv[neg])) if np.any(neg) else np.inf
 
 
 # -- polytope geometry ------------------------------------------------------------------------
