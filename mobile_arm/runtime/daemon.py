@@ -1,0 +1,465 @@
+"""The onboard daemon: camera → obstacle map → planner → SafetyFilter → drivers, at filter.dt.
+
+Each tick reads the state the hardware reports (arm status query, base odometry from its wheel
+feedback), takes the latest obstacle map from the perception thread, hands changed obstacles
+to the controller (the reach-avoid planner, then the grasp), filters the controller's nominal
+command and sends the result through `Actuators`. The state machine (`states.py`) logs every
+transition; the watchdogs (`safety.Supervisor` and the per-tick state checks here) turn every
+fault into a safe stop. `Daemon.run()` returns the process exit code (`states.ExitCode`, or
+128 + signal number after SIGTERM / SIGINT).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import threading
+import time
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from drivers.contracts import ArmState, Pose2D
+from drivers.errors import DriverError, DriverTimeout
+from mobile_arm.box import Box
+from mobile_arm.cbf import SafetyFilter
+from mobile_arm.robot import MobileArm
+from mobile_arm.runtime.camera import CameraThread, MapSnapshot
+from mobile_arm.runtime.config import Settings
+from mobile_arm.runtime.safety import ARM_JOINTS, Actuators, Supervisor
+from mobile_arm.runtime.states import EventLog, ExitCode, Fault, State, StateMachine
+from perception.loop import PerceptionLoop
+from perception.sources import Source
+
+STAGES = ("state", "map", "controller", "filter", "send", "record")
+OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
+
+
+class Controller(Protocol):
+    """Per-tick nominal controller: `mobile_arm.planner.ReachAvoidPlanner` or a grasp phase.
+    `step(q)` returns an object with `u_nominal` (nv,), `safe_set`, `done`, `outcome`, `reason`."""
+
+    def update_obstacles(self, boxes: Sequence[Box]) -> None: ...
+
+    def step(self, q: np.ndarray) -> Any: ...
+
+
+@dataclass
+class Mission:
+    """What the run does. `start_pose` (3,) is the base's world pose at start (odometry origin);
+    `navigator(obstacles, target)` builds the reach-avoid controller once the map is known;
+    `grasper(q, obstacles, target, last_step)` the grasp controller after the goal is reached
+    (None: the mission ends in the goal region); `needs_target`: wait for the target too."""
+
+    start_pose: np.ndarray
+    navigator: Callable[[Sequence[Box], np.ndarray | None], Controller]
+    grasper: Callable[[np.ndarray, Sequence[Box], np.ndarray, Any], Controller] | None = None
+    needs_target: bool = False
+
+
+@dataclass
+class RunStats:
+    """Timing of the ticks: per stage wall time and thread CPU (ms), start jitter (ms)."""
+
+    wall_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
+    cpu_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
+    tick_ms: list[float] = field(default_factory=list)
+    jitter_ms: list[float] = field(default_factory=list)
+    late_ticks: int = 0
+    ticks: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        """{stage: {median, p99}} wall and CPU, tick time, jitter p99 (ms)."""
+        def stats(xs: list[float]) -> dict[str, float]:
+            if not xs:
+                return {"median": math.nan, "p99": math.nan}
+            return {"median": round(float(np.median(xs)), 4),
+                    "p99": round(float(np.percentile(xs, 99)), 4)}
+        return {"ticks": self.ticks, "late_ticks": self.late_ticks,
+                "tick_ms": stats(self.tick_ms), "jitter_ms": stats(self.jitter_ms),
+                "wall_ms": {s: stats(v) for s, v in self.wall_ms.items()},
+                "cpu_ms": {s: stats(v) for s, v in self.cpu_ms.items()}}
+
+
+class _Tripped(Exception):
+    """Unwinds the control loop after the supervisor stopped the robot."""
+
+
+class _SignalStop(Exception):
+    """A stop signal arrived before anything was connected."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"stop requested by signal {signum} before connecting")
+        self.signum = signum
+
+
+class _Clock:
+    """Stage stopwatch of one tick (wall and thread CPU)."""
+
+    def __init__(self, stats: RunStats) -> None:
+        self.stats = stats
+        self.wall, self.cpu = time.perf_counter(), time.thread_time()
+
+    def lap(self, stage: str) -> None:
+        wall, cpu = time.perf_counter(), time.thread_time()
+        self.stats.wall_ms[stage].append(1e3 * (wall - self.wall))
+        self.stats.cpu_ms[stage].append(1e3 * (cpu - self.cpu))
+        self.wall, self.cpu = wall, cpu
+
+
+class Daemon:
+    """One run of the robot. `connect()` returns (arm, base) drivers (`drivers.contracts`)."""
+
+    def __init__(self, settings: Settings, robot: MobileArm, mission: Mission,
+                 connect: Callable[[], tuple[Any, Any]], source: Source, *,
+                 recorder: Any = None, log: EventLog | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.settings, self.robot, self.mission = settings, robot, mission
+        self.cfg = settings.daemon
+        self.period = settings.core.filter.dt
+        self.connect, self.source, self.recorder, self.clock = connect, source, recorder, clock
+        self.log = log or EventLog(clock=clock)
+        if recorder is not None and getattr(recorder, "enabled", False):
+            self.log.sinks.append(lambda text, level: recorder.log_text(text, level=level))
+        self.sm = StateMachine(self.log)
+        self.filter = SafetyFilter(robot, dt=self.period, config=settings.core)
+        self.stats = RunStats()
+        self.arm: Any = None
+        self.base: Any = None
+        self.actuators: Actuators | None = None
+        self.supervisor: Supervisor | None = None
+        self.camera: CameraThread | None = None
+        self.outcome, self.reason = "", ""
+        self.exit_code = ExitCode.FAULT
+        self.q: np.ndarray | None = None  # last state read from the hardware
+        self._q_time = 0.0
+        self._base_idx = np.array([robot.index(n) for n in ("base_x", "base_y", "base_yaw")])
+        self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
+        self._tick = 0
+
+    # -- the run -------------------------------------------------------------------------------
+    def run(self, *, handle_signals: bool = True) -> int:
+        """Run the mission to its end; returns the exit code. Never raises."""
+        self.log.emit("start", config=str(self.settings.source or "defaults"),
+                      period_s=self.period)
+        try:
+            with self._signals(handle_signals):
+                self._mission()
+        except _Tripped:
+            pass
+        except _SignalStop as e:
+            self.exit_code = 128 + e.signum
+            self.outcome, self.reason = "stopped", str(e)
+            self.sm.go(State.STOPPED, str(e))
+        except Fault as f:
+            self._fault(f)
+        except DriverError as e:
+            self._fault(Fault("driver", f"{type(e).__name__}: {e}"))
+        except Exception as e:
+            where = traceback.extract_tb(e.__traceback__)[-1]
+            self._fault(Fault("exception", f"{type(e).__name__}: {e} "
+                                           f"({where.filename}:{where.lineno})"))
+        finally:
+            self._shutdown()
+        return int(self.exit_code)
+
+    def _mission(self) -> None:
+        self.sm.go(State.CONNECT)
+        self.arm, self.base = self.connect()
+        self.actuators = Actuators(self.robot, self.arm, self.base, self.period, self.clock)
+        self.supervisor = Supervisor(self.cfg, self.period, self.actuators, self.log,
+                                     perception_age=self._perception_age, clock=self.clock)
+        self.supervisor.watch("arm", self.arm)
+        self.supervisor.watch("base", self.base)
+        self.supervisor.start()
+        self.log.emit("connected", arm=getattr(self.arm, "port", "?"),
+                      base=getattr(self.base, "port", "?"))
+        if self.cfg.home:
+            self.sm.go(State.HOME)
+            self.arm.home()
+        else:
+            self.arm.unlock()
+        self._check_tripped()
+        x, y, yaw = (float(v) for v in self.mission.start_pose)
+        self.base.reset_odometry(Pose2D(x, y, yaw))
+        self._first_state()
+        self.sm.go(State.PERCEIVE)
+        snap = self._perceive()
+        navigator = self.mission.navigator(snap.obstacles, snap.target)
+        self.sm.go(State.NAVIGATE, f"{len(snap.obstacles)} obstacles in the map")
+        self.supervisor.moving = True
+        step = self._drive(navigator, snap)
+        if step.outcome != "reached":
+            return self._mission_failed("planner", step)
+        if self.mission.grasper is None:
+            return self._done(step)
+        self.sm.go(State.GRASP, "goal region reached")
+        assert self.q is not None
+        snap = self.camera.latest() if self.camera is not None else snap
+        target = snap.target
+        if target is None:
+            raise Fault("perception", "the grasp target was lost from the map")
+        grasp = self.mission.grasper(self.q, snap.obstacles, target, step)
+        step = self._drive(grasp, snap)
+        if step.outcome != "grasped":
+            return self._mission_failed("grasp", step)
+        return self._done(step)
+
+    def _perceive(self) -> MapSnapshot:
+        """Start the perception thread; wait (robot still, state watched) for a fresh map."""
+        loop = PerceptionLoop(self.source, pose=self._camera_pose,
+                              config=self.settings.perception, clock=self.clock)
+        self.camera = CameraThread(loop, self.cfg.camera_rate, self.clock)
+        self.camera.start()
+        deadline = self.clock() + self.cfg.perceive_timeout
+        while True:
+            self._check_tripped()
+            self.read_state()
+            snap = self.camera.latest()
+            fresh = snap.updated is not None
+            if fresh and (snap.target is not None or not self.mission.needs_target):
+                self.log.emit("map", obstacles=len(snap.obstacles), frames=snap.frames,
+                              target=snap.target)
+                return snap
+            if self.clock() > deadline:
+                what = "a usable obstacle map" if not fresh else "the grasp target"
+                raise Fault("perception", f"no {what} within {self.cfg.perceive_timeout} s "
+                                          f"({snap.frames} frames, last: {snap.status})")
+            time.sleep(self.period)
+
+    def _drive(self, controller: Controller, snap: MapSnapshot) -> Any:
+        """Tick `controller` at the control period until it is done; returns its last step."""
+        assert self.supervisor is not None and self.actuators is not None
+        given = tuple(snap.obstacles)
+        version = snap.version
+        braking_since: float | None = None
+        t_start = self.clock()
+        next_t = t_start
+        safe_set = None
+        while True:
+            self._check_tripped()
+            now = self.clock()
+            if now < next_t:
+                time.sleep(next_t - now)
+            t0 = self.clock()
+            self.supervisor.tick_begin(t0)
+            self.stats.jitter_ms.append(1e3 * (t0 - next_t))
+            sw = _Clock(self.stats)
+            q = self.read_state()
+            sw.lap("state")
+            snap = self.camera.latest() if self.camera is not None else snap
+            changed = snap.version != version and obstacles_changed(given, snap.obstacles)
+            version = snap.version
+            sw.lap("map")
+            if changed:
+                given = tuple(snap.obstacles)
+                controller.update_obstacles(given)
+            step = controller.step(q)
+            sw.lap("controller")
+            res = self.filter.filter(q, step.u_nominal, step.safe_set)
+            sw.lap("filter")
+            self.actuators.send(res, q)
+            sw.lap("send")
+            braking_since = self._brake_watch(res, braking_since, t0)
+            self._record(q, step, res, given if changed else None,
+                         step.safe_set if step.safe_set is not safe_set else None)
+            safe_set = step.safe_set
+            sw.lap("record")
+            self.supervisor.tick_end()
+            t1 = self.clock()
+            self.stats.tick_ms.append(1e3 * (t1 - t0))
+            self.stats.ticks += 1
+            self._tick += 1
+            if step.done:
+                self.log.emit("phase_end", outcome=step.outcome, reason=step.reason,
+                              ticks=self._tick, q=q)
+                return step
+            if t1 - t_start > self.cfg.run_timeout:
+                step.outcome, step.reason = "timeout", f"not done within {self.cfg.run_timeout} s"
+                return step
+            next_t += self.period
+            if t1 > next_t:  # this tick overran its period: start the next at once
+                self.stats.late_ticks += 1
+                next_t = t1
+
+    # -- state and watchdogs of the loop -------------------------------------------------------
+    def read_state(self) -> np.ndarray:
+        """(nq,) state from the hardware: arm joints (status query) and base odometry (wheel
+        feedback, extrapolated to now at the reported velocity). Faults when stale or jumping."""
+        now = self.clock()
+        status = self.arm.status()
+        if status.state is ArmState.ALARM and self.sm.state is not State.CONNECT:
+            raise Fault("arm", "the Mirobot reports Alarm")
+        fb = self.base.feedback()
+        limit = self.cfg.state_timeout
+        for name, stamp in (("arm status", status.stamp), ("base feedback", fb.stamp)):
+            if now - stamp > limit:
+                raise Fault("state", f"{name} is {now - stamp:.3f} s old, limit {limit} s")
+        pose = self.base.odometry()
+        lag = max(0.0, self.clock() - fb.stamp)
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        vx, vy, wz = fb.velocity
+        q = np.zeros(self.robot.nq)
+        q[self._base_idx] = (pose.x + (c * vx - s * vy) * lag, pose.y + (s * vx + c * vy) * lag,
+                             pose.yaw + wz * lag)
+        q[self._arm_idx] = status.joints
+        self._check_jump(q, now)
+        self.q, self._q_time = q, now
+        return q
+
+    def _first_state(self) -> None:
+        """Read the state once both devices have reported (the base streams feedback at its
+        own rate, so the first frame may take one of its periods)."""
+        deadline = self.clock() + self.settings.drivers.feedback_timeout
+        while True:
+            try:
+                self.read_state()
+                return
+            except DriverTimeout:
+                if self.clock() > deadline:
+                    raise
+            time.sleep(0.005)
+
+    def _check_jump(self, q: np.ndarray, now: float) -> None:
+        if not np.all(np.isfinite(q)):
+            raise Fault("state", f"reported state is not finite: {q}")
+        if self.q is None:
+            return
+        allowed = 2.0 * self.robot.velocity_limit * (now - self._q_time) + self.cfg.state_jump
+        jump = np.abs(q - self.q)
+        if np.any(jump > allowed):
+            i = int(np.argmax(jump - allowed))
+            raise Fault("state", f"{self.robot.joint_names[i]} jumped {jump[i]:.4f} in "
+                                 f"{now - self._q_time:.3f} s (allowed {allowed[i]:.4f})")
+
+    def _brake_watch(self, res: Any, since: float | None, now: float) -> float | None:
+        if not res.braking:
+            return None
+        since = now if since is None else since
+        if now - since > self.cfg.brake_timeout:
+            raise Fault("filter", f"braking for {now - since:.2f} s without recovering: "
+                                  f"{res.status.value}: {res.conflict}")
+        return since
+
+    def _perception_age(self, now: float) -> float | None:
+        return None if self.camera is None else self.camera.age(now)
+
+    def _camera_pose(self, frame: Any) -> np.ndarray:
+        """world_T_camera of a frame: FK of the last state the hardware reported."""
+        if self.q is None:
+            raise ValueError("no robot state read yet")
+        return self.robot.frame_pose("camera", self.q)
+
+    def _check_tripped(self) -> None:
+        if self.supervisor is not None and self.supervisor.tripped:
+            raise _Tripped
+
+    # -- endings -------------------------------------------------------------------------------
+    def _fault(self, fault: Fault) -> None:
+        if self.supervisor is not None:
+            self.supervisor.trip(fault)
+        else:  # nothing connected: nothing can have moved
+            self.log.emit("safe_stop", "ERROR", source=fault.source, reason=fault.reason,
+                          latency_ms=0.0, notes=["no driver connected"])
+            self.outcome, self.reason = "fault", str(fault)
+            self.sm.go(State.FAULT, str(fault))
+
+    def _mission_failed(self, part: str, step: Any) -> None:
+        assert self.actuators is not None
+        self.actuators.safe_stop()
+        self.outcome, self.reason = step.outcome, f"{part}: {step.reason}"
+        self.exit_code = ExitCode.MISSION_FAILED
+        self.sm.go(State.FAULT, f"{part} outcome {step.outcome}: {step.reason}")
+
+    def _done(self, step: Any) -> None:
+        assert self.actuators is not None
+        self.actuators.safe_stop()
+        self.outcome, self.reason = step.outcome, step.reason
+        self.exit_code = ExitCode.DONE
+        self.sm.go(State.DONE, f"{step.outcome}: {step.reason}")
+
+    def _shutdown(self) -> None:
+        sup = self.supervisor
+        if sup is not None:
+            sup.stop()
+            trip = sup.trip_record
+            if trip is not None and not self.sm.state.terminal:
+                if trip.signal is not None:
+                    self.exit_code = 128 + trip.signal
+                    self.outcome, self.reason = "stopped", trip.fault.reason
+                    self.sm.go(State.STOPPED, str(trip.fault))
+                else:
+                    self.exit_code = ExitCode.FAULT
+                    self.outcome, self.reason = "fault", str(trip.fault)
+                    self.sm.go(State.FAULT, str(trip.fault))
+        if self.camera is not None:
+            self.camera.stop()
+        for driver in (self.arm, self.base):
+            if driver is not None:
+                with contextlib.suppress(Exception):
+                    driver.close()
+        summary = self.summary()
+        self.log.emit("summary", **summary)
+        if self.recorder is not None and getattr(self.recorder, "enabled", False):
+            self.recorder.log_outcome(self.outcome, self.reason, summary)
+
+    def summary(self) -> dict[str, Any]:
+        """The run's end: state, outcome, reason, exit code, timing."""
+        trip = self.supervisor.trip_record if self.supervisor is not None else None
+        return {"state": self.sm.state.value, "outcome": self.outcome, "reason": self.reason,
+                "exit_code": int(self.exit_code),
+                "stop_latency_ms": None if trip is None else round(1e3 * trip.latency, 3),
+                "commands": 0 if self.actuators is None else self.actuators.commands,
+                **self.stats.summary()}
+
+    # -- recording and signals -----------------------------------------------------------------
+    def _record(self, q: np.ndarray, step: Any, res: Any, obstacles: Sequence[Box] | None,
+                safe_set: Any) -> None:
+        rec = self.recorder
+        if rec is None or not getattr(rec, "enabled", False):
+            return
+        rec.set_time(self._tick, self._tick * self.period)
+        rec.log_robot(self.robot, q)
+        rec.log_filter(self.robot, step.u_nominal, res, self.stats.wall_ms["filter"][-1])
+        if obstacles is not None:
+            rec.log_obstacles(list(obstacles))
+        if safe_set is not None:
+            rec.log_safe_set(safe_set)
+
+    @contextlib.contextmanager
+    def _signals(self, enabled: bool) -> Iterator[None]:
+        """SIGTERM / SIGINT request a stop (the supervisor acts on it within its period)."""
+        if not enabled or threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum: int, frame: object) -> None:
+            if self.supervisor is not None:
+                self.supervisor.request_stop(signum)
+            else:
+                raise _SignalStop(signum)
+
+        old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+
+def obstacles_changed(old: Sequence[Box], new: Sequence[Box],
+                      tol: float = OBSTACLE_TOLERANCE) -> bool:
+    """Whether the map differs by more than `tol` (m): a box added or removed, or one whose
+    centre or half sizes moved further than `tol` from every old box's."""
+    if len(old) != len(new):
+        return True
+    if not new:
+        return False
+    a = np.array([np.r_[b.center, b.half_sizes] for b in old])
+    b = np.array([np.r_[b.center, b.half_sizes] for b in new])
+    d = np.abs(b[:, None, :] - a[None, :, :]).max(axis=2)  # (new, old)
+    return bool(np.any(d.min(axis=1) > tol) or np.any(d.min(axis=0) > tol))

@@ -1,0 +1,195 @@
+"""What stands between the control loop and the motors: the command gate and the watchdogs.
+
+`Actuators` is the only path from the daemon to the drivers: it takes a `FilterResult` (so no
+command leaves that the SafetyFilter did not check) and it owns the safe stop (zero base
+velocity frame, arm feed hold). Once stopped it sends nothing else; a command that raced the
+stop is followed by the stop bytes again, so a stop is always the last thing on both lines.
+
+`Supervisor` is a thread polling at `daemon.supervisor_period`: a stop request (SIGTERM /
+SIGINT), a driver's sticky fault (lost serial line, alarm, timeout, unreadable reply), a tick
+overrunning `daemon.overrun` periods and a stale obstacle map while moving each trip the safe
+stop at once, from this thread, whatever the control loop is doing.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mobile_arm.cbf import FilterResult
+from mobile_arm.robot import MobileArm
+from mobile_arm.runtime.config import DaemonConfig
+from mobile_arm.runtime.states import EventLog, Fault
+
+ARM_JOINTS = tuple(f"J{i}" for i in range(1, 7))
+
+
+@dataclass(frozen=True)
+class Trip:
+    """Why and when the robot was stopped. `trigger` is when the condition arose (monotonic
+    s), `stopped` when both stops were written; `signal` is set for an operator stop."""
+
+    fault: Fault
+    trigger: float
+    stopped: float
+    signal: int | None = None
+    notes: tuple[str, ...] = ()
+
+    @property
+    def latency(self) -> float:
+        """Seconds from the condition to the stop bytes."""
+        return self.stopped - self.trigger
+
+
+class Actuators:
+    """Filter results to driver commands, and the safe stop. Thread-safe."""
+
+    def __init__(self, robot: MobileArm, arm: Any, base: Any, dt: float,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.robot = robot
+        self.arm, self.base, self.dt, self.clock = arm, base, dt, clock
+        self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
+        self.stopped = False
+        self.commands = 0
+        self._lock = threading.Lock()
+
+    def send(self, res: FilterResult, q: np.ndarray) -> np.ndarray:
+        """Send the filter's command for one period at state q; returns the u sent ((nv,),
+        zero when the filter braked or the gate is stopped)."""
+        if not isinstance(res, FilterResult):
+            raise TypeError(f"only SafetyFilter results are sent, got {type(res).__name__}")
+        u = np.zeros(self.robot.nv) if res.braking else res.u
+        if self.stopped:
+            return np.zeros_like(u)
+        body = self.robot.base_velocity_map(q) @ u
+        self.arm.stream_velocity(u[self._arm_idx], self.dt)
+        self.base.send_velocity(body)
+        self.commands += 1
+        if self.stopped:  # a stop was written while this command was: stop again, last
+            self._stop_bytes()
+        return u
+
+    def safe_stop(self) -> tuple[float, list[str]]:
+        """Zero base velocity and arm feed hold, once; returns (time written, notes on what
+        could not be sent because that driver had already stopped or lost its line)."""
+        with self._lock:
+            first = not self.stopped
+            self.stopped = True
+        notes = self._stop_bytes() if first else []
+        return self.clock(), notes
+
+    def _stop_bytes(self) -> list[str]:
+        notes = []
+        for name, call in (("base", self.base.stop), ("arm", self.arm.hold)):
+            try:
+                call()
+            except Exception as e:  # the driver's own fault handling already sent its stop
+                notes.append(f"{name} stop not sent ({type(e).__name__}: {e})")
+        return notes
+
+
+class Supervisor:
+    """Watchdog thread; `trip` is also how the control loop reports a fault of its own."""
+
+    def __init__(self, cfg: DaemonConfig, period: float, actuators: Actuators, log: EventLog,
+                 *, perception_age: Callable[[float], float | None] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg, self.period, self.actuators, self.log, self.clock = (
+            cfg, period, actuators, log, clock)
+        self.perception_age = perception_age
+        self.moving = False  # perception watchdog armed (navigate, grasp)
+        self.trip_record: Trip | None = None
+        self._tick_start: float | None = None
+        self._signal: tuple[int, float] | None = None
+        self._drivers: list[tuple[str, Any]] = []
+        self._lock = threading.Lock()
+        self._running = False
+        self._thread: threading.Thread | None = None
+
+    # -- control loop side ---------------------------------------------------------------------
+    def watch(self, name: str, driver: Any) -> None:
+        """Trip when `driver.fault` (a sticky driver fault) is set."""
+        self._drivers.append((name, driver))
+
+    def tick_begin(self, t: float) -> None:
+        self._tick_start = t
+
+    def tick_end(self) -> None:
+        self._tick_start = None
+
+    def request_stop(self, signum: int) -> None:
+        """From a signal handler: only records the request (the thread acts on it)."""
+        if self._signal is None:
+            self._signal = (signum, self.clock())
+
+    @property
+    def tripped(self) -> bool:
+        return self.trip_record is not None
+
+    def trip(self, fault: Fault, trigger: float | None = None, signal: int | None = None
+             ) -> Trip:
+        """Safe stop for `fault` (first one wins) and log it; returns the trip record."""
+        with self._lock:
+            if self.trip_record is not None:
+                return self.trip_record
+            trigger = self.clock() if trigger is None else trigger
+            stopped, notes = self.actuators.safe_stop()
+            rec = Trip(fault, trigger, stopped, signal, tuple(notes))
+            self.trip_record = rec
+        self.log.emit("safe_stop", "WARN" if signal else "ERROR", source=fault.source,
+                      reason=fault.reason, latency_ms=round(1e3 * rec.latency, 3),
+                      notes=list(notes))
+        return rec
+
+    # -- thread ------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._running = True
+        self._thread = threading.Thread(target=self._run, name="supervisor", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._running = False
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+
+    def _run(self) -> None:
+        while self._running and not self.tripped:
+            try:
+                found = self.check(self.clock())
+            except Exception as e:  # a watchdog bug must stop the robot, not the watchdog
+                found = (Fault("supervisor", f"{type(e).__name__}: {e}"), self.clock(), None)
+            if found is not None:
+                self.trip(*found)
+                return
+            time.sleep(self.cfg.supervisor_period)
+
+    def check(self, now: float) -> tuple[Fault, float, int | None] | None:
+        """The first watchdog condition that holds at `now`: (fault, trigger time, signal)."""
+        if self._signal is not None:
+            signum, t = self._signal
+            return Fault("signal", f"stop requested by signal {signum}"), t, signum
+        for name, driver in self._drivers:
+            err = getattr(driver, "fault", None)
+            if err is not None:
+                t = getattr(driver, "fault_time", None) or now
+                return Fault(f"{name} driver", f"{type(err).__name__}: {err}"), t, None
+        start = self._tick_start
+        limit = self.cfg.overrun * self.period
+        if start is not None and now - start > limit:
+            return Fault("loop overrun", f"a tick has run {1e3 * (now - start):.1f} ms, limit "
+                                         f"{1e3 * limit:.1f} ms"), start + limit, None
+        if self.moving and self.perception_age is not None:
+            age = self.perception_age(now)
+            timeout = self.cfg.perception_timeout
+            if age is None or age > timeout:
+                seen = "never updated" if age is None else f"{age:.3f} s old"
+                trigger = now if age is None else now - age + timeout
+                return (Fault("perception", f"obstacle map {seen}, limit {timeout} s"),
+                        min(trigger, now), None)
+        return None
+

@@ -1,0 +1,151 @@
+"""Helpers of the daemon tests: a stand-in reach controller, a simulated world, a daemon on it.
+
+The stand-in (`GoTo`) is a proportional base controller toward a goal point inside one fixed
+box-shaped safe set: just enough to move the robot while faults are injected, independent of
+the planner's own tests.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from drivers.config import DriversConfig
+from drivers.mecanum import MecanumDriver
+from drivers.mirobot import MirobotDriver
+from mobile_arm.box import Box
+from mobile_arm.config import Config
+from mobile_arm.mecanum import MecanumKinematics
+from mobile_arm.robot import MobileArm
+from mobile_arm.runtime.config import DaemonConfig, Settings
+from mobile_arm.runtime.daemon import Daemon, Mission
+from mobile_arm.runtime.states import EventLog
+from mobile_arm.runtime.world import SimWorld
+from mobile_arm.safe_sets import Polytope
+from perception.config import PerceptionConfig
+from perception.frame import Intrinsics
+
+PERIOD = 0.02
+OBSTACLE = Box.from_yaw(np.array([1.1, 0.0, 0.15]), np.array([0.12, 0.2, 0.15]), 0.2)
+ROOM = Polytope.from_box(np.array([-1.0, -1.0, -0.01]), np.array([0.85, 1.5, 1.2]))
+DRIVERS = DriversConfig(reply_timeout=1.0, banner_timeout=0.5, homing_timeout=5.0,
+                        status_period=PERIOD)
+
+
+@dataclass
+class Step:
+    """What a controller returns each tick (the fields the daemon reads)."""
+
+    u_nominal: np.ndarray
+    safe_set: Polytope
+    done: bool = False
+    outcome: str | None = None
+    reason: str = ""
+
+
+@dataclass
+class GoTo:
+    """Base P-control to `goal` (x, y) in `safe_set`; `hook(tick)` runs inside each step
+    (fault injection); `updates` counts obstacle updates."""
+
+    robot: MobileArm
+    goal: np.ndarray
+    safe_set: Polytope = ROOM
+    gain: float = 1.5
+    tol: float = 0.02
+    hook: Callable[[int], None] | None = None
+    updates: list[int] = field(default_factory=list)
+    ticks: int = 0
+
+    def update_obstacles(self, boxes: Sequence[Box]) -> None:
+        self.updates.append(len(boxes))
+
+    def step(self, q: np.ndarray) -> Step:
+        if self.hook is not None:
+            self.hook(self.ticks)
+        self.ticks += 1
+        u = np.zeros(self.robot.nv)
+        err = self.goal - q[:2]
+        if np.linalg.norm(err) < self.tol:
+            return Step(u, self.safe_set, True, "reached", f"within {self.tol} m of the goal")
+        u[:2] = np.clip(self.gain * err, -0.3, 0.3)
+        return Step(u, self.safe_set)
+
+
+def settings(**daemon: Any) -> Settings:
+    cfg = {"camera": "synthetic", "perceive_timeout": 4.0, "run_timeout": 10.0, **daemon}
+    return Settings(Config(), DaemonConfig(**cfg), DRIVERS, PerceptionConfig())
+
+
+@dataclass
+class Rig:
+    """A world, a daemon on it, and what the daemon logged."""
+
+    world: SimWorld
+    daemon: Daemon
+    out: io.StringIO
+    controller: GoTo
+
+    @property
+    def log(self) -> EventLog:
+        return self.daemon.log
+
+
+def make_rig(robot: MobileArm, *, goal: tuple[float, float] = (0.0, 0.35),
+             hook: Callable[[int], None] | None = None, start: tuple[float, float, float] =
+             (0.0, 0.0, 0.0), obstacles: Sequence[Box] = (OBSTACLE,), grasper: Any = None,
+             **daemon: Any) -> Rig:
+    q0 = robot.neutral()
+    q0[:3] = start
+    world = SimWorld(robot, q0, obstacles, drivers=DRIVERS)
+    controller = GoTo(robot, np.array(goal), hook=hook)
+    mission = Mission(np.array(start), lambda obs, target: controller, grasper)
+    kin = MecanumKinematics.from_config(robot.config.mecanum)
+
+    def connect() -> tuple[MirobotDriver, MecanumDriver]:
+        arm = MirobotDriver(world.arm_port, config=DRIVERS)
+        try:
+            return arm, MecanumDriver(world.base_port, config=DRIVERS, kinematics=kin)
+        except Exception:
+            arm.close()
+            raise
+
+    out = io.StringIO()
+    camera = world.camera(Intrinsics.d435(160, 120), fps=10.0)
+    d = Daemon(settings(**daemon), robot, mission, connect, camera, log=EventLog(out))
+    return Rig(world, d, out, controller)
+
+
+@pytest.fixture
+def rig_factory(robot: MobileArm):
+    rigs: list[Rig] = []
+
+    def make(**kw: Any) -> Rig:
+        rig = make_rig(robot, **kw)
+        rigs.append(rig)
+        return rig
+
+    yield make
+    for rig in rigs:
+        rig.world.close()
+
+
+def test_goto_stand_in_reaches_its_goal(robot: MobileArm) -> None:
+    c = GoTo(robot, np.array([0.5, 0.0]))
+    q = robot.neutral()
+    for _ in range(200):
+        s = c.step(q)
+        if s.done:
+            break
+        q = q + s.u_nominal * PERIOD
+    assert s.done and s.outcome == "reached" and np.linalg.norm(q[:2] - [0.5, 0.0]) < 0.02
+
+
+def test_settings_replace_keeps_validation() -> None:
+    with pytest.raises(ValueError, match="daemon.overrun"):
+        replace(settings().daemon, overrun=0.5)
