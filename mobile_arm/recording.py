@@ -1,68 +1,372 @@
-"""Rerun recording of the robot and the safety filter, with the entity paths of DESIGN.md.
+"""The run's Rerun recording: one `Recorder` owns the one `rerun.RecordingStream` of a run.
 
-One `RecordingStream` per run, saved to an ``.rrd`` file; timelines ``tick`` (sequence) and
-``time`` (duration, s). Paths: ``world/robot/edge_points``, ``world/robot/links`` (radii = link
-radius), ``world/robot/tool``, ``world/safe_set/current``, ``control/u_nominal``,
-``control/u_safe``, ``control/margin/<edge point>``, ``timing/<stage>_ms``, ``log``.
+Modes: off (no path, no live: every method returns at once), file (``.rrd``), live (spawn a
+viewer, connect to one at a URL, or serve on 127.0.0.1 for a viewer to connect) and file + live.
+Timelines ``tick`` (sequence) and ``time`` (duration, s) are shared by everything logged; the
+entity paths are listed in `mobile_arm.rerun_log`. Per-tick series are buffered and sent in
+columns every ``[recording] batch_ticks`` ticks, so a tick costs little; a default blueprint
+(3-D view, camera, margins, timing, log) goes with the recording.
+
+A sink that fails (a bad path, a full disk, a viewer that goes away) never stops the run: the
+recorder warns once (logger ``mobile_arm.recording``) and goes on without it.
 """
 
 from __future__ import annotations
 
+import argparse
+import logging
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
+from typing import Any
 
 import numpy as np
-import rerun as rr
 
-from mobile_arm.cbf import FilterResult
-from mobile_arm.robot import LINKS, MobileArm
-from mobile_arm.safe_sets import Polytope
+from mobile_arm.config import load_section, require
 
-EDGE_COLOR = (230, 60, 60)
-LINK_COLOR = (60, 110, 230)
-SET_COLOR = (60, 200, 120)
+_log = logging.getLogger(__name__)
+
+SPAWN = "spawn"
+SERVE = "serve"
+DEFAULT_PORT = 9876
+LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
+
+
+@dataclass(frozen=True)
+class RecordingConfig:
+    """``[recording]``: how much is recorded and how often."""
+
+    batch_ticks: int = 25  # per-tick series are sent every this many ticks (0.5 s at 50 Hz)
+    images: bool = True  # record colour, depth and mask images
+    image_rate_hz: float = 5.0  # camera pose and images at most this often (Hz)
+    depth_decimation: int = 4  # depth is recorded at 1/n resolution
+    jpeg_quality: int = 80  # colour JPEG quality, 1..100
+    flush_timeout_s: float = 2.0  # close() waits at most this long for the sinks
+
+    def __post_init__(self) -> None:
+        require("recording", "batch_ticks", self.batch_ticks, self.batch_ticks >= 1, "≥ 1")
+        rate = self.image_rate_hz
+        require("recording", "image_rate_hz", rate, rate > 0 and math.isfinite(rate), "> 0 Hz")
+        d = self.depth_decimation
+        require("recording", "depth_decimation", d, d >= 1, "an integer ≥ 1")
+        j = self.jpeg_quality
+        require("recording", "jpeg_quality", j, 1 <= j <= 100, "an integer in 1..100")
+        t = self.flush_timeout_s
+        require("recording", "flush_timeout_s", t, t > 0, "> 0 s")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--record OUT.rrd`` and ``--live [URL]`` to a subcommand's parser."""
+    parser.add_argument("--record", metavar="OUT.rrd", help="write the run as a Rerun recording")
+    parser.add_argument(
+        "--live", nargs="?", const=SPAWN, metavar="URL",
+        help="stream the run to a Rerun viewer: alone, spawn one; with a "
+        "rerun+http://HOST:PORT/proxy URL, connect to a running viewer; with serve[:PORT], "
+        "serve on 127.0.0.1 for a viewer to connect to (rerun --connect URL)",
+    )
+
+
+def parse_live(live: str) -> tuple[str, Any]:
+    """("spawn", port) | ("serve", port) | ("connect", url) for a ``--live`` value."""
+    if live == SPAWN:
+        return SPAWN, DEFAULT_PORT
+    if live == SERVE or live.startswith(f"{SERVE}:"):
+        port = live.partition(":")[2] or str(DEFAULT_PORT)
+        if not port.isdigit() or int(port) > 65535:
+            raise ValueError(f"--live {live}: the port must be an integer in 0..65535")
+        return SERVE, int(port)
+    if live.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+        return "connect", live
+    raise ValueError(
+        f"--live {live!r}: expected nothing (spawn a viewer), serve[:PORT], or a viewer URL "
+        f"rerun+http://HOST:PORT/proxy"
+    )
 
 
 class Recorder:
-    """Writes one run to an ``.rrd`` file."""
+    """One run's recording; off when `path` and `live` are both None (every call returns at once).
 
-    def __init__(self, path: str | Path, application_id: str = "mobile_arm") -> None:
-        self.rec = rr.RecordingStream(application_id)
-        self.rec.save(str(path))
+    `path`: ``.rrd`` file to write; `live`: a ``--live`` value (see `add_arguments`).
+    ``stream`` is the `rerun.RecordingStream` (None when off) that packages log into with their
+    own functions (e.g. ``perception.recording.log_frame(rec.stream, ...)``).
+    """
 
+    def __init__(self, path: str | Path | None = None, live: str | None = None,
+                 application_id: str = "mobile_arm", config: RecordingConfig | None = None
+                 ) -> None:
+        self.path = None if path is None else Path(path)
+        self.config = config or RecordingConfig()
+        self.live_uri: str | None = None
+        self.stream: Any = None
+        self._warned: set[str] = set()
+        self._models: set[int] = set()
+        self._obstacles: Any = None
+        self._brake: tuple[str, str, int] | None = None  # (status, conflict, first tick)
+        self._tick, self._time = 0, 0.0
+        self._last_camera = -math.inf
+        if self.path is None and live is None:
+            return
+        mode = parse_live(live) if live is not None else None  # bad input raises here
+        self._open(application_id, mode)
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace, application_id: str = "mobile_arm") -> Recorder:
+        """From ``--record``, ``--live`` (`add_arguments`) and ``[recording]`` of ``--config``."""
+        config = load_section("recording", RecordingConfig, getattr(args, "config", None))
+        return cls(getattr(args, "record", None), getattr(args, "live", None), application_id,
+                   config)
+
+    # -- sinks ------------------------------------------------------------------------------
+    def _open(self, application_id: str, mode: tuple[str, Any] | None) -> None:
+        import rerun as rr
+
+        from mobile_arm import rerun_log
+
+        stream = rr.RecordingStream(application_id)
+        live = self._live_sink(rr, *mode) if mode is not None else None
+        sinks = [] if live is None else [live]
+        if self.path is not None:
+            error = _set_sinks(stream, [rr.FileSink(str(self.path)), *sinks])
+            if error:
+                self._warn("file", f"cannot write the recording to {self.path}: {error}; "
+                                   "the run goes on without it")
+                self.path = None
+        if self.path is None:
+            error = _set_sinks(stream, sinks) if sinks else "no sink left"
+            if error:
+                if sinks:
+                    self._warn("live", f"cannot stream the recording live: {error}")
+                return
+        self.stream = stream
+        self._cols = rerun_log.TickColumns(stream, self.config.batch_ticks)
+        rerun_log.log_mask_classes(stream)
+
+    def _live_sink(self, rr: Any, kind: str, where: Any) -> Any:
+        """The gRPC sink of a live mode (spawning the viewer first), or None if it fails."""
+        try:
+            if kind == SERVE:
+                sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=where)
+                self.live_uri = sink.uri
+                print(f"recording served at {sink.uri} (view: rerun --connect {sink.uri})",
+                      file=sys.stderr)
+                return sink
+            if kind == SPAWN:
+                rr.spawn(port=where, connect=False)
+                where = f"rerun+http://127.0.0.1:{where}/proxy"
+            self.live_uri = where
+            return rr.GrpcSink(where)
+        except (RuntimeError, OSError, ValueError) as e:
+            self._warn("live", f"cannot stream the recording live ({kind} {where}): {e}; "
+                               "the run goes on without it")
+            return None
+
+    def _warn(self, key: str, message: str) -> None:
+        """Warn once per `key`."""
+        if key not in self._warned:
+            self._warned.add(key)
+            _log.warning("recording: %s", message)
+
+    @property
+    def enabled(self) -> bool:
+        return self.stream is not None
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- per tick ---------------------------------------------------------------------------
     def set_time(self, tick: int, seconds: float) -> None:
-        self.rec.set_time("tick", sequence=tick)
-        self.rec.set_time("time", duration=seconds)
+        """Set the timelines ``tick`` and ``time`` (s) for everything logged next."""
+        if self.stream is None:
+            return
+        self._tick, self._time = int(tick), float(seconds)
+        self.stream.set_time("tick", sequence=self._tick)
+        self.stream.set_time("time", duration=self._time)
+        self._cols.set_time(self._tick, self._time)
 
-    def log_robot(self, robot: MobileArm, q: np.ndarray) -> None:
-        """Edge points, link capsules as thick segments, and the tool point at q."""
-        P = robot.edge_points(q)
-        self.rec.log("world/robot/edge_points", rr.Points3D(P, colors=EDGE_COLOR, radii=0.008))
-        strips = [P[[i, j]] for i, j in LINKS]
-        radius = robot.config.robot.link_radius
-        self.rec.log("world/robot/links", rr.LineStrips3D(strips, radii=radius, colors=LINK_COLOR))
-        tool = robot.frame_pose("tool", q)[:3, 3]
-        self.rec.log("world/robot/tool", rr.Points3D([tool], radii=0.01))
+    def log_robot(self, robot: Any, q: np.ndarray, margins: np.ndarray | None = None) -> None:
+        """The robot at q (nq,): edge points and links coloured by `margins` (k,) m, tool, joint
+        transforms (its collision geometry is logged once per model, static)."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
 
-    def log_safe_set(self, safe_set: Polytope, path: str = "world/safe_set/current") -> None:
-        """The polytope's edges (log once per set, not every tick)."""
-        self.rec.log(path, rr.LineStrips3D(list(safe_set.edges()), colors=SET_COLOR))
+        if id(robot) not in self._models:
+            self._models.add(id(robot))
+            rerun_log.log_robot_model(self.stream, robot)
+        rerun_log.robot_rows(self._cols, robot, q, margins)
 
-    def log_filter(
-        self, robot: MobileArm, u_nominal: np.ndarray, res: FilterResult, step_ms: float
-    ) -> None:
-        """Nominal and safe commands (nv series each, order robot.joint_names), the margin of
-        each edge point, the step time."""
-        self.rec.log("control/u_nominal", rr.Scalars(np.asarray(u_nominal, dtype=float)))
-        self.rec.log("control/u_safe", rr.Scalars(res.u))
-        for name, m in zip(robot.edge_names, res.margins, strict=True):
-            self.rec.log(f"control/margin/{name}", rr.Scalars(float(m)))
-        self.rec.log("timing/filter_ms", rr.Scalars(step_ms))
-        if res.braking:
-            self.rec.log("log", rr.TextLog(f"{res.status.value}: {res.conflict}", level="WARN"))
+    def log_filter(self, robot: Any, u_nominal: np.ndarray, res: Any, step_ms: float) -> None:
+        """Commands, margins, status, active constraints and solve time of one filter step; a
+        braking event (start, change of conflict, release) as a ``log`` entry."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
 
-    def log_text(self, message: str) -> None:
-        self.rec.log("log", rr.TextLog(message))
+        rerun_log.filter_rows(self._cols, robot, u_nominal, res, step_ms)
+        self._braking_event(res)
+
+    def _braking_event(self, res: Any) -> None:
+        state = (res.status.name, str(res.conflict)) if res.braking else None
+        if self._brake is not None and (state is None or state != self._brake[:2]):
+            ticks = self._tick - self._brake[2]
+            self.log_text(f"brake released after {ticks} ticks", "INFO")
+            self._brake = None
+        if state is not None and self._brake is None:
+            self._brake = (*state, self._tick)
+            self.log_text(f"brake: {res.status.value}: {res.conflict}", "WARN")
+
+    def log_timing(self, timing_ms: dict[str, float]) -> None:
+        """``timing/<stage>_ms`` of this tick."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        rerun_log.timing_rows(self._cols, timing_ms)
+
+    # -- scene ------------------------------------------------------------------------------
+    def log_safe_set(self, safe_set: Any, path: str = "world/safe_set/current") -> None:
+        """A Polytope, region (``.polytope()``, ``.C``, ``.d``) or Ellipsoid, as a mesh (log it
+        when it changes, not every tick)."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        rerun_log.log_safe_set(self.stream, safe_set, path)
+
+    def log_corridor(self, regions: Sequence[Any]) -> None:
+        """The corridor C_0..C_N at ``world/safe_set/corridor/<i>`` (replacing the last one)."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        rerun_log.log_corridor(self.stream, regions)
+
+    def log_obstacles(self, boxes: Sequence[Any], path: str = "world/obstacles") -> None:
+        """Oriented boxes; logged only when they differ from the last ones logged."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        key = (path, [(tuple(b.center), tuple(b.half_sizes), b.rotation.tobytes())
+                      for b in boxes])
+        if key == self._obstacles:
+            return
+        self._obstacles = key
+        rerun_log.log_boxes(self.stream, list(boxes), path)
+
+    def log_goal_region(self, goal: Any, poses: np.ndarray | None = None) -> None:
+        """The base (x, y) goal region (static): an object with ``convex_piece()`` or ``A``,
+        ``b`` (2-D), or an (A, b) pair; `poses` (k, 2|3) optional sampled goal base poses."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        if hasattr(goal, "convex_piece"):
+            A, b = goal.convex_piece()
+        elif hasattr(goal, "A"):
+            A, b = goal.A, goal.b
+        else:
+            A, b = goal
+        rerun_log.log_goal_region(self.stream, A, b, poses=poses)
+
+    def log_target(self, point: np.ndarray) -> None:
+        """The grasp target (3,) m at ``world/target``."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        rerun_log.log_points(self.stream, "world/target", np.reshape(point, (1, 3)),
+                             rerun_log.TARGET_COLOR, 0.015)
+
+    def log_workspace(self, points: np.ndarray) -> None:
+        """W(x): reachable tool points (k, 3) in the world frame at ``world/workspace``, static."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        rerun_log.log_points(self.stream, "world/workspace", points, rerun_log.WORKSPACE_COLOR,
+                             0.004, static=True)
+
+    # -- camera -----------------------------------------------------------------------------
+    def camera_due(self) -> bool:
+        """True when the camera is due at the current time (``[recording] image_rate_hz``)."""
+        return self.stream is not None and (
+            self._time - self._last_camera >= 1.0 / self.config.image_rate_hz - 1e-9
+        )
+
+    def log_camera(self, world_T_camera: np.ndarray, intrinsics: Any,
+                   color_bgr: np.ndarray | None = None, depth_m: np.ndarray | None = None,
+                   mask: np.ndarray | None = None) -> None:
+        """Camera pose (4, 4), pinhole (fx, fy, ppx, ppy, width, height, or an object with those
+        fields) and, with ``[recording] images``, colour, depth and class mask; at most at
+        ``image_rate_hz`` (calls in between return at once)."""
+        if not self.camera_due():
+            return
+        from mobile_arm import rerun_log
+
+        self._last_camera = self._time
+        k = intrinsics
+        if not isinstance(k, Sequence):
+            k = (k.fx, k.fy, k.ppx, k.ppy, k.width, k.height)
+        rerun_log.log_camera_pose(self.stream, world_T_camera, k)
+        if self.config.images:
+            rerun_log.log_camera_images(self.stream, color_bgr, depth_m, mask,
+                                        self.config.depth_decimation, self.config.jpeg_quality)
+
+    # -- text and outcome -------------------------------------------------------------------
+    def log_text(self, message: str, level: str = "INFO") -> None:
+        """A ``log`` entry; `level` one of TRACE DEBUG INFO WARN(ING) ERROR CRITICAL."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        level = "WARN" if level.upper() == "WARNING" else level.upper()
+        if level not in LEVELS:
+            raise ValueError(f"log level {level!r}: expected one of {LEVELS}")
+        rerun_log.log_text(self.stream, message, level)
+
+    def log_outcome(self, outcome: str, reason: str, summary: dict[str, Any]) -> None:
+        """The run's outcome as a ``log`` entry and its JSON `summary` at ``run/summary``."""
+        if self.stream is None:
+            return
+        from mobile_arm import rerun_log
+
+        level = "INFO" if outcome in ("reached", "grasped", "ok") else "WARN"
+        self.log_text(f"outcome: {outcome}: {reason}", level)
+        rerun_log.log_summary(self.stream, {**summary, "outcome": outcome, "reason": reason})
 
     def close(self) -> None:
-        self.rec.flush()
-        self.rec.disconnect()
+        """Send what is buffered, flush the sinks (at most ``flush_timeout_s``) and close them;
+        warns if a sink failed on the way (the file is then incomplete)."""
+        if self.stream is None:
+            return
+        stream, self.stream = self.stream, None
+        self._cols.send()
+        try:
+            stream.flush(timeout_sec=self.config.flush_timeout_s)
+        except RuntimeError as e:
+            where = self.path if self.path is not None else self.live_uri
+            self._warn("flush", f"the recording to {where} failed on the way ({e}); "
+                                "what was written is incomplete")
+        stream.disconnect()
+
+
+def _set_sinks(stream: Any, sinks: list[Any]) -> str | None:
+    """Attach `sinks` with the default blueprint; the error message if that fails."""
+    from mobile_arm import rerun_log
+
+    try:
+        stream.set_sinks(*sinks, default_blueprint=rerun_log.default_blueprint())
+    except (RuntimeError, OSError, ValueError) as e:
+        return str(e)
+    return None
+
+
+__all__ = ["Recorder", "RecordingConfig", "add_arguments", "parse_live"]
