@@ -2,24 +2,33 @@
 
 Ports and baud rates default to the `[drivers]` config section; `--port` / `--baud` override.
 Operator-facing units: joint angles in degrees, joint speed in °/s, base velocity in m/s, rad/s.
+Every arm command runs inside `_arm_session`: any interruption (Ctrl-C, SIGTERM, an exception)
+sends feed hold and the stop sequence and says so; every base command sends zero velocity on
+exit. Standard library only at module level (the drivers and numpy load per command).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import signal
+import sys
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from drivers import config as drivers_config
-from drivers.contracts import ArmStatus, BaseFeedback, Tool
-from drivers.units import rads_to_degs
-
-if TYPE_CHECKING:  # the drivers import pyserial; load them only for the commands that need it
+if TYPE_CHECKING:
+    from drivers.config import DriversConfig
+    from drivers.contracts import ArmStatus, BaseFeedback
     from drivers.mecanum import MecanumDriver
     from drivers.mirobot import MirobotDriver
+
+TOOL_STATES = ("off", "suction", "blow", "gripper_open", "gripper_closed")  # drivers.Tool values
+DRIVE_PERIOD = 0.05  # s between base commands while driving (20 Hz)
+SETTLE_TIMEOUT = 2.0  # s to wait for the base to stand still after the stop
+PRINT_PERIOD = 1.0  # s between progress lines
+UNLOCK_HINT = "run `mobile-arm arm home` (or `mobile-arm arm unlock` to move without homing)"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,46 +36,61 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "sim-hw", help="run both firmware simulators on pseudo-terminals",
         description="Start the Mirobot and Mecanum firmware simulators, print their device "
-        "paths (labelled 'mirobot:' and 'mecanum:'), serve until Ctrl-C.")
+        "paths (labelled 'mirobot:' and 'mecanum:'), serve until Ctrl-C. A --arm-link or "
+        "--base-link path must not exist: the simulator never replaces a file, device or "
+        "link it did not create, and removes only its own link on exit.")
     p.add_argument("--homing-time", type=float, default=0.5, help="simulated homing time (s)")
-    p.add_argument("--arm-link", help="also expose the arm under this symlink path")
-    p.add_argument("--base-link", help="also expose the base under this symlink path")
+    p.add_argument("--arm-link", help="also expose the arm under this new symlink path")
+    p.add_argument("--base-link", help="also expose the base under this new symlink path")
     p.set_defaults(run=_sim_hw)
 
     arm = sub.add_parser("arm", help="talk to the Mirobot (real or simulated)",
-                         description="Mirobot commands over a serial port.")
+                         description="Mirobot commands over a serial port. Any interruption "
+                         "(Ctrl-C, SIGTERM, an error) stops the arm: feed hold, then soft "
+                         "reset.")
     _port_args(arm, "arm")
     arm_sub = arm.add_subparsers(dest="arm_command", required=True, metavar="ACTION")
-    arm_sub.add_parser("status", help="print one status report").set_defaults(run=_arm_status)
-    arm_sub.add_parser("home", help="run the homing cycle ($H)").set_defaults(run=_arm_home)
-    arm_sub.add_parser("unlock", help="unlock axes without homing (M50)").set_defaults(
-        run=_arm_unlock)
+    for name, run, text in (
+        ("status", _arm_status, "print one status report"),
+        ("home", _arm_home, "run the homing cycle ($H), with progress"),
+        ("unlock", _arm_unlock, "unlock the axes without homing (M50)"),
+        ("stop", _arm_stop, "stop now: feed hold, then soft reset (queued moves discarded)"),
+    ):
+        arm_sub.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".",
+                           ).set_defaults(run=run)
     mv = arm_sub.add_parser("move", help="joint move to J1..J6 (degrees)",
                             description="Joint move; angles in degrees, checked against the "
-                            "client-side joint limits before anything is sent.")
-    mv.add_argument("joints", nargs=6, type=float, metavar="J", help="J1..J6 in degrees")
+                            "client-side joint limits before anything is sent. Prints progress "
+                            "about once a second while it waits.")
+    mv.add_argument("joints", nargs="+", type=str, metavar="J", help="J1..J6 in degrees (6)")
     mv.add_argument("--relative", action="store_true", help="move by the angles (G91)")
-    mv.add_argument("--speed", type=float, help="speed along the joint vector (°/s)")
+    mv.add_argument("--speed", type=str, metavar="DEG_S",
+                    help="speed along the joint vector (°/s); capped by the firmware's "
+                    "per-joint max speeds (default: drivers.move_feed_deg_min)")
     mv.add_argument("--no-wait", action="store_true", help="return after the `ok`")
     mv.set_defaults(run=_arm_move)
-    tool = arm_sub.add_parser("tool", help="pump / gripper output")
-    tool.add_argument("state", choices=[t.value for t in Tool])
+    tool = arm_sub.add_parser("tool", help="set the pump / gripper output",
+                              description="Set PWM output 1 (pump or gripper).")
+    tool.add_argument("state", choices=TOOL_STATES, help="output state")
     tool.set_defaults(run=_arm_tool)
 
     base = sub.add_parser("base", help="talk to the Mecanum base (real or simulated)",
-                          description="Mecanum base commands over a serial port.")
+                          description="Mecanum base commands over a serial port. The base is "
+                          "sent zero velocity on any exit, Ctrl-C and SIGTERM included.")
     _port_args(base, "base")
     base_sub = base.add_subparsers(dest="base_command", required=True, metavar="ACTION")
     drive = base_sub.add_parser("drive", help="drive at a body velocity, then stop",
-                                description="Send (vx, vy, ω) at 20 Hz for --duration s, print "
-                                "feedback and odometry, then send zero velocity.")
-    drive.add_argument("vx", type=float, help="forward velocity (m/s)")
-    drive.add_argument("vy", type=float, help="leftward velocity (m/s)")
-    drive.add_argument("wz", type=float, help="yaw rate, counter-clockwise (rad/s)")
-    drive.add_argument("--duration", type=float, default=1.0, help="seconds (default 1)")
+                                description="Send (vx, vy, ω) at 20 Hz for --duration s, stop, "
+                                "then print the feedback once the base stands still, and the "
+                                "odometry. Velocities beyond the wheel-speed limit are scaled "
+                                "down (with a notice).")
+    drive.add_argument("vx", type=str, help="forward velocity (m/s)")
+    drive.add_argument("vy", type=str, help="leftward velocity (m/s)")
+    drive.add_argument("wz", type=str, help="yaw rate, counter-clockwise (rad/s)")
+    drive.add_argument("--duration", type=str, default="1", help="seconds, > 0")
     drive.set_defaults(run=_base_drive)
-    base_sub.add_parser("status", help="print one feedback frame").set_defaults(
-        run=_base_status)
+    base_sub.add_parser("status", help="print one feedback frame",
+                        description="Print one feedback frame.").set_defaults(run=_base_status)
 
 
 def _port_args(p: argparse.ArgumentParser, device: str) -> None:
@@ -74,101 +98,286 @@ def _port_args(p: argparse.ArgumentParser, device: str) -> None:
     p.add_argument("--baud", type=int, help=f"baud rate (default: drivers.{device}_baud)")
 
 
+def _number(name: str, text: str, unit: str, *, positive: bool = False) -> float:
+    """`text` as a finite float in `unit`; ValueError in the user's own words otherwise."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or (positive and value <= 0):
+        kind = "a positive" if positive else "a finite"
+        raise ValueError(f"{name} must be {kind} number of {unit}, got {text}")
+    return value
+
+
+def _drivers_config(args: argparse.Namespace) -> DriversConfig:
+    return args.config_file.section("drivers")
+
+
+def _say(args: argparse.Namespace, text: str) -> None:
+    """One line on stderr, prefixed like the command line's errors."""
+    print(f"mobile-arm {args.command}: {text}", file=sys.stderr, flush=True)
+
+
+# -- simulators -----------------------------------------------------------------------------------
+
 def _sim_hw(args: argparse.Namespace) -> int:
     from drivers.sim.mecanum import MecanumSim
     from drivers.sim.mirobot import MirobotSim
     from drivers.sim.pty import serve_until_killed
 
-    cfg = drivers_config.load(args.config)
-    arm = MirobotSim(cfg, homing_time=args.homing_time, link=args.arm_link)
-    base = MecanumSim(link=args.base_link)
+    if not args.homing_time > 0:
+        raise ValueError(f"--homing-time must be a positive number of s, got {args.homing_time}")
+    arm = MirobotSim(_drivers_config(args), homing_time=args.homing_time, link=args.arm_link)
+    try:
+        base = MecanumSim(link=args.base_link)
+    except BaseException:
+        arm.stop()
+        raise
     return serve_until_killed(arm, base, labels=("mirobot", "mecanum"))
 
 
-def _arm(args: argparse.Namespace) -> MirobotDriver:
+# -- arm ------------------------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
+    """The open arm driver; on any exception or signal inside, stop the arm and say so."""
+    from drivers.errors import JointLimitError
     from drivers.mirobot import MirobotDriver
 
-    cfg = drivers_config.load(args.config)
-    return MirobotDriver(args.port, baud=args.baud, config=cfg)
+    arm = MirobotDriver(args.port, baud=args.baud, config=_drivers_config(args))
+    try:
+        yield arm
+    except JointLimitError:
+        raise  # refused before anything was sent
+    except BaseException as e:
+        _stop_arm(arm)
+        cause = {KeyboardInterrupt: "Ctrl-C"}.get(type(e), type(e).__name__)
+        if type(e).__name__ == "Terminated":
+            cause = "SIGTERM"
+        _say(args, f"arm stopped after {cause} (feed hold, then soft reset); if the axes "
+             f"are locked, {UNLOCK_HINT}")
+        raise
+    finally:
+        arm.close()
+
+
+def _stop_arm(arm: MirobotDriver) -> None:
+    """Feed hold, then the driver's stop sequence, with Ctrl-C / SIGTERM held meanwhile."""
+    from drivers.errors import DriverError
+
+    mask = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, mask)
+    try:
+        with contextlib.suppress(DriverError):
+            arm.hold()
+        arm.stop()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _print_status(st: ArmStatus) -> None:
-    joints = " ".join(f"{v:8.3f}" for v in rads_to_degs(st.joints))
+    from drivers import gcode
+    from drivers.contracts import ArmState
+
+    joints = " ".join(f"{math.degrees(v):8.3f}" for v in st.joints)
     pose = st.pose
-    print(f"state   {st.state.value}")
+    hint = f"  (axes locked: {UNLOCK_HINT})" if st.state is ArmState.ALARM else ""
+    mode = {True: "joint", False: "cartesian", None: "not reported"}[st.joint_mode]
+    print(f"state   {st.state.value}{hint}")
     print(f"joints  {joints}  (deg, J1..J6)")
     print(f"tool    x={pose[0]:.4f} y={pose[1]:.4f} z={pose[2]:.4f} m  "
           f"rpy={' '.join(f'{math.degrees(a):.2f}' for a in pose[3:])} deg")
-    print(f"pump    {st.pump_pwm}  valve {st.valve_pwm}  joint_mode {st.joint_mode}")
+    print(f"output  pump {gcode.pump_output(st.pump_pwm)}, valve "
+          f"{gcode.valve_output(st.valve_pwm)}, mode {mode}")
+
+
+class _Progress:
+    """Prints a status line at most every PRINT_PERIOD s while a command runs."""
+
+    def __init__(self, what: str, target_deg: Sequence[float] | None = None) -> None:
+        self.what = what
+        self.target = target_deg
+        self.t0 = self.last = time.monotonic()
+
+    def __call__(self, st: ArmStatus) -> None:
+        now = time.monotonic()
+        if now - self.last < PRINT_PERIOD:
+            return
+        self.last = now
+        joints = " ".join(f"{math.degrees(v):7.2f}" for v in st.joints)
+        print(f"{self.what}: {now - self.t0:5.1f} s  {st.state.value:<5}  J1..J6 {joints} deg",
+              flush=True)
 
 
 def _arm_status(args: argparse.Namespace) -> int:
-    with _arm(args) as arm:
+    with _arm_session(args) as arm:
         _print_status(arm.status())
     return 0
 
 
 def _arm_home(args: argparse.Namespace) -> int:
-    with _arm(args) as arm:
-        arm.home()
+    with _arm_session(args) as arm:
+        t0 = time.monotonic()
+        print(f"homing (up to {arm.cfg.homing_timeout:g} s) ...", flush=True)
+        arm.home(progress=_Progress("homing"))
+        print(f"homed in {time.monotonic() - t0:.1f} s")
         _print_status(arm.status())
     return 0
 
 
 def _arm_unlock(args: argparse.Namespace) -> int:
-    with _arm(args) as arm:
+    with _arm_session(args) as arm:
         arm.unlock()
+        print("axes unlocked (not homed: positions are as the firmware last knew them)")
         _print_status(arm.status())
     return 0
 
 
+def _arm_stop(args: argparse.Namespace) -> int:
+    with _arm_session(args) as arm:
+        _stop_arm(arm)
+        print("arm stopped (feed hold, then soft reset; queued moves discarded)")
+        _print_status(arm.status())
+    return 0
+
+
+def _move_request(args: argparse.Namespace) -> tuple[list[float], float | None]:
+    """The joint angles (deg) and speed (°/s or None) of `arm move`, checked in the user's
+    units before the port is opened."""
+    if len(args.joints) != 6:
+        raise ValueError(f"arm move needs 6 joint angles J1..J6 in degrees, got "
+                         f"{len(args.joints)}: {' '.join(args.joints)}")
+    joints = [_number(f"J{i + 1}", t, "degrees") for i, t in enumerate(args.joints)]
+    speed = None if args.speed is None else _number("--speed", args.speed, "°/s", positive=True)
+    return joints, speed
+
+
+def _capped_speed(args: argparse.Namespace, arm: MirobotDriver, delta_deg: Any,
+                  speed: float) -> float:
+    """`speed` (°/s along the joint vector), capped to what the firmware's per-joint max
+    speeds allow for this move (with a notice)."""
+    import numpy as np
+
+    length = float(np.linalg.norm(delta_deg))
+    if length == 0:
+        return speed
+    share = np.abs(delta_deg) / length  # each joint's speed per unit speed along the vector
+    limits = np.where(share > 0, arm.vmax_deg_s / np.maximum(share, 1e-12), np.inf)
+    cap = float(limits.min())
+    if speed > cap:
+        j = int(np.argmin(limits))
+        _say(args, f"notice: --speed {speed:g} °/s is above what the firmware allows for this "
+             f"move (J{j + 1} max {arm.vmax_deg_s[j]:g} °/s): capped to {cap:.1f} °/s")
+        return cap
+    return speed
+
+
 def _arm_move(args: argparse.Namespace) -> int:
-    with _arm(args) as arm:
-        speed = None if args.speed is None else math.radians(args.speed)
-        arm.move_joints(np.radians(args.joints), relative=args.relative, speed=speed,
-                        wait=not args.no_wait)
+    import numpy as np
+
+    joints, speed = _move_request(args)
+    with _arm_session(args) as arm:
+        target = np.array(joints)
+        start = np.degrees(arm.status().joints)
+        if args.relative:
+            target = start + target
+        arm.check_limits(np.radians(target))
+        if speed is not None:
+            speed = _capped_speed(args, arm, target - start, speed)
+        arm.move_joints(np.radians(joints), relative=args.relative,
+                        speed=None if speed is None else math.radians(speed),
+                        wait=not args.no_wait, progress=_Progress("moving"))
+        if args.no_wait:
+            print("move sent (not waiting for it to finish)")
         _print_status(arm.status())
     return 0
 
 
 def _arm_tool(args: argparse.Namespace) -> int:
-    with _arm(args) as arm:
-        arm.set_tool(Tool(args.state))
+    from drivers import gcode
+    from drivers.contracts import Tool
+
+    with _arm_session(args) as arm:
+        tool = Tool(args.state)
+        arm.set_tool(tool)
+        st = arm.status()
+        print(f"tool {tool.value.replace('_', ' ')} ({gcode.TOOL_COMMANDS[tool]} sent): pump "
+              f"output now {gcode.pump_output(st.pump_pwm)}")
     return 0
 
 
-def _base(args: argparse.Namespace) -> MecanumDriver:
+# -- base -----------------------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def _base_session(args: argparse.Namespace) -> Iterator[MecanumDriver]:
+    """The open base driver; zero velocity on every exit (close), said when interrupted."""
     from drivers.mecanum import MecanumDriver
 
-    cfg = drivers_config.load(args.config)
-    return MecanumDriver(args.port, baud=args.baud, config=cfg)
+    base = MecanumDriver(args.port, baud=args.baud, config=_drivers_config(args))
+    try:
+        yield base
+    except BaseException:
+        base.close()
+        _say(args, "base stopped (zero velocity sent)")
+        raise
+    finally:
+        base.close()
 
 
 def _print_feedback(fb: BaseFeedback) -> None:
     v = fb.velocity
-    print(f"velocity vx={v[0]:+.3f} vy={v[1]:+.3f} m/s  wz={v[2]:+.3f} rad/s  "
-          f"stopped={fb.stopped}  battery={fb.battery:.2f} V")
-    print(f"imu      accel={np.round(fb.accel, 3).tolist()} m/s²  "
-          f"gyro={np.round(fb.gyro, 4).tolist()} rad/s")
+    moving = "moving" if any(abs(x) > 1e-3 for x in v) else "standing still"
+    motors = ("DISABLED by the controller (enable switch off or fault)" if fb.stopped
+              else "enabled")
+    print(f"base     {moving}, motors {motors}, battery {fb.battery:.2f} V")
+    print(f"velocity vx={v[0]:+.3f} vy={v[1]:+.3f} m/s  wz={v[2]:+.3f} rad/s")
+    print(f"imu      accel ({', '.join(f'{a:+.3f}' for a in fb.accel)}) m/s²  "
+          f"gyro ({', '.join(f'{g:+.4f}' for g in fb.gyro)}) rad/s")
 
 
 def _base_drive(args: argparse.Namespace) -> int:
-    with _base(args) as base:
+    import numpy as np
+
+    velocity = np.array([_number("vx", args.vx, "m/s"), _number("vy", args.vy, "m/s"),
+                         _number("wz", args.wz, "rad/s")])
+    duration = _number("--duration", args.duration, "seconds", positive=True)
+    with _base_session(args) as base:
+        limited = base.kinematics.saturate(velocity)
+        if limited is not velocity:
+            _say(args, f"notice: ({', '.join(f'{x:g}' for x in velocity)}) exceeds the "
+                 f"wheel-speed limit {base.kinematics.max_wheel_speed:g} m/s; driving at "
+                 f"({', '.join(f'{x:.3f}' for x in limited)})")
         base.wait_feedback()
-        end = time.monotonic() + args.duration
-        sent = base.send_velocity(np.array([args.vx, args.vy, args.wz]))
+        end = time.monotonic() + duration
         while time.monotonic() < end:
-            time.sleep(0.05)
-            base.send_velocity(sent)
-        fb = base.wait_feedback()
+            base.send_velocity(limited)
+            time.sleep(min(DRIVE_PERIOD, max(0.0, end - time.monotonic())))
+        last = base.feedback().velocity
         base.stop()
-        _print_feedback(fb)
+        print(f"drove    {duration:g} s; last measured before the stop: vx={last[0]:+.3f} "
+              f"vy={last[1]:+.3f} m/s  wz={last[2]:+.3f} rad/s")
+        print("after the stop:")
+        _print_feedback(_wait_still(args, base))
         pose = base.odometry()
         print(f"odometry x={pose.x:+.3f} m y={pose.y:+.3f} m yaw={pose.yaw:+.3f} rad")
     return 0
 
 
+def _wait_still(args: argparse.Namespace, base: MecanumDriver) -> BaseFeedback:
+    """The first feedback after the stop that shows the base standing still (or the last one
+    within SETTLE_TIMEOUT, with a notice)."""
+    deadline = time.monotonic() + SETTLE_TIMEOUT
+    fb = base.wait_feedback()
+    while any(abs(x) > 1e-3 for x in fb.velocity) and time.monotonic() < deadline:
+        base.stop()
+        fb = base.wait_feedback()
+    if any(abs(x) > 1e-3 for x in fb.velocity):
+        _say(args, f"notice: the base still reports motion {SETTLE_TIMEOUT:g} s after the stop")
+    return fb
+
+
 def _base_status(args: argparse.Namespace) -> int:
-    with _base(args) as base:
+    with _base_session(args) as base:
         _print_feedback(base.wait_feedback())
     return 0

@@ -19,6 +19,10 @@ class DriverDisconnected(DriverError):
     """The serial line is gone (unplugged, closed, device vanished)."""
 
 
+class PortInUse(DriverDisconnected):
+    """Another program holds the serial port (it is opened exclusively)."""
+
+
 class ProtocolError(DriverError):
     """The device sent bytes that do not fit the protocol, so replies can no longer be matched."""
 

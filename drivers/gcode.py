@@ -67,6 +67,20 @@ TOOL_COMMANDS = {
     Tool.GRIPPER_CLOSED: "M3S60",
 }
 
+VALVE_OFF_PWM, VALVE_ON_PWM = 65, 40  # M4E<n> ([WMP] set_valve)
+
+
+def pump_output(pwm: int) -> str:
+    """Operator name of PWM output 1 (pump / gripper): "off", "suction", ... or "PWM <n>"."""
+    names = {int(cmd[3:]): tool.value.replace("_", " ") for tool, cmd in TOOL_COMMANDS.items()}
+    return names.get(pwm, f"PWM {pwm}")
+
+
+def valve_output(pwm: int) -> str:
+    """Operator name of PWM output 2 (solenoid valve): "on", "off" or "PWM <n>"."""
+    return {0: "off", VALVE_OFF_PWM: "off", VALVE_ON_PWM: "on"}.get(pwm, f"PWM {pwm}")
+
+
 JOINT_LETTERS = "XYZABC"  # J1..J6 in joint mode
 STATUS_ORDER = (3, 4, 5, 6, 0, 1, 2)  # status slot k holds J(order[k]+1), slot 3 = rail (D)
 

@@ -1,9 +1,10 @@
 """`SerialLink`: the serial-port machinery both drivers share (base class of each driver).
 
-It owns the port (open, serialised writes, close), the driver's worker threads and the sticky
-fault: the first `DriverError` recorded wins, every public call raises it until the driver
-clears it, and the thread that records it sends the device's stop bytes at once. A subclass
-supplies `_send_stop` (and may extend `_on_fault`); messages name the device by `label`.
+It owns the port (opened exclusively, so a second client gets `PortInUse`; serialised writes;
+close), the driver's worker threads and the sticky fault: the first `DriverError` recorded
+wins, every public call raises it until the driver clears it, and the thread that records it
+sends the device's stop bytes at once. A subclass supplies `_send_stop` (and may extend
+`_on_fault`); messages name the device by `label`.
 
 Lock order: `_wlock` (writer) before `_lock` (state). Code holding `_lock` never writes, so a
 writer may take `_lock` (to check the fault, register work) and write as one step.
@@ -12,6 +13,7 @@ writer may take `_lock` (to check the fault, register work) and write as one ste
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import threading
 import time
@@ -20,7 +22,7 @@ from typing import Self
 
 import serial
 
-from drivers.errors import DriverDisconnected, DriverError
+from drivers.errors import DriverDisconnected, DriverError, PortInUse
 
 READ_TIMEOUT = 0.005  # reader poll period (s): fault detection latency
 
@@ -60,12 +62,19 @@ class SerialLink:
     # -- port and threads ----------------------------------------------------------------------
 
     def _open_port(self, write_timeout: float) -> None:
-        """Open the port and discard stale input; `DriverDisconnected` if it cannot."""
+        """Open the port exclusively and discard stale input; `PortInUse` if another program
+        holds it, `DriverDisconnected` if it cannot be opened."""
         try:
             self._serial = serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT,
-                                         write_timeout=write_timeout)
+                                         write_timeout=write_timeout, exclusive=True)
         except (serial.SerialException, OSError) as e:
-            raise DriverDisconnected(f"cannot open {self._label} port {self.port}: {e}") from e
+            if getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
+                raise PortInUse(f"{self._label} port {self.port} is in use by another program "
+                                "(another mobile-arm command, the daemon or a terminal); "
+                                "close it first") from None
+            reason = getattr(e, "strerror", None) or str(e)
+            raise DriverDisconnected(
+                f"cannot open {self._label} port {self.port}: {reason}") from None
         self._serial.reset_input_buffer()
 
     def _start_threads(self, **loops: Callable[[], None]) -> None:

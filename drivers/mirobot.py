@@ -25,6 +25,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,8 +48,12 @@ from drivers.units import degs_to_rads, per_s_to_per_min, rads_to_degs
 
 log = logging.getLogger(__name__)
 
+Progress = Callable[[ArmStatus], None]  # called with a fresh status while a command runs
+
 _MAX_LINE = 512  # bytes without a newline before the buffer counts as garbage
 _RESET_GRACE = 2.0  # s after our own soft reset during which a banner is expected
+PROGRESS_PERIOD = 0.5  # s between progress statuses while a command line is pending
+_FLUSH_SETTLE = 0.05  # s for the reply to the line-ending flush on open
 _SETTLE_DEG = 0.1  # a point-to-point move is done when Idle twice within this of the target
 
 
@@ -109,9 +114,14 @@ class MirobotDriver(SerialLink):
         self._banner.clear()
         self._expect_reset_until = time.monotonic() + self.cfg.banner_timeout
         self._start_threads(reader=self._read_loop)
-        if not self._banner.wait(self.cfg.banner_timeout):
-            log.info("no boot banner from %s within %.1f s", self.port, self.cfg.banner_timeout)
         try:
+            # End any partial line another program left in the firmware's receive buffer; its
+            # reply (an error or `ok`) arrives with nothing in flight and is ignored.
+            self._write(gcode.EOL_OUT.encode("ascii"))
+            if not self._banner.wait(self.cfg.banner_timeout):
+                log.info("no boot banner from %s within %.1f s", self.port,
+                         self.cfg.banner_timeout)
+            time.sleep(_FLUSH_SETTLE)
             self.status()  # proves a Mirobot answers
         except DriverError:
             self._shutdown()
@@ -168,15 +178,22 @@ class MirobotDriver(SerialLink):
         deadline = time.monotonic() + self.cfg.reply_timeout
         with self._status_cv:
             if not self._wait_locked(self._status_cv, lambda: self._status_seq != seq, deadline):
-                raise DriverTimeout(f"Mirobot on {self.port} sent no status within "
-                                    f"{self.cfg.reply_timeout} s: check power, cable, baud")
+                raise DriverTimeout(self._no_status_message())
             assert self._latest is not None
             return self._latest
 
-    def home(self) -> None:
-        """`$H`: home all axes (blocks until `Info, in homing moving...ok`)."""
+    def _no_status_message(self) -> str:
+        garbage = self.stats["garbage"]
+        hint = (f"it sent {garbage} unreadable line(s) instead: is this the Mirobot's port "
+                "(not the base's), at the right baud?" if garbage else
+                "check power, cable and baud")
+        return f"Mirobot on {self.port} sent no status within {self.cfg.reply_timeout} s; {hint}"
+
+    def home(self, progress: Progress | None = None) -> None:
+        """`$H`: home all axes (blocks until `Info, in homing moving...ok`); `progress` gets
+        a status every `PROGRESS_PERIOD` s meanwhile."""
         self._stream = None
-        self._command("$H", self.cfg.homing_timeout)
+        self._command("$H", self.cfg.homing_timeout, progress=progress)
 
     def unlock(self) -> None:
         """`M50`: unlock the axes without homing."""
@@ -184,10 +201,11 @@ class MirobotDriver(SerialLink):
 
     def move_joints(
         self, q: np.ndarray, *, relative: bool = False, speed: float | None = None,
-        wait: bool = True,
+        wait: bool = True, progress: Progress | None = None,
     ) -> None:
         """Move to q (6,) rad (by q if `relative`) at `speed` rad/s along the joint vector
-        (default `move_feed_deg_min`); with `wait`, block until the arm is Idle at the target."""
+        (default `move_feed_deg_min`); with `wait`, block until the arm is Idle at the target,
+        passing every polled status to `progress`."""
         self._stream = None
         q_deg = rads_to_degs(q)
         if q_deg.shape != (6,) or not np.all(np.isfinite(q_deg)):
@@ -203,7 +221,7 @@ class MirobotDriver(SerialLink):
                       self.cfg.reply_timeout)
         if wait:
             expected = self._block_time(target - start, feed)
-            self._wait_idle(target, expected + self.cfg.reply_timeout + 1.0)
+            self._wait_idle(target, expected + self.cfg.reply_timeout + 1.0, progress)
 
     def stream_velocity(self, qdot: np.ndarray, dt: float) -> None:
         """Follow joint velocity qdot (6,) rad/s for the next `dt` s (call once per tick).
@@ -307,14 +325,21 @@ class MirobotDriver(SerialLink):
             self._write_locked((line + gcode.EOL_OUT).encode("ascii"))
         return item
 
-    def _command(self, line: str, timeout: float, *, expects_info: bool = False) -> gcode.Reply:
-        """Send one line and wait for its terminal reply; errors become typed exceptions."""
+    def _command(self, line: str, timeout: float, *, expects_info: bool = False,
+                 progress: Progress | None = None) -> gcode.Reply:
+        """Send one line and wait for its terminal reply (querying a status for `progress`
+        every `PROGRESS_PERIOD` s meanwhile); errors become typed exceptions."""
         self._check()
         item = self._submit(line, expects_info=expects_info)
-        if not item.done.wait(timeout):
-            err = DriverTimeout(f"Mirobot did not answer {line!r} within {timeout} s")
-            self._set_fault(err)
-            raise err
+        deadline = time.monotonic() + timeout
+        period = PROGRESS_PERIOD if progress is not None else timeout
+        while not item.done.wait(max(0.0, min(period, deadline - time.monotonic()))):
+            if time.monotonic() >= deadline:
+                err = DriverTimeout(f"Mirobot did not answer {line!r} within {timeout} s")
+                self._set_fault(err)
+                raise err
+            if progress is not None:
+                progress(self.status())
         if item.error is not None:
             raise item.error
         reply = item.reply
@@ -326,11 +351,14 @@ class MirobotDriver(SerialLink):
                            reply.line)
         return reply
 
-    def _wait_idle(self, target_deg: np.ndarray, timeout: float) -> None:
+    def _wait_idle(self, target_deg: np.ndarray, timeout: float,
+                   progress: Progress | None = None) -> None:
         deadline = time.monotonic() + timeout
         settled = 0
         while time.monotonic() < deadline:
             st = self.status()
+            if progress is not None:
+                progress(st)
             if st.state is ArmState.ALARM:
                 raise ArmAlarm(f"Mirobot alarmed during the move (state {st.state.value})")
             close = np.max(np.abs(rads_to_degs(st.joints) - target_deg)) <= _SETTLE_DEG

@@ -31,9 +31,10 @@ def test_base_commands(base_sim: MecanumSim, capsys: pytest.CaptureFixture[str])
     assert main(["base", "--port", base_sim.path, "drive", "0.2", "0", "0.3",
                  "--duration", "0.6"]) == 0
     out = capsys.readouterr().out
-    assert "vx=+0.200" in out and "odometry" in out
+    assert "before the stop: vx=+0.200" in out and "odometry" in out
+    assert out.split("after the stop:")[1].startswith("\nbase     standing still")
     assert main(["base", "--port", base_sim.path, "status"]) == 0
-    assert "battery=24.50 V" in capsys.readouterr().out
+    assert "battery 24.50 V" in capsys.readouterr().out
 
 
 def test_missing_port_is_an_operator_error(capsys: pytest.CaptureFixture[str]) -> None:

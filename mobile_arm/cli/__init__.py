@@ -2,44 +2,115 @@
 
 Every command module exposes ``register(sub)``; it imports only the standard library at module
 level so that ``mobile-arm --help`` starts fast, and imports what its command needs in its
-``run`` function.
+``run`` function. Before a command runs, the whole config file is validated
+(`common.load_config_file`, passed on as ``args.config_file``); errors raised as ValueError,
+OSError or RuntimeError become one line ``mobile-arm CMD: error: ...`` and exit 1; Ctrl-C exits
+130 and SIGTERM 143, both as exceptions, so every command's cleanup stops the robot.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import drivers.cli
 import perception.cli
 from mobile_arm.cli import check, config, inspect, run, sim
+from mobile_arm.cli.common import (
+    EXIT_SIGINT,
+    EXIT_SIGTERM,
+    CommandLine,
+    DefaultsFormatter,
+    OneLineParser,
+    Terminated,
+    install_signal_handlers,
+    load_config_file,
+)
 
 COMMANDS = (check, sim, inspect, run, config, drivers.cli, perception.cli)
+CONFIG_HELP = "TOML config file (default: built-in defaults); before or after the command"
+
+
+class _Version(argparse.Action):
+    """`--version`: the installed distribution's version (looked up only when asked)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print the version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object) -> None:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            text = version("mobile-arm")
+        except PackageNotFoundError:
+            text = "unknown (not installed)"
+        parser.exit(0, f"mobile-arm {text}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    """The `mobile-arm` parser: every command, `--config` accepted at any level."""
+    parser = OneLineParser(
         prog="mobile-arm",
         description="Configuration-aware safe control (CBF) for a mobile robotic arm.",
+        formatter_class=DefaultsFormatter,
     )
-    parser.add_argument("--config", help="TOML config file (default: built-in defaults)")
+    parser.add_argument("--version", action=_Version)
+    parser.add_argument("--config", help=CONFIG_HELP)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMANDS:
         module.register(sub)
+    for p in _subparsers(parser):
+        p.formatter_class = DefaultsFormatter
+        if not any("--config" in a.option_strings for a in p._actions):
+            p.add_argument("--config", default=argparse.SUPPRESS, help=CONFIG_HELP)
     return parser
 
 
+def _subparsers(parser: argparse.ArgumentParser) -> Iterator[argparse.ArgumentParser]:
+    """Every parser below `parser` (commands and their actions)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for p in dict.fromkeys(action.choices.values()):
+                yield p
+                yield from _subparsers(p)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Parse `argv`, run the chosen subcommand, return its exit code."""
-    args = build_parser().parse_args(argv)
+    """Parse `argv`, validate the config file, run the chosen subcommand, return its exit
+    code."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    install_signal_handlers()
     try:
-        return int(args.run(args) or 0)
+        args = build_parser().parse_args(argv)
+        out = CommandLine(args.command)
+        try:
+            with out.notices():
+                args.config_file = load_config_file(args.config)
+                return int(args.run(args) or 0)
+        except (ValueError, RuntimeError) as e:
+            out.error(str(e))
+            return 1
+        except OSError as e:
+            if isinstance(e, BrokenPipeError):
+                raise
+            out.error(f"{e.strerror}: {e.filename}" if e.strerror and e.filename else str(e))
+            return 1
+    except Terminated:
+        return EXIT_SIGTERM
     except KeyboardInterrupt:
-        return 130
-    except (ValueError, OSError, RuntimeError) as e:
-        print(f"mobile-arm {args.command}: error: {e}", file=sys.stderr)
-        return 1
+        return EXIT_SIGINT
+    except BrokenPipeError:  # the reader went away (`| head`): stop writing, quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,228 @@
+"""Helpers every `mobile-arm` command shares: the whole config file checked up front, one-line
+errors and notices, and signals turned into exceptions.
+
+Standard library only at module level (so `mobile-arm --help` stays fast); a section's schema
+module is imported only when the file has that section.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import logging
+import re
+import signal
+import sys
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+#: Where each config section's frozen dataclass lives: (module, class). An owner adding a
+#: section adds its line here; a section whose module is not there yet is skipped.
+SECTION_SCHEMAS: dict[str, tuple[str, str]] = {
+    "drivers": ("drivers.config", "DriversConfig"),
+    "perception": ("perception.config", "PerceptionConfig"),
+    "planner": ("mobile_arm.planner", "PlannerConfig"),
+    "grasp": ("mobile_arm.grasp", "GraspConfig"),
+    "recording": ("mobile_arm.recording", "RecordingConfig"),
+    "daemon": ("mobile_arm.runtime.config", "DaemonConfig"),
+}
+
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+
+
+@dataclasses.dataclass(frozen=True)
+class ConfigFile:
+    """A config file read and checked as a whole: the core `Config` and every other section
+    present in the file (`section(name)` builds the defaults of one that is absent)."""
+
+    core: Any  # mobile_arm.config.Config
+    sections: dict[str, Any]
+    path: Path | None
+
+    def section(self, name: str) -> Any:
+        """The dataclass of section `name` (from the file, or its defaults)."""
+        if name not in self.sections:
+            self.sections[name] = _schema(name)()
+        return self.sections[name]
+
+
+def load_config_file(path: str | Path | None) -> ConfigFile:
+    """Read `path` (None: defaults) and validate every section in it; ConfigError names the
+    first bad key and value. Nothing is printed and no port is opened before this passes."""
+    from mobile_arm.config import Config, build_section, read_toml
+
+    data = read_toml(path)
+    core = Config.load(path)
+    sections = {}
+    for name, values in data.items():
+        if name in SECTION_SCHEMAS and (cls := _schema(name, missing_ok=True)) is not None:
+            sections[name] = build_section(cls, values, name)
+    return ConfigFile(core, sections, Path(path) if path is not None else None)
+
+
+def _schema(name: str, missing_ok: bool = False) -> Any:
+    module, cls = SECTION_SCHEMAS[name]
+    try:
+        return getattr(importlib.import_module(module), cls)
+    except (ImportError, AttributeError):
+        if missing_ok:
+            return None
+        raise
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C so every cleanup path stops the robot."""
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated
+
+
+def install_signal_handlers() -> None:
+    """SIGTERM raises `Terminated` (a KeyboardInterrupt); SIGINT keeps raising
+    KeyboardInterrupt."""
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+@contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM until the block ends (a stop sequence is never cut short)."""
+    mask = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, mask)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+_API_HINTS = (  # Python API advice in library messages → what an operator types
+    (re.compile(r"call recover\(\), then home\(\) or unlock\(\)"),
+     "then run `mobile-arm arm home` (or `mobile-arm arm unlock`)"),
+    (re.compile(r"home\(\) or unlock\(\)"), "`mobile-arm arm home` or `mobile-arm arm unlock`"),
+    (re.compile(r"[,;]? ?call recover\(\)"), ""),
+    (re.compile(r"\(axes locked; \)"), "(axes locked)"),
+)
+
+
+def operator_text(message: str) -> str:
+    """A library message as the command line says it: one line, no Python API hints."""
+    text = " ".join(str(message).split())
+    for pattern, replacement in _API_HINTS:
+        text = pattern.sub(replacement, text)
+    return text
+
+
+class CommandLine:
+    """Where a command's notices and errors go: `mobile-arm CMD: <kind>: <one line>` on
+    stderr."""
+
+    def __init__(self, command: str) -> None:
+        self.prefix = f"mobile-arm {command}"
+
+    def notice(self, message: str) -> None:
+        print(f"{self.prefix}: notice: {operator_text(message)}", file=sys.stderr, flush=True)
+
+    def error(self, message: str) -> None:
+        print(f"{self.prefix}: error: {operator_text(message)}", file=sys.stderr, flush=True)
+
+    @contextmanager
+    def notices(self) -> Iterator[None]:
+        """Show Python warnings and WARNING log records as one-line notices, each text once;
+        ERROR records are left to the exception that reports the same fault."""
+        seen: set[str] = set()
+
+        def once(text: str) -> None:
+            if text not in seen:
+                seen.add(text)
+                self.notice(text)
+
+        class _Handler(logging.Handler):
+            def emit(self, record: logging.LogRecord) -> None:
+                if record.levelno < logging.ERROR:
+                    once(record.getMessage())
+
+        handler = _Handler(logging.WARNING)
+        root = logging.getLogger()
+        old_level = root.level
+        root.addHandler(handler)
+        root.setLevel(logging.WARNING)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.showwarning = lambda message, *a, **k: once(str(message))
+            try:
+                yield
+            finally:
+                root.removeHandler(handler)
+                root.setLevel(old_level)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line naming the command and pointing at
+    its --help (exit 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Help that shows each option's default, unless it has none or the text already says."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (default in (None, False, argparse.SUPPRESS) or "default" in text.lower()
+                or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def finite(unit: str) -> Any:
+    """An argparse `type` for a finite float in `unit` (the unit the user types)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number ({unit}), got {text!r}") from None
+        if value != value or value in (float("inf"), float("-inf")):
+            raise argparse.ArgumentTypeError(f"expected a finite number ({unit}), got {text!r}")
+        return value
+
+    parse.__name__ = f"number in {unit}"
+    return parse
+
+
+def positive(unit: str) -> Any:
+    """An argparse `type` for a finite float > 0 in `unit`."""
+    number = finite(unit)
+
+    def parse(text: str) -> float:
+        value = number(text)
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"expected a positive number ({unit}), got {text}")
+        return value
+
+    parse.__name__ = f"positive number in {unit}"
+    return parse
+
+
+def count(minimum: int = 1) -> Any:
+    """An argparse `type` for an integer ≥ `minimum`."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer ≥ {minimum}, got {value}")
+        return value
+
+    parse.__name__ = f"integer ≥ {minimum}"
+    return parse
