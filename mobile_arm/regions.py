@@ -447,12 +447,11 @@ def polytope_volume(A: np.ndarray, b: np.ndarray) -> float:
     n = A.shape[1]
     if len(V) <= n:
         return 0.0
+    on = np.abs(V @ A.T - b) <= 1e-9 * (1 + np.abs(b))  # (v, m) vertex lies on face
+    _, faces = np.unique(on.T, axis=0, return_index=True)  # a face repeated counts once
     center = V.mean(axis=0)
-    total = 0.0
-    for a, beta in zip(A, b, strict=True):
-        face = V[np.abs(V @ a - beta) <= 1e-9 * (1 + abs(beta))]
-        total += (beta - a @ center) * _face_area(face, a)
-    return total / n
+    total = sum((b[i] - A[i] @ center) * _face_area(V[on[:, i]], A[i]) for i in faces)
+    return float(total) / n
 
 
 def _face_area(face: np.ndarray, a: np.ndarray) -> float:
