@@ -147,5 +147,5 @@ def test_goto_stand_in_reaches_its_goal(robot: MobileArm) -> None:
 
 
 def test_settings_replace_keeps_validation() -> None:
-    with pytest.raises(ValueError, match="daemon.overrun"):
+    with pytest.raises(ValueError, match=r"daemon\.overrun"):
         replace(settings().daemon, overrun=0.5)

@@ -158,7 +158,7 @@ class Daemon:
         except Fault as f:
             self._fault(f)
         except DriverError as e:
-            self._fault(Fault("driver", f"{type(e).__name__}: {e}"))
+            self._driver_fault(e)
         except Exception as e:
             where = traceback.extract_tb(e.__traceback__)[-1]
             self._fault(Fault("exception", f"{type(e).__name__}: {e} "
@@ -368,6 +368,21 @@ class Daemon:
             self.outcome, self.reason = "fault", str(fault)
             self.sm.go(State.FAULT, str(fault))
 
+    def _driver_fault(self, err: DriverError) -> None:
+        """A driver call raised: name the driver (the one whose sticky fault it is, or whose
+        call it was) and trip at the time the driver recorded it."""
+        owners = [(n, d) for n, d in (("arm", self.arm), ("base", self.base))
+                  if d is not None and getattr(d, "fault", None) is err]
+        if owners:
+            name, trigger = owners[0][0], getattr(owners[0][1], "fault_time", None)
+        else:
+            name, trigger = ("base" if _raised_in(err, "mecanum") else "arm"), None
+        fault = Fault(f"{name} driver", f"{type(err).__name__}: {err}")
+        if self.supervisor is not None:
+            self.supervisor.trip(fault, trigger)
+        else:
+            self._fault(fault)
+
     def _mission_failed(self, part: str, step: Any) -> None:
         assert self.actuators is not None
         self.actuators.safe_stop()
@@ -449,6 +464,12 @@ class Daemon:
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
+
+
+def _raised_in(err: BaseException, module: str) -> bool:
+    """Whether `err` was raised inside a file named `module`.py."""
+    frames = traceback.extract_tb(err.__traceback__)
+    return bool(frames) and frames[-1].filename.endswith(f"{module}.py")
 
 
 def obstacles_changed(old: Sequence[Box], new: Sequence[Box],

@@ -1,0 +1,207 @@
+"""Fault injection through the simulators' fault hooks, mid-run: every fault ends in a safe
+stop (zero base frame, arm feed hold) within one control period of its trigger, measured on
+the simulators' own clocks; the reason is in the log and the exit code says fault."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from drivers.contracts import Pose2D
+from mobile_arm.runtime.states import ExitCode
+from tests.test_daemon_support import PERIOD, Rig, rig_factory  # noqa: F401  (fixture)
+
+INJECT_TICK = 15
+
+
+def arm_holds(rig: Rig, after: float) -> list[float]:
+    """Times the arm simulator received a feed hold `!` at or after `after`."""
+    return [t for t in rig.world.arm.event_times("rt", "!") if t >= after]
+
+
+def base_zeros(rig: Rig, after: float) -> list[float]:
+    """Times the base simulator received a zero velocity frame at or after `after`."""
+    return [t for t, v in list(rig.world.base.command_log) if t >= after and not np.any(v)]
+
+
+def base_moves(rig: Rig, after: float) -> list[float]:
+    return [t for t, v in list(rig.world.base.command_log) if t >= after and np.any(v)]
+
+
+def the_stop(rig: Rig) -> dict:
+    (stop,) = rig.log.events("safe_stop")
+    return stop
+
+
+def run_with(rig_factory, inject, **kw) -> tuple[Rig, int, list[float]]:  # noqa: F811
+    """Run a rig, calling `inject(rig)` inside tick INJECT_TICK; returns the rig, the exit
+    code and the injection time(s)."""
+    when: list[float] = []
+    holder: list[Rig] = []
+
+    def hook(tick: int) -> None:
+        if tick == INJECT_TICK:
+            when.append(time.monotonic())
+            inject(holder[0])
+
+    rig = rig_factory(hook=hook, **kw)
+    holder.append(rig)
+    code = rig.daemon.run()
+    assert when, "the fault was never injected"
+    return rig, code, when
+
+
+def assert_stopped_within_period(stops: list[float], trigger: float, what: str) -> float:
+    assert stops, f"no {what} after the trigger"
+    latency = stops[0] - trigger
+    assert latency <= PERIOD, f"{what} {1e3 * latency:.1f} ms after the trigger"
+    return latency
+
+
+def test_base_disconnect_holds_the_arm_within_one_period(rig_factory) -> None:  # noqa: F811
+    rig, code, (t,) = run_with(rig_factory, lambda r: r.world.base.disconnect())
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] == "base driver" and "DriverDisconnected" in stop["reason"]
+    assert_stopped_within_period(arm_holds(rig, t), t, "arm feed hold")
+    assert rig.daemon.summary()["state"] == "fault"
+
+
+def test_arm_disconnect_zeroes_the_base_within_one_period(rig_factory) -> None:  # noqa: F811
+    rig, code, (t,) = run_with(rig_factory, lambda r: r.world.arm.disconnect())
+    assert code == ExitCode.FAULT
+    assert the_stop(rig)["source"] == "arm driver"
+    stop_t = assert_stopped_within_period(base_zeros(rig, t), t, "zero base frame") + t
+    assert not base_moves(rig, stop_t), "the base was commanded to move after the stop"
+
+
+def test_corrupted_arm_replies_stop_both(rig_factory) -> None:  # noqa: F811
+    def corrupt(r: Rig) -> None:
+        r.world.arm.corrupt_rate = 0.3
+
+    rig, code, (t,) = run_with(rig_factory, corrupt)
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    # An unreadable reply to a streamed line is a driver fault; an unreadable status reply
+    # leaves the tick waiting for one, which the overrun watchdog stops.
+    assert (stop["source"], "ProtocolError" in stop["reason"]) in (
+        ("arm driver", True), ("loop overrun", False)), stop
+    trigger = rig.daemon.supervisor.trip_record.trigger
+    assert trigger - t <= 3 * PERIOD, "the fault was noticed late"  # next tick + overrun
+    assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
+    assert arm_holds(rig, t), "the arm got no feed hold"
+
+
+def test_garbage_on_the_base_line_is_survived(rig_factory) -> None:  # noqa: F811
+    rig, code, _ = run_with(rig_factory, lambda r: r.world.base.garbage(200))
+    assert code == ExitCode.DONE, rig.log.events("safe_stop")
+    assert rig.daemon.base.stats["skipped_bytes"] > 0
+
+
+def test_arm_alarm_zeroes_the_base_within_one_period(rig_factory) -> None:  # noqa: F811
+    rig, code, (t,) = run_with(rig_factory, lambda r: r.world.arm.trigger_alarm())
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] == "arm driver" and "ArmAlarm" in stop["reason"], stop
+    assert_stopped_within_period(base_zeros(rig, t), t, "zero base frame")
+
+
+def test_camera_stall_is_a_stale_perception_fault(rig_factory) -> None:  # noqa: F811
+    stalled: list[float] = []
+
+    def stall(r: Rig) -> None:
+        r.daemon.source.stall()
+        stalled.append(time.monotonic())
+
+    rig, code, _ = run_with(rig_factory, stall, perception_timeout=0.3)
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] == "perception" and "obstacle map" in stop["reason"], stop
+    trigger = rig.daemon.camera.latest().updated + 0.3
+    assert trigger >= stalled[0] - 0.2  # the last update was before the stall
+    assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
+    assert_stopped_within_period(arm_holds(rig, trigger), trigger, "arm feed hold")
+
+
+def test_loop_overrun_stops_and_nothing_is_sent_after(rig_factory) -> None:  # noqa: F811
+    rig, code, (t,) = run_with(rig_factory, lambda r: time.sleep(0.15))
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] == "loop overrun", stop
+    trigger = rig.daemon.supervisor.trip_record.trigger
+    assert trigger < t + 0.15 - 0.05  # tripped while the tick was still stuck
+    stop_t = assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base") + trigger
+    assert_stopped_within_period(arm_holds(rig, trigger), trigger, "arm feed hold")
+    assert not base_moves(rig, stop_t)
+    lines_after = [x for x in rig.world.arm.event_times("line") if x > stop_t]
+    assert not lines_after, "the arm got a command line after the stop"
+
+
+def test_sigterm_is_a_stop_with_exit_143(rig_factory) -> None:  # noqa: F811
+    rig, code, (t,) = run_with(rig_factory, lambda r: os.kill(os.getpid(), signal.SIGTERM))
+    assert code == 128 + signal.SIGTERM
+    stop = the_stop(rig)
+    assert stop["source"] == "signal" and stop["level"] == "WARN"
+    assert rig.daemon.summary()["state"] == "stopped"
+    assert_stopped_within_period(base_zeros(rig, t), t, "zero base frame")
+    assert_stopped_within_period(arm_holds(rig, t), t, "arm feed hold")
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handler restored
+
+
+def test_odometry_jump_is_a_state_fault(rig_factory) -> None:  # noqa: F811
+    rig, code, _ = run_with(rig_factory,
+                            lambda r: r.daemon.base.reset_odometry(Pose2D(3.0, 0.0, 0.0)))
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] == "state" and "base_x jumped" in stop["reason"], stop
+
+
+def test_muted_arm_stops_the_loop(rig_factory) -> None:  # noqa: F811
+    """The status query waits for a reply that does not come: the overrun watchdog (or the
+    driver's acknowledgement timeout, whichever is first) stops the robot."""
+    rig, code, (t,) = run_with(rig_factory, lambda r: r.world.arm.mute(3.0))
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] in ("loop overrun", "arm driver"), stop
+    trigger = rig.daemon.supervisor.trip_record.trigger
+    assert trigger - t <= 3 * PERIOD
+    assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
+
+
+def test_filter_braking_without_recovery_is_a_fault(rig_factory, robot) -> None:  # noqa: F811
+    from mobile_arm.safe_sets import Polytope
+
+    def outside(r: Rig) -> None:  # a safe set that no longer holds the robot
+        r.controller.safe_set = Polytope.from_box(np.array([2.0, 2.0, 0.0]),
+                                                  np.array([3.0, 3.0, 1.0]))
+
+    rig, code, (t,) = run_with(rig_factory, outside, brake_timeout=0.2)
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] == "filter" and "brake" in stop["reason"], stop
+    assert not base_moves(rig, t + PERIOD), "a braking filter let the base move"
+
+
+def test_exception_in_the_controller_is_a_fault(rig_factory) -> None:  # noqa: F811
+    def boom(r: Rig) -> None:
+        raise ZeroDivisionError("planner bug")
+
+    rig, code, (t,) = run_with(rig_factory, boom)
+    assert code == ExitCode.FAULT
+    stop = the_stop(rig)
+    assert stop["source"] == "exception" and "planner bug" in stop["reason"]
+    assert_stopped_within_period(base_zeros(rig, t), t, "zero base frame")
+
+
+@pytest.mark.parametrize("where", ["arm", "base"])
+def test_connect_failure_is_a_fault_without_motion(rig_factory, where) -> None:  # noqa: F811
+    rig = rig_factory()
+    getattr(rig.world, where).disconnect()
+    code = rig.daemon.run()
+    assert code == ExitCode.FAULT
+    assert rig.daemon.summary()["commands"] == 0
+    assert [x["to"] for x in rig.log.events("state")] == ["connect", "fault"]
