@@ -1,0 +1,596 @@
+"""Reach-avoid: a corridor of IRIS regions from the robot to the goal region, QP1 waypoints and
+set switching, one `ReachAvoidPlanner.step(q)` per control tick (simulation and daemon alike).
+
+1. Travel path. The robot in its travel posture (the arm as it starts) is moved over a grid of
+   base poses (x, y; and the heading θ for the rod) by a breadth-first search from the goal
+   region. A pose is free when the robot's bounding box (every edge point with its radius, in the
+   body frame) grown by the corridor radius plus half the largest edge-point move between grid
+   neighbours stays clear of every obstacle's footprint (exact separating-axis test) and inside
+   the workspace: consecutive poses then sweep free space, with room for the regions.
+2. Corridor. Region C_0 is grown by `regions.iris` around the edge points at the first two path
+   poses, with radius ρ = max edge radius + `margin`; the farthest path pose whose edge points
+   all lie in it is the overlap pose, whose edge points seed C_1 (with the pose after it), and
+   so on until a region holds the path's last pose: consecutive regions share a pose of the
+   whole robot. The safe set the filter gets is the region with each obstacle's face moved back
+   by the clearance it has (≤ ρ; faces that keep no obstacle out stay), intersected with the
+   workspace: it is still free of obstacles, and an edge point of radius r inside the region has
+   its ball inside it with ≥ ρ − r to spare.
+3. Per tick. In C_i, QP1 puts each edge point's waypoint x_{i+1} in C_i ∩ C_{i+1} (eroded by the
+   point's radius and `waypoint_margin`) nearest to that point at the path pose `lookahead`
+   beyond the overlap; u_p = k_p (x_{i+1} − x_i) is mapped to joint and base velocities by
+   damped least squares over all edge points (a weak pull toward the travel posture on the other
+   joints), scaled into the velocity limits. The set switches to C_{i+1} only when every edge
+   point is inside it by `switch_margin`. No progress for `stall_time` first drops the lookahead,
+   then rebuilds the corridor from where the robot is, at most `max_replans` times.
+
+Outcomes: "reached" (base x, y in the goal region), "no_corridor" (no path or no regions, with
+why), "stalled". Units: m, rad, s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mobile_arm.box import Box
+from mobile_arm.config import Config, load_section, require
+from mobile_arm.qp import OPTIMAL, solve_qp
+from mobile_arm.regions import iris
+from mobile_arm.robot import MobileArm
+from mobile_arm.safe_sets import Polytope
+
+FLOOR_DEPTH = 0.1  # m: regions reach this far below z = 0 (the floor carries the base)
+LIFT_Z = 1.0  # m: a planar (rod) region is lifted to a prism over |z| ≤ this
+GRID_NODES = 90  # at most this many grid steps across the workspace (the step grows beyond)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """`[planner]`: gains, margins and limits of the reach-avoid planner."""
+
+    k_p: float = 2.0  # 1/s, u_p = k_p (x_{i+1} − x_i)
+    posture_gain: float = 1.0  # 1/s, pull of the joints not on the path toward the travel posture
+    damping: float = 0.05  # m, least-squares damping of the velocity map
+    margin: float = 0.02  # m, regions keep every edge point's ball this far from obstacles
+    waypoint_margin: float = 0.015  # m, QP1 waypoints lie this deep inside both regions
+    switch_margin: float = 0.01  # m, switch to C_{i+1} when every edge point is this deep in it
+    lookahead: float = 0.3  # m along the travel path beyond the overlap pose, for QP1 targets
+    grid_step: float = 0.1  # m, travel-path grid over base x, y (coarser for large workspaces)
+    heading_step: float = math.pi / 16  # rad, travel-path grid over the rod's heading
+    goal_margin: float = 0.05  # m, the travel path ends this deep inside the goal region
+    stall_time: float = 2.0  # s without `stall_progress` toward the waypoints is a stall
+    stall_progress: float = 0.01  # m
+    max_replans: int = 3
+    max_regions: int = 80
+
+    def __post_init__(self) -> None:
+        for key in ("k_p", "damping", "margin", "grid_step", "heading_step", "stall_time",
+                    "stall_progress"):
+            v = getattr(self, key)
+            require("planner", key, v, v > 0, "a positive number")
+        for key in ("posture_gain", "lookahead", "goal_margin"):
+            v = getattr(self, key)
+            require("planner", key, v, v >= 0, "a number ≥ 0")
+        require("planner", "switch_margin", self.switch_margin,
+                0 < self.switch_margin < self.waypoint_margin <= self.margin,
+                "0 < switch_margin < waypoint_margin ≤ margin")
+        require("planner", "max_replans", self.max_replans, self.max_replans >= 0, "an int ≥ 0")
+        require("planner", "max_regions", self.max_regions, self.max_regions >= 1, "an int ≥ 1")
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> PlannerConfig:
+        return load_section("planner", cls, path)
+
+
+# -- goal ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Goal:
+    """Goal region of the base: {xy : A xy ≤ b}, A (m, 2) (rows normalised), b (m,)."""
+
+    A: np.ndarray
+    b: np.ndarray
+
+    def __post_init__(self) -> None:
+        A = np.array(self.A, dtype=float)
+        b = np.array(self.b, dtype=float).reshape(-1)
+        if A.ndim != 2 or A.shape[1] != 2 or A.shape[0] != len(b) or len(b) < 3:
+            raise ValueError(f"Goal needs A (m, 2) and b (m,) with m ≥ 3, got {A.shape}, {b.shape}")
+        norms = np.linalg.norm(A, axis=1)
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b)) and np.all(norms > 1e-12)):
+            raise ValueError("Goal A and b must be finite with non-zero rows")
+        object.__setattr__(self, "A", A / norms[:, None])
+        object.__setattr__(self, "b", b / norms)
+
+    @classmethod
+    def from_box(cls, lower: Sequence[float], upper: Sequence[float]) -> Goal:
+        """The rectangle lower ≤ xy ≤ upper."""
+        lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+        if lo.shape != (2,) or hi.shape != (2,) or not np.all(hi > lo):
+            raise ValueError(f"goal box needs lower < upper, both (2,), got {lo} and {hi}")
+        return cls(np.vstack([np.eye(2), -np.eye(2)]), np.concatenate([hi, -lo]))
+
+    def contains(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray | bool:
+        """Whether xy (2,) (or each of (k, 2)) lies inside, `margin` (m) deep."""
+        P = np.asarray(xy, dtype=float)
+        inside = np.all(P.reshape(-1, 2) @ self.A.T <= self.b - margin, axis=1)
+        return bool(inside[0]) if P.ndim == 1 else inside
+
+
+# -- the robot seen by the planner ---------------------------------------------------------------
+class _Body:
+    """Which joints of `robot` move it over the plane (base x, y; the rod's heading), its edge
+    points in n = 2 or 3 dimensions and its bounding box in the body frame."""
+
+    def __init__(self, robot: MobileArm, dim: int) -> None:
+        names = robot.joint_names
+        xy = ("base_x", "base_y") if "base_x" in names else ("x", "y")
+        if not set(xy) <= set(names):
+            raise ValueError(f"the planner needs base x, y joints; the model has {list(names)}")
+        self.robot, self.dim = robot, dim
+        self.xy = np.array([robot.index(n) for n in xy])
+        self.heading = robot.index("theta") if "theta" in names else None
+        self.guide = np.r_[self.xy, [] if self.heading is None else [self.heading]].astype(int)
+        self.radius = float(robot.edge_radii.max())
+
+    def yaw(self, q: np.ndarray) -> float:
+        return float(q[self.heading]) if self.heading is not None else self.robot.base_yaw(q)
+
+    def points(self, q: np.ndarray) -> np.ndarray:
+        """(k, dim) edge points at q."""
+        return self.robot.positions(q)[:, : self.dim]
+
+    def footprint(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """Bounding box of the edge points with their radii in the body frame at q: (centre
+        (2,) and half sizes (2,) in the plane, z range lo, hi)."""
+        P = self.robot.positions(q)
+        c, s = math.cos(self.yaw(q)), math.sin(self.yaw(q))
+        local = (P[:, :2] - q[self.xy]) @ np.array([[c, -s], [s, c]])
+        r = self.robot.edge_radii[:, None]
+        lo, hi = (local - r).min(axis=0), (local + r).max(axis=0)
+        z = P[:, 2:3] if P.shape[1] > 2 else np.zeros((len(P), 1))
+        return (lo + hi) / 2, (hi - lo) / 2, float((z - r).min()), float((z + r).max())
+
+
+# -- travel path ----------------------------------------------------------------------------------
+@dataclass
+class TravelPath:
+    """Poses of the robot in its travel posture from the start to the goal region: `ok`, `reason`
+    (why not), `configurations` (T, nq) of the model."""
+
+    ok: bool
+    reason: str
+    configurations: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+def travel_path(
+    robot: MobileArm,
+    q: np.ndarray,
+    goal: Goal,
+    obstacles: Sequence[Box],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    config: PlannerConfig | None = None,
+) -> TravelPath:
+    """Grid path of the robot, posture fixed at q, from q's base pose into `goal` (see module)."""
+    cfg = config or PlannerConfig()
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    body = _Body(robot, len(lower))
+    q = robot.check_configuration(q)
+    center, half, z_lo, z_hi = body.footprint(q)
+    step = max(cfg.grid_step, float(np.max(upper[:2] - lower[:2])) / GRID_NODES)
+    axes = [_axis(q[i], lower[k], upper[k], step) for k, i in enumerate(body.xy)]
+    reach = float(np.linalg.norm(np.abs(center) + half))  # farthest point of the box from xy
+    sweep = step * math.sqrt(2.0)
+    if body.heading is not None:
+        j = body.heading
+        axes.append(_axis(q[j], max(robot.lower[j], q[j] - math.pi),
+                          min(robot.upper[j], q[j] + math.pi), cfg.heading_step))
+        sweep += reach * cfg.heading_step
+    clearance = body.radius + cfg.margin + sweep / 2  # beyond the box, which holds the radii
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)  # (..., 2 or 3)
+    yaw = grid[..., 2] if body.heading is not None else np.full(grid.shape[:-1], body.yaw(q))
+    free = _free_poses(grid[..., :2], yaw, center, half + clearance, (z_lo, z_hi), clearance,
+                       obstacles, lower, upper)
+    start = tuple(int(np.argmin(np.abs(a - q[i]))) for a, i in zip(axes, body.guide, strict=True))
+    free[start] = True  # the robot is there; its real clearance is checked by coal
+    goal_nodes = free & _in_goal(goal, grid[..., :2], cfg.goal_margin)
+    if not goal_nodes.any():
+        return TravelPath(False, "the goal region is blocked: no collision-free pose of the robot "
+                          "(in its travel posture) has its base inside it")
+    dist = _wavefront(free, goal_nodes)
+    if not np.isfinite(dist[start]):
+        return TravelPath(False, "no collision-free path for the robot (in its travel posture) "
+                          "from the start to the goal region")
+    nodes = _descend(dist, start)
+    Q = np.repeat(q[None], len(nodes), axis=0)
+    Q[:, body.guide] = np.array([grid[n] for n in nodes])
+    Q[0] = q
+    return TravelPath(True, "", Q)
+
+
+def _axis(x0: float, lo: float, hi: float, step: float) -> np.ndarray:
+    """Grid coordinates x0 + k step within [lo, hi], and x0 itself."""
+    k = np.arange(math.ceil((lo - x0) / step), math.floor((hi - x0) / step) + 1)
+    return x0 + step * np.union1d(k, [0])
+
+
+def _in_goal(goal: Goal, xy: np.ndarray, margin: float) -> np.ndarray:
+    flat = xy.reshape(-1, 2)
+    inside = goal.contains(flat, margin)
+    if not np.any(inside):  # a goal region narrower than twice the margin
+        inside = goal.contains(flat)
+    return np.asarray(inside).reshape(xy.shape[:-1])
+
+
+def _footprints(obstacles: Sequence[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Obstacles as planar rectangles: centres (B, 2), half sizes (B, 2), rotations (B, 2, 2) and
+    z ranges (B, 2). A box turned about z keeps its exact footprint; any other rotation is
+    covered by the axis-aligned rectangle around its corners. Planar boxes span all heights."""
+    centers, halves, rots, zs = [], [], [], []
+    for b in obstacles:
+        if b.dim == 2:
+            centers.append(b.center), halves.append(b.half_sizes), rots.append(b.rotation)
+            zs.append((-np.inf, np.inf))
+            continue
+        C = b.corners()
+        zs.append((C[:, 2].min(), C[:, 2].max()))
+        if abs(b.rotation[2, 2]) > 1 - 1e-9:
+            centers.append(b.center[:2]), halves.append(b.half_sizes[:2])
+            rots.append(b.rotation[:2, :2] * np.sign(b.rotation[2, 2]))
+        else:
+            lo, hi = C[:, :2].min(axis=0), C[:, :2].max(axis=0)
+            centers.append((lo + hi) / 2), halves.append((hi - lo) / 2), rots.append(np.eye(2))
+    n = len(centers)
+    return (np.array(centers).reshape(n, 2), np.array(halves).reshape(n, 2),
+            np.array(rots).reshape(n, 2, 2), np.array(zs).reshape(n, 2))
+
+
+def _free_poses(xy, yaw, center, half, z_range, clearance, obstacles, lower, upper) -> np.ndarray:
+    """Bool grid: the rectangle (`center`, `half` in the body frame at each pose xy (..., 2), yaw
+    (...)) inside the workspace and disjoint from every obstacle footprint it meets in height."""
+    c, s = np.cos(yaw)[..., None, None], np.sin(yaw)[..., None, None]
+    R = np.concatenate([np.concatenate([c, -s], -1), np.concatenate([s, c], -1)], -2)  # (...,2,2)
+    mid = xy + np.einsum("...ij,j->...i", R, center)
+    extent = np.einsum("...ij,j->...i", np.abs(R), half)  # half widths along x, y
+    free = np.all((mid - extent >= lower[:2]) & (mid + extent <= upper[:2]), axis=-1)
+    if len(lower) == 3:
+        free &= z_range[0] - clearance >= lower[2] - FLOOR_DEPTH and z_range[1] <= upper[2]
+    oc, oh, oR, oz = _footprints(obstacles)
+    for j in range(len(oc)):
+        if oz[j, 0] > z_range[1] + clearance or oz[j, 1] < z_range[0] - clearance:
+            continue  # above or below the robot
+        # Separating axes: the robot's two axes and the obstacle's two.
+        axes = np.concatenate([np.moveaxis(R, -1, -2), np.broadcast_to(oR[j].T, R.shape)], -2)
+        d = np.abs(np.einsum("...ki,...i->...k", axes, oc[j] - mid))
+        r_robot = np.abs(np.einsum("...ki,...ij->...kj", axes, R)) @ half
+        r_obst = np.abs(np.einsum("...ki,ij->...kj", axes, oR[j])) @ oh[j]
+        free &= np.any(d > r_robot + r_obst, axis=-1)
+    return free
+
+
+def _shifted_or(mask: np.ndarray) -> np.ndarray:
+    """mask dilated by one grid step in every direction (diagonals included), no wrap."""
+    out = mask.copy()
+    for axis in range(mask.ndim):
+        grown = out.copy()
+        lead = [slice(None)] * mask.ndim
+        trail = [slice(None)] * mask.ndim
+        lead[axis], trail[axis] = slice(1, None), slice(None, -1)
+        grown[tuple(lead)] |= out[tuple(trail)]
+        grown[tuple(trail)] |= out[tuple(lead)]
+        out = grown
+    return out
+
+
+def _wavefront(free: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Grid steps from each free node to the nearest goal node through free nodes (inf if
+    none); neighbours include diagonals."""
+    dist = np.full(free.shape, np.inf)
+    frontier = goal & free
+    reached = frontier.copy()
+    level = 0
+    while frontier.any():
+        dist[frontier] = level
+        grown = _shifted_or(frontier) & free & ~reached
+        reached |= grown
+        frontier = grown
+        level += 1
+    return dist
+
+
+def _descend(dist: np.ndarray, start: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """Nodes from `start` to a goal node, each a neighbour one step nearer; keeps heading and
+    direction when it can (straight moves first, then the previous move)."""
+    shape = np.array(dist.shape)
+    moves = np.array(np.meshgrid(*[[-1, 0, 1]] * dist.ndim, indexing="ij")).reshape(dist.ndim, -1).T
+    moves = moves[np.any(moves != 0, axis=1)]
+    moves = moves[np.argsort(np.abs(moves).sum(axis=1), kind="stable")]
+    node, last = np.array(start), None
+    path = [tuple(int(i) for i in node)]
+    while dist[tuple(node)] > 0:
+        order = moves if last is None else np.vstack([last[None], moves])
+        for m in order:
+            nxt = node + m
+            inside = np.all(nxt >= 0) and np.all(nxt < shape)
+            if inside and dist[tuple(nxt)] == dist[tuple(node)] - 1:
+                node, last = nxt, m
+                break
+        path.append(tuple(int(i) for i in node))
+    return path
+
+
+# -- corridor -------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CorridorRegion:
+    """One region of the corridor: the IRIS `region`, the filter's `safe_set` (3-D Polytope),
+    `exit` (index of the path pose shared with the next region, or the last pose) and the
+    IRIS time (ms)."""
+
+    region: object
+    safe_set: Polytope
+    exit: int
+    iris_ms: float
+
+
+@dataclass
+class Corridor:
+    """Regions C_0..C_N along a travel path; `reason` says why it is empty."""
+
+    regions: list[CorridorRegion]
+    path: np.ndarray  # (T, nq) travel path
+    points: np.ndarray  # (T, k, 3) edge points along the path
+    reason: str = ""
+
+
+def safe_set(region, obstacles: Sequence[Box], rho: float, lower: np.ndarray,
+             upper: np.ndarray) -> Polytope | None:
+    """The filter's 3-D safe set from an IRIS region eroded by `rho`: each face that keeps an
+    obstacle out is moved back by that obstacle's clearance (≤ rho), then the workspace bounds
+    are added. None if an obstacle is kept out by no face (the region may touch it)."""
+    A, b = region.A, region.b
+    shift = np.full(len(b), np.inf)
+    for box in obstacles:
+        excess = (box.corners() @ A.T).min(axis=0) - b  # (m,) how far beyond each face
+        i = int(np.argmax(excess))
+        if excess[i] < 0:
+            return None
+        shift[i] = min(shift[i], excess[i])
+    b = b + np.where(np.isinf(shift), 0.0, np.minimum(shift, rho))
+    n = A.shape[1]
+    if n == 2:
+        A = np.hstack([A, np.zeros((len(b), 1))])
+        lo3, hi3 = np.r_[lower, -LIFT_Z], np.r_[upper, LIFT_Z]
+    else:
+        lo3, hi3 = np.r_[lower[:2], lower[2] - FLOOR_DEPTH], np.asarray(upper, float)
+    A = np.vstack([A, np.eye(3), -np.eye(3)])
+    return Polytope(A, np.concatenate([b, hi3, -lo3]))
+
+
+# -- the per-tick planner -----------------------------------------------------------------------
+@dataclass
+class PlanStep:
+    """One tick's plan: nominal command `u_nominal` (nv,) for the filter with `safe_set`, the
+    corridor region it is in, and whether the run is over (`done`, `outcome`, `reason`)."""
+
+    u_nominal: np.ndarray
+    safe_set: Polytope | None
+    region_index: int
+    done: bool = False
+    outcome: str | None = None
+    reason: str = ""
+
+
+class ReachAvoidPlanner:
+    """Corridor + QP1 waypoints + set switching for `robot` toward `goal` inside lower..upper
+    (n = 2 for a planar robot such as the rod, 3 for the mobile arm); see the module text."""
+
+    def __init__(self, robot: MobileArm, goal: Goal, lower: np.ndarray, upper: np.ndarray,
+                 config: Config | None = None, planner: PlannerConfig | None = None) -> None:
+        self.robot, self.goal = robot, goal
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.body = _Body(robot, len(self.lower))
+        self.cfg = planner or (PlannerConfig.load(config.source) if config and config.source
+                               else PlannerConfig())
+        self.dt = (config or robot.config).filter.dt
+        self.rho = self.body.radius + self.cfg.margin
+        self.obstacles: tuple[Box, ...] = ()
+        self.corridor: Corridor | None = None
+        self.index = 0
+        self.replans = 0
+        self.posture: np.ndarray | None = None  # travel posture: q at the first step
+        self.iris_ms: list[float] = []
+        self._waypoints: np.ndarray | None = None
+        self._lookahead = self.cfg.lookahead
+        self._best, self._best_tick, self._tick = np.inf, 0, 0
+        self._stale = True
+
+    # -- obstacles and corridor ------------------------------------------------------------------
+    def update_obstacles(self, boxes: Sequence[Box]) -> None:
+        """Use these obstacles from now on; the corridor is rebuilt when they changed."""
+        boxes = tuple(boxes)
+        same = len(boxes) == len(self.obstacles) and all(
+            np.array_equal(a.center, b.center) and np.array_equal(a.half_sizes, b.half_sizes)
+            and np.array_equal(a.rotation, b.rotation) for a, b in zip(boxes, self.obstacles,
+                                                                     strict=True))
+        if not same:
+            bad = [i for i, b in enumerate(boxes) if b.dim != len(self.lower)]
+            if bad:
+                raise ValueError(f"obstacles {bad} are not {len(self.lower)}-D boxes")
+            self.obstacles, self._stale = boxes, True
+
+    def build(self, q: np.ndarray) -> Corridor:
+        """Travel path and regions from configuration q (see the module text)."""
+        posture = q.copy() if self.posture is None else self.posture.copy()
+        posture[self.body.guide] = q[self.body.guide]
+        path = travel_path(self.robot, posture, self.goal, self.obstacles, self.lower,
+                           self.upper, self.cfg)
+        if not path.ok:
+            return Corridor([], np.zeros((0, self.robot.nq)), np.zeros((0, 0, 3)), path.reason)
+        points = np.array([self.robot.positions(p) for p in path.configurations])
+        regions, k, T = [], 0, len(points)
+        current = self.robot.positions(q)
+        dim = self.body.dim
+        # The robot where it is seeds the first region too, unless it is within rho of a box.
+        near = any(np.any(b.distance(current[:, :dim]) <= self.rho) for b in self.obstacles)
+        extra = np.zeros((0, dim)) if near else current[:, :dim]
+        while True:
+            if len(regions) >= self.cfg.max_regions:
+                return Corridor([], path.configurations, points,
+                                f"more than {self.cfg.max_regions} regions along the path")
+            seeds = points[k: k + 2].reshape(-1, 3)[:, :dim]
+            if not regions:
+                seeds = np.vstack([seeds, extra])
+            t0 = time.perf_counter()
+            try:
+                region = iris(self.obstacles, seeds, self._iris_lower(), self.upper, self.rho)
+            except ValueError as e:
+                return Corridor([], path.configurations, points, f"region {len(regions)}: {e}")
+            ms = 1e3 * (time.perf_counter() - t0)
+            self.iris_ms.append(ms)
+            S = safe_set(region, self.obstacles, self.rho, self.lower, self.upper)
+            if S is None:
+                return Corridor([], path.configurations, points,
+                                f"region {len(regions)} does not keep every obstacle out")
+            later = points[k:, :, :dim]
+            inside = region.contains(later.reshape(-1, dim)).reshape(later.shape[:2]).all(axis=1)
+            j = k + (int(np.argmin(inside)) - 1 if not inside.all() else T - k - 1)
+            if not regions and not self._holds(S, current, self.robot.config.filter.margin):
+                return Corridor([], path.configurations, points,
+                                "the robot is not inside the first region (too close to an "
+                                "obstacle or to the workspace bounds)")
+            regions.append(CorridorRegion(region, S, j, ms))
+            if j >= T - 1:
+                return Corridor(regions, path.configurations, points)
+            if j <= k:
+                return Corridor([], path.configurations, points,
+                                f"region {len(regions) - 1} holds no further pose of the path")
+            k = j
+
+    def _iris_lower(self) -> np.ndarray:
+        lo = self.lower.copy()
+        if len(lo) == 3:
+            lo[2] -= FLOOR_DEPTH
+        return lo
+
+    def _holds(self, S: Polytope, P: np.ndarray, margin: float) -> bool:
+        """Every edge point (k, 3) inside S eroded by its radius and `margin`."""
+        return bool(S.barrier_values(P, self.robot.edge_radii).min() >= margin)
+
+    # -- per tick ----------------------------------------------------------------------------------
+    def step(self, q: np.ndarray) -> PlanStep:
+        """The nominal command and safe set for configuration q (nq,), or the run's outcome."""
+        q = self.robot.check_configuration(q)
+        if self.posture is None:
+            self.posture = q.copy()
+        self._tick += 1
+        if self._stale:
+            self._stale = False
+            if not self._rebuild(q):
+                return self._end("no_corridor", self.corridor.reason)
+        regions = self.corridor.regions
+        P, J = self.robot.kinematics(q)
+        S = regions[self.index].safe_set
+        if self.goal.contains(q[self.body.xy]):
+            return self._end("reached", f"base at {np.round(q[self.body.xy], 3).tolist()} is "
+                             f"inside the goal region after {len(regions)} regions", S)
+        while (self.index + 1 < len(regions)
+               and self._holds(regions[self.index + 1].safe_set, P, self.cfg.switch_margin)):
+            self.index += 1
+            self._waypoints = None
+            self._reset_stall()
+        if self._waypoints is None:
+            self._waypoints = self._qp1()
+        gap = float(np.max(np.linalg.norm(self._waypoints - P, axis=1)))
+        if self._stall(gap):
+            end = self._recover(q, gap)
+            if end is not None:
+                return end
+            if self._waypoints is None:
+                self._waypoints = self._qp1()
+        u = self._velocity(q, P, J, self._waypoints)
+        return PlanStep(u, self.corridor.regions[self.index].safe_set, self.index)
+
+    def _recover(self, q: np.ndarray, gap: float) -> PlanStep | None:
+        """After a stall: drop the lookahead, else rebuild the corridor from q, else give up
+        (the run's end as a PlanStep; None while there is something left to try)."""
+        self._reset_stall()
+        if self._lookahead > 0:
+            self._lookahead, self._waypoints = 0.0, None
+            return None
+        if self.replans >= self.cfg.max_replans:
+            return self._end("stalled", f"no progress toward the waypoints of region "
+                             f"{self.index} for {self.cfg.stall_time:g} s ({gap:.3f} m away) "
+                             f"after {self.replans} replans",
+                             self.corridor.regions[self.index].safe_set)
+        self.replans += 1
+        if not self._rebuild(q):
+            return self._end("no_corridor", f"replan {self.replans}: {self.corridor.reason}")
+        return None
+
+    def _rebuild(self, q: np.ndarray) -> bool:
+        self.corridor = self.build(q)
+        self.index, self._waypoints, self._lookahead = 0, None, self.cfg.lookahead
+        self._reset_stall()
+        return bool(self.corridor.regions)
+
+    def _end(self, outcome: str, reason: str, S: Polytope | None = None) -> PlanStep:
+        return PlanStep(np.zeros(self.robot.nv), S, self.index, True, outcome, reason)
+
+    def _reset_stall(self) -> None:
+        self._best, self._best_tick = np.inf, self._tick
+
+    def _stall(self, gap: float) -> bool:
+        """True after `stall_time` without `stall_progress` of the largest waypoint gap."""
+        if gap < self._best - self.cfg.stall_progress:
+            self._best, self._best_tick = gap, self._tick
+            return False
+        return (self._tick - self._best_tick) * self.dt > self.cfg.stall_time
+
+    def _qp1(self) -> np.ndarray:
+        """(k, 3) waypoints: each edge point's target (at the path pose `lookahead` beyond the
+        exit pose) projected into C_i ∩ C_{i+1}, eroded by its radius + waypoint_margin."""
+        c = self.corridor
+        i = self.index
+        last = i + 1 >= len(c.regions)
+        exit_pose = c.regions[i].exit
+        stop = len(c.points) - 1 if last else c.regions[i + 1].exit
+        along = np.cumsum(np.r_[0.0, np.linalg.norm(np.diff(c.path[:, self.body.xy], axis=0),
+                                                   axis=1)])
+        t = int(np.searchsorted(along, along[exit_pose] + self._lookahead))
+        targets = c.points[min(t, stop)]
+        sets = [c.regions[i].safe_set] + ([] if last else [c.regions[i + 1].safe_set])
+        A = np.vstack([s.A for s in sets])
+        b = np.concatenate([s.b for s in sets])
+        W = c.points[exit_pose].copy()
+        for k, (target, r) in enumerate(zip(targets, self.robot.edge_radii, strict=True)):
+            ub = b - r - self.cfg.waypoint_margin
+            x, flag = solve_qp(np.eye(3), -target, A, ub, np.full(len(ub), -1e30))
+            if flag == OPTIMAL:
+                W[k] = x
+        return W
+
+    def _velocity(self, q: np.ndarray, P: np.ndarray, J: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """u_p (nv,): damped least squares of J u = k_p (W − P) over every edge point, with a
+        weak pull toward the travel posture on the joints that do not move the base, scaled into
+        the velocity limits."""
+        nv = self.robot.nv
+        Jf = J.reshape(-1, nv)
+        v = (self.cfg.k_p * (W - P)).reshape(-1)
+        u_post = self.cfg.posture_gain * (self.posture - q)
+        u_post[self.body.guide] = 0.0
+        lam = self.cfg.damping ** 2
+        H = Jf.T @ Jf + lam * np.eye(nv)
+        u = np.linalg.solve(H, Jf.T @ v + lam * u_post)
+        scale = float(np.max(np.abs(u) / self.robot.velocity_limit))
+        return u / scale if scale > 1.0 else u
+
+
+__all__ = [
+    "Corridor", "Goal", "PlanStep", "PlannerConfig", "ReachAvoidPlanner", "TravelPath",
+    "safe_set", "travel_path",
+]
