@@ -1,40 +1,26 @@
-"""The daemon's `[daemon]` section, and the whole config file checked (or printed) as one.
+"""The daemon's `[daemon]` section, the sections it runs on checked together, and the default
+config file as text.
 
 `load_settings(path)` reads every section the daemon relies on and cross-checks them before
-anything connects; `default_toml()` is the full default file, every key with its comment, as
-`mobile-arm config --print-default` prints it.
+anything connects; `default_toml(sections)` writes sections' defaults as TOML with each key's
+comment from its dataclass source (`mobile-arm config --print-default`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import inspect
 import json
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mobile_arm.config import SECTIONS, Config, ConfigError, load_section, read_toml, require
+from mobile_arm.config import Config, ConfigError, load_section, require
 
 CAMERAS = ("realsense", "file", "synthetic")
-
-# Where each section's dataclass lives (module, class). Sections whose owner has not defined a
-# dataclass yet are skipped by `section_types` (and reported as unchecked).
-_SECTION_HOMES = {
-    "robot": ("mobile_arm.config", "RobotConfig"),
-    "limits": ("mobile_arm.config", "LimitsConfig"),
-    "filter": ("mobile_arm.config", "FilterConfig"),
-    "mecanum": ("mobile_arm.config", "MecanumConfig"),
-    "perception": ("perception.config", "PerceptionConfig"),
-    "drivers": ("drivers.config", "DriversConfig"),
-    "planner": ("mobile_arm.planner", "PlannerConfig"),
-    "grasp": ("mobile_arm.grasp", "GraspConfig"),
-    "recording": ("mobile_arm.recording", "RecordingConfig"),
-    "daemon": ("mobile_arm.runtime.config", "DaemonConfig"),
-}
 
 
 @dataclass(frozen=True)
@@ -87,13 +73,11 @@ class Settings:
 
 
 def load_settings(path: str | Path | None = None) -> Settings:
-    """Read and validate the daemon's sections of `path` (None: defaults); ConfigError names
-    the first bad key. Also checks every other section that has a schema."""
+    """Read and validate the sections the daemon uses from `path` (None: defaults), with the
+    checks across sections; ConfigError names the first bad key and its value."""
     from drivers.config import DriversConfig
     from perception.config import PerceptionConfig
 
-    for name, cls in section_types().items():
-        load_section(name, cls, path)
     daemon = load_section("daemon", DaemonConfig, path)
     core = Config.load(path)
     f = core.filter
@@ -107,43 +91,16 @@ def load_settings(path: str | Path | None = None) -> Settings:
                     Path(path) if path is not None else None)
 
 
-def section_types() -> dict[str, type]:
-    """Section name → its dataclass, for every section whose owner defines one."""
-    out: dict[str, type] = {}
-    for name in SECTIONS:
-        module, cls_name = _SECTION_HOMES[name]
-        try:
-            cls = getattr(importlib.import_module(module), cls_name)
-        except (ImportError, AttributeError):
-            continue
-        if dataclasses.is_dataclass(cls):
-            out[name] = cls
-    return out
-
-
-def unchecked_sections() -> list[str]:
-    """Sections of the config file that have no schema yet (accepted, not validated)."""
-    return [name for name in SECTIONS if name not in section_types()]
-
-
-def check_file(path: str | Path) -> list[str]:
-    """Validate every section of `path` that has a schema; returns the sections checked.
-    Raises ConfigError naming the key and the bad value."""
-    read_toml(path)
-    load_settings(path)
-    return list(section_types())
-
-
 # -- printing the default file -------------------------------------------------------------
 
 
-def default_toml() -> str:
-    """The full default config file: every section with a schema, every key, its comment."""
-    parts = ["# mobile-arm configuration. Every key shows its default; delete what you keep.",
+def default_toml(sections: dict[str, type], missing: Sequence[str] = ()) -> str:
+    """The full default config file: each section's dataclass (name → class, in order) with
+    every key, its default and its comment; `missing` sections are listed as not yet defined."""
+    parts = ["# mobile-arm configuration. Every key shows its default; keep only what you change.",
              "# Units are SI (m, rad, s) unless a key's name or comment says otherwise."]
-    for name in unchecked_sections():
-        parts.append(f"# [{name}]: no settings yet")
-    for name, cls in section_types().items():
+    parts.extend(f"# [{name}]: no settings defined yet" for name in missing)
+    for name, cls in sections.items():
         parts.append("")
         parts.extend(_table(name, cls()))
     return "\n".join(parts) + "\n"
@@ -161,6 +118,7 @@ def _table(name: str, obj: Any) -> list[str]:
             continue
         above, inline = comments.get(f.name, ([], ""))
         lines.extend(f"# {c}" for c in above)
+        inline = inline or ("" if above else _kind(value))
         text = _toml_value(value)
         entry = f"{f.name} = {text}" if text is not None else f"# {f.name} = (not set)"
         lines.append(f"{entry}  # {inline}" if inline else entry)
@@ -210,6 +168,15 @@ def _inline_comment(line: str) -> str:
         elif ch == "#":
             return line[i + 1:].strip()
     return ""
+
+
+def _kind(value: Any) -> str:
+    """A comment for a key its source leaves uncommented: the kind of value it takes."""
+    if isinstance(value, tuple | list):
+        kinds = sorted({_kind(v) for v in value}) or ["values"]
+        return f"list of {' / '.join(kinds)}"
+    return {bool: "true / false", int: "integer", float: "number", str: "text"}.get(
+        type(value), type(value).__name__)
 
 
 def _toml_value(value: Any) -> str | None:
