@@ -301,17 +301,17 @@ class PtyDevice:
 def serve_until_killed(*sims: PtyDevice, labels: tuple[str, ...] = ()) -> int:
     """Print each simulator's path (labelled when `labels` given), serve until SIGINT/SIGTERM.
     Returns 0, or 1 if a serving thread died."""
-    for i, sim in enumerate(sims):
-        print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
-        sim.start()
     stop = False
 
     def _stop(signum: int, frame: object) -> None:
         nonlocal stop
         stop = True
 
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)  # before the paths are printed: a client may signal
+    signal.signal(signal.SIGINT, _stop)  # as soon as it has read them
+    for i, sim in enumerate(sims):
+        print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
+        sim.start()
     while not stop and all(sim.alive for sim in sims):
         time.sleep(0.05)
     dead = [type(sim).__name__ for sim in sims if not sim.alive]

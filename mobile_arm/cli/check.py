@@ -5,13 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
-
-from mobile_arm.cbf import SafetyFilter
-from mobile_arm.config import Config
-from mobile_arm.recording import Recorder
-from mobile_arm.robot import MobileArm
-from mobile_arm.safe_sets import Polytope
+from mobile_arm.cli.common import count
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,28 +15,34 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Loads the model from the DH table and the config, prints the edge points "
         "at the neutral configuration, then runs the CBF safety filter closed-loop for --steps "
         "ticks in a box-shaped safe set with a nominal command that pushes into its walls, "
-        "and prints the step time. Exits 1 if any edge point left the set. --record writes the "
-        "run (edge points, links, safe set, commands, margins, timing) as a Rerun .rrd file.",
+        "and prints the step time. Exits 1 if any edge point left the set or the filter braked "
+        "(could not move the robot) on any tick; the braking ticks and their first conflict "
+        "are printed. --record writes the run (edge points, links, safe set, commands, margins, "
+        "timing) as a Rerun .rrd file.",
     )
-    p.add_argument("--steps", type=int, default=2000, help="filter ticks to run (default 2000)")
+    p.add_argument("--steps", type=count(1), default=2000, help="filter ticks to run")
     p.add_argument("--record", metavar="OUT.rrd", help="write the run as a Rerun recording")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {args.steps}")
-    config = Config.load(args.config)
-    robot = MobileArm.load(config=config)
+    import numpy as np
+
+    from mobile_arm.cbf import SafetyFilter
+    from mobile_arm.recording import Recorder
+    from mobile_arm.robot import MobileArm
+    from mobile_arm.safe_sets import Polytope
+
+    robot = MobileArm.load(config=args.config_file.core)
+    f = SafetyFilter(robot, config=args.config_file.core)
     q = robot.neutral()
     print(f"model: nq = {robot.nq}, joints {', '.join(robot.joint_names)}")
     print("edge points at the neutral configuration (m):")
     for name, p, r in zip(robot.edge_names, robot.edge_points(q), robot.edge_radii, strict=True):
         print(f"  {name:<14} {p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f}   radius {r:.3f}")
     camera = robot.frame_pose("camera", q)[:3, 3]
-    print(f"camera at {np.array2string(camera, precision=4)}")
+    print(f"camera at ({', '.join(f'{c:+.4f}' for c in camera)}) m")
 
-    f = SafetyFilter(robot)
     box = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
     rec = Recorder(args.record) if args.record else None
     if rec:
@@ -51,12 +51,15 @@ def run(args: argparse.Namespace) -> int:
     t = np.arange(args.steps) * f.dt
     phase = np.linspace(0.0, np.pi, robot.nv)
     times, worst, statuses = [], np.inf, {}
+    brakes: list[tuple[int, str]] = []  # (tick, conflict) of every braking tick
     for k in range(args.steps):
         u_p = 1.5 * robot.velocity_limit * np.sin(0.7 * t[k] + phase)
         t0 = time.perf_counter_ns()
         res = f.filter(q, u_p, box)
         times.append(time.perf_counter_ns() - t0)
         statuses[res.status.name] = statuses.get(res.status.name, 0) + 1
+        if res.braking:
+            brakes.append((k, res.conflict or res.status.value))
         if rec:
             rec.set_time(k, float(t[k]))
             rec.log_robot(robot, q)
@@ -64,14 +67,27 @@ def run(args: argparse.Namespace) -> int:
         q = q + res.u * f.dt
         worst = min(worst, float(box.barrier_values(robot.edge_points(q), robot.edge_radii).min()))
     us = np.array(times[len(times) // 10 :]) / 1e3
-    print(f"filter: {args.steps} ticks, statuses {statuses}")
+    print(f"filter: {args.steps} ticks, " + ", ".join(f"{n} {c}" for n, c in statuses.items()))
     print(f"filter step: median {np.median(us):.1f} µs, p99 {np.percentile(us, 99):.1f} µs")
     print(f"smallest edge-point margin over the run: {worst * 1000:.3f} mm")
     if rec:
         rec.close()
         print(f"recording written to {args.record}")
+    return _verdict(worst, brakes, args.steps)
+
+
+def _verdict(worst: float, brakes: list[tuple[int, str]], steps: int) -> int:
+    """Print the braking ticks and ok / FAIL lines; the exit code."""
+    failed = False
+    if brakes:
+        tick, conflict = brakes[0]
+        print(f"FAIL: the filter braked (u = 0, the robot did not move) on {len(brakes)} of "
+              f"{steps} ticks; first at tick {tick}: {conflict}")
+        failed = True
     if worst < 0:
         print("FAIL: an edge point left the safe set")
+        failed = True
+    if failed:
         return 1
     print("ok")
     return 0
