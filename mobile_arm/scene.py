@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ import numpy as np
 
 from mobile_arm.box import Box
 from mobile_arm.config import Config
+from mobile_arm.planner import Goal, travel_path
 from mobile_arm.robot import MobileArm
 from mobile_arm.rod import ROD_JOINTS, rod_robot
 
@@ -67,7 +68,6 @@ class Scene:
     obstacles: tuple[Box, ...]
     target_box: Box | None = None
     name: str = "scene"
-    source: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def dim(self) -> int:
@@ -152,9 +152,12 @@ def load_scene(path: str | Path) -> Scene:
 
 def scene_from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
     """Build a Scene from a parsed scene file (the TOML layout); SceneError on a bad entry."""
+    data = dict(data)
+    label = data.pop("name", name)
+    _expect(isinstance(label, str), "name", label, "a string")
     unknown = sorted(set(data) - set(_KEYS))
     if unknown:
-        raise SceneError(f"unknown section(s) {unknown}; expected {sorted(_KEYS)}")
+        raise SceneError(f"unknown section(s) {unknown}; expected {sorted(_KEYS)} (and name)")
     for section, keys in _KEYS.items():
         value = data.get(section, {} if section != "obstacles" else [])
         if section == "obstacles":
@@ -182,7 +185,7 @@ def scene_from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
     listed = data.get("obstacles", [])
     obstacles = tuple(_obstacle(o, f"obstacles[{i}]", n) for i, o in enumerate(listed))
     return Scene(kind, joints, length, lower, upper, start_q, goal_region, goal_target,
-                 obstacles, name=name, source=data)
+                 obstacles, name=label)
 
 
 def _expect(ok: bool, key: str, value: Any, expected: str) -> None:
@@ -283,11 +286,9 @@ def random_room(seed: int, joints: str | tuple[str, ...] = "full",
     are drawn until the robot in its travel posture (the start posture) has a collision-free
     path from the start to the goal region, found on a grid and checked with coal distances of
     every link capsule and the base box at every pose of the path."""
-    from mobile_arm.planner import Goal, travel_path  # planning helper, same layer
-
-    free = JOINT_CASES[joints] if isinstance(joints, str) else tuple(joints)
     if isinstance(joints, str) and joints not in JOINT_CASES:
         raise ValueError(f"joints must be one of {list(JOINT_CASES)}, got {joints!r}")
+    free = JOINT_CASES[joints] if isinstance(joints, str) else tuple(joints)
     rng = np.random.default_rng(seed)
     robot = MobileArm.load(config=config)
     start_q = robot.neutral()

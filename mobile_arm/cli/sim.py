@@ -1,15 +1,204 @@
-"""`mobile-arm sim demo`: placeholder until its issue lands (the owner replaces this module)."""
+"""`mobile-arm sim maze|arm` and `mobile-arm demo`: kinematic reach-avoid runs.
+
+`sim maze` drives the paper's rod through its maze, `sim arm` the mobile arm (1, 2, 3, 4 free arm
+joints or the full 9-DOF model) through a seeded random box room, `--scene FILE` runs a scene
+file instead; `demo` is a full 9-DOF run in a built-in room (or, `--task grasp`, the grasp task).
+Each prints a one-screen summary (or `--json`), exit 0 when the goal is reached, 2 for any other
+outcome, 1 on bad input.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from typing import Any
+
+DEMO_SEED = 1  # the built-in demo room: random_room(DEMO_SEED)
+EXIT_NOT_REACHED = 2
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    for name in ("sim", "demo",):
-        p = sub.add_parser(name, help=f"{name} (not built yet)")
-        p.set_defaults(run=run)
+    from mobile_arm.recording import add_arguments
+
+    sim = sub.add_parser("sim", help="kinematic reach-avoid simulation (rod maze, mobile arm)",
+                         description="Kinematic reach-avoid runs (q ← q + u dt) with the IRIS "
+                         "corridor planner and the CBF safety filter; clearance to every obstacle "
+                         "is checked by coal every tick. Exit 0 when the goal is reached, 2 for "
+                         "any other outcome.")
+    which = sim.add_subparsers(dest="world", required=True, metavar="WORLD")
+    maze = which.add_parser("maze", help="the paper's rigid rod in its maze")
+    maze.add_argument("--length", type=float, default=None, help="rod length in m (default 1.4)")
+    arm = which.add_parser("arm", help="the mobile arm in a seeded random box room")
+    arm.add_argument("--joints", choices=("1", "2", "3", "4", "full"), default=None,
+                     help="free arm joints: J1 | J1,J2 | J1-J3 | J1,J2,J3,J5 | full (default)")
+    arm.add_argument("--seed", type=int, default=0, help="random room seed (default 0)")
+    for p in (maze, arm):
+        p.add_argument("--scene", metavar="FILE", help="run this scene file (TOML) instead")
+        _common(p, add_arguments)
+        p.set_defaults(run=run_sim)
+    demo = sub.add_parser("demo", help="a full 9-DOF reach-avoid run among boxes",
+                          description="The full mobile arm (base x, y, yaw and six arm joints) "
+                          "drives from its start into the goal region of a built-in box room, "
+                          "safety-filtered every tick; --task grasp then grasps a target cube.")
+    demo.add_argument("--task", choices=("reach", "grasp"), default="reach")
+    _common(demo, add_arguments)
+    demo.set_defaults(run=run_demo)
 
 
-def run(args: argparse.Namespace) -> int:
-    raise RuntimeError(f"{args.command} is not built yet")
+def _common(p: argparse.ArgumentParser, add_arguments: Any) -> None:
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--trajectory", metavar="OUT.csv", help="write the joint trajectory as CSV")
+    add_arguments(p)
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from mobile_arm.scene import JOINT_CASES, load_scene, maze_scene, random_room
+
+    config = args.config_file.core
+    if args.scene:
+        scene = load_scene(args.scene)
+        if args.world == "maze" and args.length is not None:
+            if scene.kind != "rod":
+                raise ValueError(f"--length is for rod scenes; {args.scene} is a {scene.kind}")
+            scene = replace(scene, length=_length(args.length))
+        if args.world == "arm" and args.joints is not None:
+            if scene.kind == "rod":
+                raise ValueError(f"--joints is for mobile-arm scenes; {args.scene} is a rod")
+            scene = replace(scene, joints=JOINT_CASES[args.joints])
+    elif args.world == "maze":
+        scene = maze_scene(_length(1.4 if args.length is None else args.length))
+    else:
+        scene = random_room(args.seed, args.joints or "full", config)
+    title = f"sim {args.world} ({scene.name})"
+    if scene.goal_region is None and scene.goal_target is not None:
+        return _grasp(args, scene, title)
+    return _reach(args, scene, title, progress=False)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from mobile_arm.scene import grasp_room, random_room
+
+    config = args.config_file.core
+    if args.task == "grasp":
+        return _grasp(args, grasp_room(DEMO_SEED, config), "demo --task grasp")
+    return _reach(args, random_room(DEMO_SEED, "full", config), "demo", progress=True)
+
+
+def _length(value: float) -> float:
+    import math
+
+    if not (math.isfinite(value) and 0 < value <= 5.0):
+        raise ValueError(f"--length must be a rod length in (0, 5] m, got {value}")
+    return value
+
+
+def _reach(args: argparse.Namespace, scene: Any, title: str, progress: bool) -> int:
+    from mobile_arm.recording import Recorder
+    from mobile_arm.sim import simulate
+
+    with Recorder.from_args(args) as rec:
+        show = _Progress(scene) if progress else None
+        result = simulate(scene, config=args.config_file.core, recorder=rec, progress=show)
+        if show is not None:
+            show.done()
+    if args.trajectory:
+        _write_csv(args.trajectory, result.joint_names, result.trajectory,
+                   args.config_file.core.filter.dt)
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        _summary(title, scene, result.to_json(), args)
+    return 0 if result.outcome == "reached" else EXIT_NOT_REACHED
+
+
+def _grasp(args: argparse.Namespace, scene: Any, title: str) -> int:
+    try:
+        from mobile_arm.grasp_task import run_grasp_task
+    except ImportError as e:
+        raise RuntimeError(f"{title}: the grasp task is not available ({e})") from None
+    from mobile_arm.recording import Recorder
+
+    with Recorder.from_args(args) as rec:
+        out = run_grasp_task(scene, config=args.config_file.core, recorder=rec)
+    trajectory = out.get("trajectory")
+    if args.trajectory and trajectory is not None:
+        _write_csv(args.trajectory, scene.full_names(), trajectory, args.config_file.core.filter.dt)
+    shown = {k: v for k, v in out.items() if k != "trajectory"}
+    if args.json:
+        print(json.dumps(shown, default=_plain))
+    else:
+        _summary(title, scene, shown, args)
+    return 0 if out.get("outcome") in ("reached", "grasped") else EXIT_NOT_REACHED
+
+
+def _plain(value: Any) -> Any:
+    """JSON for numpy values in a task's result."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+class _Progress:
+    """One status line on stderr, rewritten while the run goes (every 0.5 s simulated)."""
+
+    def __init__(self, scene: Any) -> None:
+        self.scene, self.width = scene, 0
+
+    def __call__(self, tick: int, q: Any, plan: Any) -> None:
+        if tick % 25:
+            return
+        line = (f"tick {tick:5d}  base ({q[0]:+.2f}, {q[1]:+.2f}) m  region {plan.region_index}")
+        self.width = max(self.width, len(line))
+        sys.stderr.write("\r" + line.ljust(self.width))
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.width:
+            sys.stderr.write("\r" + " " * self.width + "\r")
+            sys.stderr.flush()
+
+
+def _write_csv(path: str, names: Any, trajectory: Any, dt: float) -> None:
+    import numpy as np
+
+    T = np.asarray(trajectory, dtype=float)
+    t = np.arange(len(T)) * dt
+    try:
+        with open(path, "w") as f:
+            f.write("t," + ",".join(names) + "\n")
+            for ti, row in zip(t, T, strict=True):
+                f.write(f"{ti:.4f}," + ",".join(f"{v:.6f}" for v in row) + "\n")
+    except OSError as e:
+        raise OSError(f"cannot write the trajectory to {path}: {e.strerror or e}") from None
+
+
+def _summary(title: str, scene: Any, out: dict[str, Any], args: argparse.Namespace) -> None:
+    """A one-screen readable result."""
+    robot = (f"rod, l = {scene.length:g} m" if scene.kind == "rod"
+             else f"mobile arm, free joints {','.join(scene.joints)}")
+    print(f"{title}: {robot}, {len(scene.obstacles)} obstacles")
+    print(f"outcome: {out.get('outcome')} — {out.get('reason')}")
+    keys = (("ticks", "ticks"), ("time_s", "simulated time (s)"), ("regions", "regions"),
+            ("replans", "replans"), ("min_clearance_m", "min clearance (m, coal, every tick)"),
+            ("collisions", "collision ticks"), ("tool_error_m", "tool error (m)"),
+            ("target_source", "target from"))
+    for key, label in keys:
+        if key in out and out[key] is not None:
+            v = out[key]
+            print(f"  {label:<38} {v:.4f}" if isinstance(v, float) else f"  {label:<38} {v}")
+    timing = out.get("timing_ms") or {}
+    if timing:
+        print(f"  {'timing (ms)':<16} {'median':>9} {'p99':>9}")
+        for stage, s in timing.items():
+            name = "iris (per region)" if stage == "iris" else f"{stage} (per tick)"
+            print(f"  {name:<16} {s['median']:>9.3f} {s['p99']:>9.3f}")
+    for what, path in (("recording", args.record), ("trajectory", args.trajectory)):
+        if path:
+            print(f"{what} written to {path}")
