@@ -194,6 +194,9 @@ def travel_path(
     clearance = body.radius + cfg.margin + sweep / 2  # beyond the box, which holds the radii
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)  # (..., 2 or 3)
     yaw = grid[..., 2] if body.heading is not None else np.full(grid.shape[:-1], body.yaw(q))
+    if len(lower) == 3 and not (z_lo >= lower[2] - FLOOR_DEPTH and z_hi + cfg.margin <= upper[2]):
+        return TravelPath(False, f"the robot (z from {z_lo:.3f} to {z_hi:.3f} m with its radii) "
+                          f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]}")
     free = _free_poses(grid[..., :2], yaw, center, half + clearance, (z_lo, z_hi), clearance,
                        obstacles, lower, upper)
     start = tuple(int(np.argmin(np.abs(a - q[i]))) for a, i in zip(axes, body.guide, strict=True))
@@ -258,8 +261,6 @@ def _free_poses(xy, yaw, center, half, z_range, clearance, obstacles, lower, upp
     mid = xy + np.einsum("...ij,j->...i", R, center)
     extent = np.einsum("...ij,j->...i", np.abs(R), half)  # half widths along x, y
     free = np.all((mid - extent >= lower[:2]) & (mid + extent <= upper[:2]), axis=-1)
-    if len(lower) == 3:
-        free &= z_range[0] - clearance >= lower[2] - FLOOR_DEPTH and z_range[1] <= upper[2]
     oc, oh, oR, oz = _footprints(obstacles)
     for j in range(len(oc)):
         if oz[j, 0] > z_range[1] + clearance or oz[j, 1] < z_range[0] - clearance:
