@@ -2,15 +2,34 @@
 edge point stays in the safe set.
 
     u* = argmin ‖u − u_p‖²
-         s.t.  ∇h_kj · J_k u ≥ −γ (h_kj − δ)   every edge point k, every face j that can bind,
+         s.t.  n_kj · J_k u ≤ γ h_kj(δ_k)      every edge point k, every face j that can bind,
                lo_i ≤ u_i ≤ hi_i                velocity limits ∩ joint-limit barriers,
                |W M(yaw) u| ≤ w_max              Mecanum rim-speed limit (4 wheels, ± rows).
 
-h_kj is face j of the safe set eroded by edge point k's radius, δ a margin that absorbs the FK
-nonlinearity over one tick. With q ← q + u dt the linear rows need γ dt ≤ 1. The solution is
-checked with exact FK at q + u* dt; any doubt (an edge point already outside, an empty
-feasible set, a solver failure, a failed check) gives the braking command u = 0 (the robot is
-velocity-controlled, so stopping never leaves the set) and a status naming the constraint.
+h_kj(δ_k) is face j's barrier (metres) of the set eroded by edge point k's radius r_k plus its
+margin δ_k, n_kj = −∇h_kj its outward normal. With q ← q + u dt the linear rows need γ dt ≤ 1.
+
+**Inter-tick safety.** Between ticks q(t) = q + u t, t ∈ [0, dt]. With A_k the bound on
+‖p̈_k‖ at the velocity limits (`MobileArm.motion_bounds`) and ‖∇h‖ ≤ 1, Taylor's theorem gives
+h(t) ≥ h(0) + t ḣ(0) − t² A_k/2, and the row gives ḣ(0) ≥ −γ (h(0) − δ_k), so
+
+    h(t) ≥ h(0) (1 − γ t) + t (γ δ_k − t A_k / 2) ≥ 0   for every t ≤ dt  if  δ_k ≥ dt A_k / (2γ)
+
+(h(0) ≥ 0, γ dt ≤ 1). Each edge point's margin is therefore δ_k = max(filter.margin,
+dt A_k / (2γ)) for a polytope (h affine in p); an ellipsoid adds its own curvature κ ≤ 2/σ_min
+times the point's speed bound squared, dt (A_k + κ V_k²)/(2γ), valid while σ_min/2 exceeds
+r_k + δ_k + V_k dt (closer to the centre h is large anyway).
+
+**Rows and tolerances, in one place** (`_rows`). A row's scale is its reach, the largest normal
+speed |C_i|·v_max the velocity limits allow. Rows with reach ≤ d_i cannot bind and are dropped;
+rows that need more than their reach (d_i < −reach_i − ROW_NOISE) cannot hold and brake, certified;
+rows whose reach is below ROW_NOISE are numerically zero and are dropped otherwise. The rest are
+normalised to unit norm for the solver, so every tolerance (FEASIBLE_TOL) is a distance in u-space.
+
+The solution is checked with exact FK at q + u* dt; any doubt (an edge point already outside,
+an empty feasible set, a solver failure, a failed check) gives the braking command u = 0 (the
+robot is velocity-controlled, so stopping never leaves the set) and a status naming the
+constraint.
 """
 
 from __future__ import annotations
@@ -23,15 +42,17 @@ import numpy as np
 
 from mobile_arm.config import Config
 from mobile_arm.mecanum import MecanumKinematics
-from mobile_arm.qp import INFEASIBLE, OPTIMAL, least_violation, project
+from mobile_arm.qp import QP2Solver
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import SafeSet
 
-ROW_TOL = 1e-12  # a row whose reach (max |C u| within v_max) is below this: u cannot move it
+ROW_NOISE = 1e-12  # m/s: rounding level of a barrier row's value; reach below it moves nothing
 JOINT_TOL = 1e-9  # rad or m: a joint this close past a limit is at the limit (rounding)
-FEASIBLE_TOL = 1e-8  # constraint violation accepted in the solver's answer (m/s, rad/s)
 MAX_NOMINAL = 1e3  # |u_p| beyond this many velocity limits is rejected as bad input
 NO_JOINT_MOVES_IT = " is within the margin and no joint moves it"
+
+# p × n for rows of P and N: P[:, _C1] * N[:, _C2] − P[:, _C2] * N[:, _C1].
+_C1, _C2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 class Status(enum.Enum):
@@ -51,19 +72,17 @@ class Status(enum.Enum):
 
 @dataclass(frozen=True)
 class _Rows:
-    """The barrier rows of one solve, kept to name the active ones on request."""
+    """The barrier rows of one solve (unit norm), kept to name the active ones on request."""
 
     edge_names: tuple[str, ...]
     n_faces: int
     flat: np.ndarray  # (n,) edge point · n_faces + face
-    C: np.ndarray  # (≥ n, nv) rows, the barrier rows first
-    d: np.ndarray  # (≥ n,)
+    C: np.ndarray  # (n, nv) rows, unit norm
+    d: np.ndarray  # (n,)
 
     def at_bound(self, u: np.ndarray, tol: float = 1e-7) -> list[tuple[str, int]]:
-        """Rows within `tol` (m/s along the face normal) of their bound at u."""
-        n = len(self.flat)
-        C, d = self.C[:n], self.d[:n]
-        hit = C @ u >= d - tol * np.linalg.norm(C, axis=1)
+        """Rows within `tol` (distance in u-space) of their bound at u."""
+        hit = self.C.dot(u) >= self.d - tol
         points, faces = divmod(self.flat[hit], self.n_faces)
         return [(self.edge_names[k], int(j)) for k, j in zip(points, faces, strict=True)]
 
@@ -72,23 +91,36 @@ class _Rows:
 class FilterResult:
     """One filter step: the command `u` (nv,), its `status`, and what it is based on.
 
-    `margins` (k,) are the edge points' barrier values at q (metres for a polytope: the distance
-    of the point's ball to the nearest face), `next_margins` the same at q + u dt (exact FK).
+    `margins` (k,) are the edge points' barrier values at q (metres: the distance of the
+    point's ball to the nearest face, a lower bound of it for an ellipsoid), `next_margins` the
+    same at q + u dt (exact FK) for the solved command — for BRAKE_POSTCHECK those of the
+    rejected command (u is 0), for the other brakes the values at q. `barriers` and
+    `next_barriers` (k, m) are the per-face values. `solver` names the QP backend that answered
+    ("" when no QP was solved), `solver_note` any fallback it took.
     """
 
     u: np.ndarray
     status: Status
-    barriers: np.ndarray  # (k, m) barrier values at q
-    # (k, m) barrier values at q + u dt for the solved command; for BRAKE_POSTCHECK those of the
-    # rejected command (u is 0), for the other brakes the values at q.
-    next_barriers: np.ndarray
     conflict: str | None = None  # what made it brake, naming the constraint
     n_rows: int = 0  # barrier rows kept after pruning
+    solver: str = ""
+    solver_note: str = ""
     rows: _Rows | None = field(default=None, repr=False)
+    _sets: tuple = field(default=(), repr=False)  # (safe set, radii, P, P_next)
 
     @property
     def braking(self) -> bool:
         return self.status.braking
+
+    @property
+    def barriers(self) -> np.ndarray:
+        S, radii, P, _ = self._sets
+        return S.barrier_values(P, radii)
+
+    @property
+    def next_barriers(self) -> np.ndarray:
+        S, radii, _, P_next = self._sets
+        return S.barrier_values(P_next, radii)
 
     @property
     def margins(self) -> np.ndarray:
@@ -105,7 +137,7 @@ class FilterResult:
 
 
 class SafetyFilter:
-    """QP2 for one robot model, solved exactly by daqp, warm-started from the last command."""
+    """QP2 for one robot model, solved exactly by the configured backend (`[filter] solver`)."""
 
     def __init__(self, robot: MobileArm, dt: float | None = None, config: Config | None = None):
         config = config or robot.config
@@ -121,23 +153,40 @@ class SafetyFilter:
                     f"filter.{name} = {g} with dt = {self.dt}: need 0 < {name}·dt ≤ 1 for the "
                     f"discrete-time barrier to hold"
                 )
+        self.solver = QP2Solver(cfg.solver)
         self.mecanum = MecanumKinematics.from_config(config.mecanum)
         self.v_max = robot.velocity_limit
         self.q_lo, self.q_hi = robot.lower, robot.upper
+        self._g_lo, self._g_hi = self.joint_gamma * self.q_lo, self.joint_gamma * self.q_hi
         self._joint_slack = self.joint_gamma * JOINT_TOL
-        self._wheel_up = np.full(8, self.mecanum.max_wheel_speed)
         self._max_nominal = MAX_NOMINAL * self.v_max
-        self._gamma_margin = self.gamma * self.margin
-        self._last_u: np.ndarray | None = None  # warm start of the active set
-        self._wheels = self._wheel_terms()
+        #: (k,) speed (m/s) and acceleration (m/s²) bounds of the edge points at v_max.
+        self.speed_bound, self.accel_bound = robot.motion_bounds(self.v_max)
+        #: (k,) margin δ_k (m) of each edge point in a polytope: max(margin, dt A_k / 2γ).
+        self.edge_margins = self._margins(0.0)
+        self._polytope_radii = robot.edge_radii + self.edge_margins
+        self._wheels, self._wheel_up = self._wheel_terms()
 
-    def _wheel_terms(self) -> np.ndarray | None:
-        """(8, nv, 3): rows ±W M(yaw) = terms @ (cos yaw, sin yaw, 1), from the base map."""
+    def margins_for(self, safe_set: SafeSet) -> np.ndarray:
+        """(k,) margin δ_k (m) each edge point keeps in `safe_set` (module docstring)."""
+        return self._margins(safe_set.curvature)
+
+    def _margins(self, curvature: float) -> np.ndarray:
+        """(k,) δ_k for a safe set whose barrier has ‖∇²h‖ ≤ curvature (module docstring)."""
+        accel = self.accel_bound + curvature * self.speed_bound**2
+        return np.maximum(self.margin, self.dt * accel / (2.0 * self.gamma))
+
+    def _wheel_terms(self) -> tuple[np.ndarray | None, np.ndarray]:
+        """(8, nv, 3) unit rows ±W M(yaw) / ‖·‖ = terms @ (cos yaw, sin yaw, 1), and (8,) their
+        bounds w_max / ‖·‖ (a row's norm does not depend on the yaw)."""
         terms = self.robot.base_velocity_terms()
         if terms is None:
-            return None
+            return None, np.zeros(0)
         W = np.stack([self.mecanum.matrix @ M for M in terms], axis=-1)  # (4, nv, 3)
-        return np.concatenate((W, -W))
+        norm = np.linalg.norm(W[:, :, 0] + W[:, :, 2], axis=1)  # yaw = 0
+        W = W / norm[:, None, None]
+        up = self.mecanum.max_wheel_speed / norm
+        return np.concatenate((W, -W)), np.concatenate((up, up))
 
     # -- public ------------------------------------------------------------------------------
     def filter(self, q: np.ndarray, u_nominal: np.ndarray, safe_set: SafeSet) -> FilterResult:
@@ -145,56 +194,47 @@ class SafetyFilter:
         robot = self.robot
         q, u_p = self._check_input(q, u_nominal)
         radii = robot.edge_radii
-        P, J = robot.kinematics(q)
-        h, C = safe_set.barrier_rows(P, J, radii)
-        if not h.min() >= 0:  # NaN-safe
-            return self._brake(Status.BRAKE_OUTSIDE, h, self._worst_face(h, "is outside"))
+        P, J = robot.motion(q)
+        curvature = safe_set.curvature
+        eroded = self._polytope_radii if curvature == 0 else radii + self._margins(curvature)
+        h = safe_set.barrier_values(P, eroded)  # (k, m) of the set eroded by r_k + δ_k
+        sets = (safe_set, radii, P, P)
+        if not h.min() >= 0:  # NaN-safe; some point is inside its margin or outside
+            h_r = safe_set.barrier_values(P, radii)
+            if not h_r.min() >= 0:
+                return self._brake(Status.BRAKE_OUTSIDE, sets, self._worst_face(h_r, "is outside"))
         lb, ub = self._bounds(q)
         if lb.max() > self._joint_slack or ub.min() < -self._joint_slack:  # q < lo or q > hi
-            return self._brake(Status.BRAKE_OUTSIDE, h, self._joint_outside(q, lb, ub))
+            return self._brake(Status.BRAKE_OUTSIDE, sets, self._joint_outside(q, lb, ub))
 
-        # Barrier rows C u ≤ d. A row that even |u| = v_max cannot make bind is implied: drop it.
-        m = h.shape[1]
-        C = C.reshape(-1, robot.nv)
-        d = h.ravel() * self.gamma - self._gamma_margin
-        reach = np.abs(C) @ self.v_max
-        kept = (reach > d).nonzero()[0]  # flat (edge point, face) indices of the rows
-        n = len(kept)
-        if d.min() < ROW_TOL:  # a kept row with d < 0 that nothing moves cannot hold
-            stuck = reach[kept] <= ROW_TOL
-            if stuck.any():
-                row = self._row_name(kept[stuck.argmax()], m)
-                return self._brake(Status.BRAKE_INFEASIBLE, h, row + NO_JOINT_MOVES_IT)
-        if self._wheels is None:
-            C, d = C[kept], d[kept]
-        else:  # |W M(yaw) u| ≤ w_max as rows +W and −W
-            C = np.concatenate((C[kept], self._wheel_rows(q)))
-            d = np.concatenate((d[kept], self._wheel_up))
-
-        Cu = C @ u_p
-        if (u_p >= lb).all() and (u_p <= ub).all() and (Cu <= d).all():
-            u, status = u_p.copy(), Status.NOMINAL
+        rows = self._rows(safe_set, P, J, h)
+        if isinstance(rows, str):
+            return self._brake(Status.BRAKE_INFEASIBLE, sets, rows)
+        flat, C, d = rows
+        n = len(flat)
+        if self._wheels is not None:  # |W M(yaw) u| ≤ w_max as unit rows +W and −W
+            C = np.concatenate((C, self._wheel_rows(q)))
+            d = np.concatenate((d, self._wheel_up))
+        if (u_p >= lb).all() and (u_p <= ub).all() and (C.dot(u_p) <= d).all():
+            u, status, solver, note = u_p.copy(), Status.NOMINAL, "", ""
         else:
-            u, flag = project(u_p, C, d, lb, ub, self._last_u)
-            if flag == INFEASIBLE:
-                status, msg = self._conflict(kept, m, C, d, lb, ub)
-                return self._brake(status, h, msg)
-            # daqp's answer, made to meet the velocity box exactly (a clip of rounding size),
-            # must meet every row; with γ_j dt ≤ 1 the box keeps q + u dt within the joint limits.
-            u = np.minimum(np.maximum(u, lb), ub)
-            if flag != OPTIMAL or not (C @ u - d).max() <= FEASIBLE_TOL:
-                msg = f"daqp exit flag {flag} on QP2 with {len(d)} rows"
-                if flag == OPTIMAL:
-                    msg = f"the QP answer {u} breaks a wheel or barrier row"
-                return self._brake(Status.BRAKE_SOLVER, h, msg)
-            status = Status.FILTERED
-        self._last_u = u
-        q_next = q + u * self.dt
-        next_h = safe_set.barrier_values(robot.positions(q_next), radii)
+            sol = self.solver.project(u_p, C, d, lb, ub)
+            solver, note = sol.solver, sol.note
+            if sol.status == "infeasible":
+                msg = self._conflict(flat, h.shape[1], C, d, sol.x, sol.violation)
+                return self._brake(Status.BRAKE_INFEASIBLE, sets, msg, solver, note)
+            if sol.status != "optimal":
+                msg = f"no backend solved QP2 with {len(d)} rows: {note}"
+                return self._brake(Status.BRAKE_SOLVER, sets, msg, solver, note)
+            u, status = sol.x, Status.FILTERED
+        P_next = robot.positions(q + u * self.dt)
+        next_h = safe_set.barrier_values(P_next, radii)
+        sets = (safe_set, radii, P, P_next)
         if not next_h.min() >= 0:  # NaN-safe
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
-            return self._brake(Status.BRAKE_POSTCHECK, h, msg, next_h)
-        return FilterResult(u, status, h, next_h, None, n, _Rows(robot.edge_names, m, kept, C, d))
+            return self._brake(Status.BRAKE_POSTCHECK, sets, msg, solver, note)
+        kept = _Rows(robot.edge_names, h.shape[1], flat, C[:n], d[:n])
+        return FilterResult(u, status, None, n, solver, note, kept, sets)
 
     def _check_input(self, q: np.ndarray, u_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q, u_p) as float arrays; ValueError on a wrong shape or a NaN/inf entry."""
@@ -215,12 +255,49 @@ class SafetyFilter:
         )
 
     # -- constraints ------------------------------------------------------------------------
+    def _rows(
+        self, safe_set: SafeSet, P: np.ndarray, J: np.ndarray, h: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
+        """Barrier rows n·J_k u ≤ γ h that can bind, as (flat (edge point, face) indices, unit
+        rows C (n, nv), bounds d (n,)), or the message of a row that cannot hold.
+
+        A row's normal speed is at most the point's speed bound V_k (‖n‖ ≤ 1), so rows with
+        γ h ≥ V_k are dropped before they are built; the rest are built from Pinocchio's joint
+        Jacobian in two matmuls, n·(J_lin + J_ang × p) = n·J_lin + (p × n)·J_ang, masked by the
+        joints that move the point, then judged by their exact reach (module docstring).
+        """
+        d = h.ravel() * self.gamma
+        flat = (d < np.repeat(self.speed_bound, h.shape[1])).nonzero()[0]
+        points, faces = np.divmod(flat, h.shape[1])
+        N = safe_set.normals(P, points, faces)  # (n, 3)
+        Pk = P.take(points, axis=0)
+        X = Pk[:, _C1] * N[:, _C2] - Pk[:, _C2] * N[:, _C1]  # p × n
+        C = N.dot(J[:3])
+        C += X.dot(J[3:])
+        C *= self.robot.support[points, 0]
+        d = d.take(flat)
+        reach = np.abs(C).dot(self.v_max)
+        stuck = reach + d < -ROW_NOISE
+        if stuck.any():
+            i = int(np.argmax(stuck))
+            name = self._row_name(flat[i], h.shape[1])
+            if reach[i] <= ROW_NOISE:
+                return name + NO_JOINT_MOVES_IT
+            return (
+                f"{name} is within the margin and must move back at {-d[i]:.3g} m/s, faster "
+                f"than the velocity limits allow ({reach[i]:.3g} m/s)"
+            )
+        keep = ((reach > d) & (reach > ROW_NOISE)).nonzero()[0]
+        C, d = C.take(keep, axis=0), d.take(keep)
+        norm = np.sqrt(np.einsum("ij,ij->i", C, C))
+        C /= norm[:, None]
+        d /= norm
+        return flat.take(keep), C, d
+
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity bounds ∩ joint-limit barriers: −γ_j (q − lo) ≤ u ≤ γ_j (hi − q)."""
-        g = self.joint_gamma
-        return np.maximum(-self.v_max, g * (self.q_lo - q)), np.minimum(
-            self.v_max, g * (self.q_hi - q)
-        )
+        gq = self.joint_gamma * q
+        return np.maximum(-self.v_max, self._g_lo - gq), np.minimum(self.v_max, self._g_hi - gq)
 
     def _joint_outside(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> str:
         i = int(np.argmax((lb > self._joint_slack) | (ub < -self._joint_slack)))
@@ -230,14 +307,14 @@ class SafetyFilter:
         )
 
     def _wheel_rows(self, q: np.ndarray) -> np.ndarray:
-        """(8, nv) rows ±W M(yaw) u ≤ w_max of the rim speeds."""
+        """(8, nv) unit rows ±W M(yaw) u ≤ w_max of the rim speeds."""
         yaw = self.robot.base_yaw(q)
-        return self._wheels @ np.array((math.cos(yaw), math.sin(yaw), 1.0))
+        return self._wheels.dot(np.array((math.cos(yaw), math.sin(yaw), 1.0)))
 
     # -- reporting ---------------------------------------------------------------------------
-    def _brake(self, status, h, conflict, next_h=None) -> FilterResult:
-        nh = h if next_h is None else next_h
-        return FilterResult(np.zeros(self.robot.nv), status, h, nh, conflict)
+    def _brake(self, status, sets, conflict, solver: str = "", note: str = "") -> FilterResult:
+        return FilterResult(np.zeros(self.robot.nv), status, conflict, 0, solver, note,
+                            None, sets)
 
     def _row_name(self, flat: int, n_faces: int) -> str:
         k, j = divmod(int(flat), n_faces)
@@ -247,23 +324,14 @@ class SafetyFilter:
         i = int(np.argmin(h))
         return f"{self._row_name(i, h.shape[1])} {what} (barrier {h.flat[i]:.3g})"
 
-    def _conflict(self, kept, n_faces, C, up, lb, ub) -> tuple[Status, str]:
-        """(status, message) for a QP daqp called infeasible: name the constraints that stay
-        violated at the least-violating command, or report a solver failure if none does."""
-        norm = np.linalg.norm(C, axis=1)  # in m/s along each face normal
-        C, up = C / norm[:, None], up / norm
-        violation, u = least_violation(C, up, lb, ub)
-        if violation <= FEASIBLE_TOL:
-            return Status.BRAKE_SOLVER, (
-                f"daqp called QP2 infeasible but its least violation is {violation:.3g} m/s"
-            )
-        excess = C @ u - up
-        worst = np.flatnonzero(excess >= violation - 1e-7)
+    def _conflict(self, flat, n_faces, C, d, u, violation) -> str:
+        """Name the rows that stay violated at the least-violating command u."""
+        worst = np.flatnonzero(C.dot(u) - d >= violation - 1e-7)
         names = [
-            self._row_name(kept[i], n_faces) if i < len(kept) else "the Mecanum wheel-speed limit"
+            self._row_name(flat[i], n_faces) if i < len(flat) else "the Mecanum wheel-speed limit"
             for i in worst
         ]
-        return Status.BRAKE_INFEASIBLE, (
+        return (
             f"{' and '.join(dict.fromkeys(names)) or 'the velocity bounds'} cannot all hold "
-            f"with the velocity and joint limits (least violation {violation:.3g} m/s)"
+            f"with the velocity and joint limits (least violation {violation:.3g}, a distance in u)"
         )

@@ -111,18 +111,31 @@ class LimitsConfig:
         _positive("limits", self, "joint_velocity", "base_velocity", "base_travel")
 
 
+#: QP2 backends (`mobile_arm.qp`); the first is the default, the measured winner
+#: (tools/bench_qp.py).
+QP_SOLVERS = ("daqp", "proxqp")
+
+
 @dataclass(frozen=True)
 class FilterConfig:
-    """CBF safety filter (QP2) settings."""
+    """CBF safety filter (QP2) settings.
+
+    `margin` is the least distance (m) the filter keeps between every edge point's ball and every
+    face; each edge point keeps at least its inter-tick bound dt·A_k/(2γ) as well (A_k its
+    largest acceleration at the velocity limits, see `SafetyFilter`), whichever is larger.
+    """
 
     dt: float = 0.02  # control period (s)
     gamma: float = 10.0  # class-K gain, alpha(h) = gamma h (1/s); needs gamma dt <= 1
     joint_gamma: float = 10.0  # class-K gain of the joint-limit barriers (1/s)
-    margin: float = 0.001  # extra distance kept to every face (m)
+    margin: float = 0.001  # least distance kept to every face (m)
+    solver: str = QP_SOLVERS[0]  # QP2 backend: "daqp" | "proxqp"
 
     def __post_init__(self) -> None:
         _positive("filter", self, "dt", "gamma", "joint_gamma")
         require("filter", "margin", self.margin, self.margin >= 0, "≥ 0 m")
+        ok = self.solver in QP_SOLVERS
+        require("filter", "solver", self.solver, ok, f"one of {list(QP_SOLVERS)}")
 
 
 @dataclass(frozen=True)

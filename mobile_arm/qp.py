@@ -1,24 +1,42 @@
-"""Exact dense QP and LP solves for the safety filter and the safe sets, by daqp.
+"""Exact dense QP and LP solves for the safety filter and the safe sets.
 
-daqp is a dual active-set method: it ends on an exact optimum or an exact infeasibility verdict,
-in microseconds at this size (9 variables, tens of rows). It replaced ProxQP, the solver first
-chosen, for a measured reason; `tools/bench_qp.py` repeats the comparison on the filter's own QPs
-against quadprog. ProxQP, warm-started with tight tolerances (eps_abs 1e-9, eps_primal_inf 1e-12,
-duality-gap check), is about ten times slower in median and leaves some feasible, degenerate
-problems unsolved or calls them infeasible, even from a cold start; with two-sided normalised
-rows it also returned answers up to 1e-2 from the optimum while reporting success, and it reads
-uninitialised memory when warm-started before its first solve. daqp matches quadprog to 1e-12.
+QP2 (``min ‖x − target‖² s.t. C x ≤ d, lb ≤ x ≤ ub``, rows normalised by the caller) has two
+backends behind one call, `QP2Solver.project`, chosen by ``[filter] solver``:
+
+- ``daqp``: a dual active-set method; it ends on an exact optimum or an exact infeasibility
+  verdict (primal tolerance `PRIMAL_TOL` on the normalised rows).
+- ``proxqp`` (proxsuite, dense): a proximal augmented-Lagrangian method whose answer is only
+  approximate, so it is *polished*: the KKT system is solved on the rows (and bounds) ProxQP holds
+  with a positive multiplier, and the result is used only if it is primal feasible and its
+  multipliers are dual feasible, which makes it the exact optimum.
+
+Every answer is checked against the rows (`FEASIBLE_TOL`); an answer that fails, a failed
+polish, or an infeasibility verdict that the least-violation LP does not confirm hands the
+problem to the other backend, and the returned `Projection.note` says so. Infeasibility is
+always decided by the same LP, so both backends give identical verdicts. `tools/bench_qp.py`
+measures both against quadprog on the filter's own QPs.
 """
 
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import daqp
 import numpy as np
+import proxsuite
+
+from mobile_arm.config import QP_SOLVERS
 
 NO_BOUND = 1e30  # daqp's infinity
 OPTIMAL, SOFT_OPTIMAL, INFEASIBLE = 1, 2, -1
+BACKENDS = QP_SOLVERS
+PRIMAL_TOL = 1e-9  # daqp's primal tolerance on normalised rows (its default 1e-6 is too loose)
+FEASIBLE_TOL = 1e-9  # accepted row or bound violation of an answer (distance in x-space)
+DUAL_TOL = 1e-9  # accepted negative multiplier in the polished KKT point
+PROXQP_EPS = 1e-9  # ProxQP's absolute tolerance before the polish
+ACTIVE_Z = 1e-7  # a ProxQP multiplier above this marks its row or bound active
+POLISH_STEPS = 20  # active-set repairs the polish may make
 
 
 def solve_qp(
@@ -48,11 +66,149 @@ def project(
     ub: np.ndarray,
     start: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
-    """The closest x to `target` with C x ≤ up and lb ≤ x ≤ ub (the form of QP2).
-    Returns (x, exit flag)."""
+    """The closest x to `target` with C x ≤ up and lb ≤ x ≤ ub (the form of QP2), by daqp with
+    primal tolerance `PRIMAL_TOL`. Returns (x, daqp exit flag)."""
     n, m = len(target), len(up)
     lower = np.concatenate((lb, _no_bound(m)))
-    return solve_qp(_identity(n), -target, C, np.concatenate((ub, up)), lower, start)
+    upper = np.concatenate((ub, up))
+    return solve_qp(_identity(n), -target, C, upper, lower, start, primal_tol=PRIMAL_TOL)
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Answer of `QP2Solver.project`.
+
+    `status` is "optimal" (`x` the exact optimum, inside the bounds), "infeasible" (`x` the
+    least-violation point, `violation` > FEASIBLE_TOL its largest row excess) or "failed" (no
+    backend produced a checked answer; `x` is zeros). `solver` names the backend whose answer it
+    is, `note` the fallbacks taken and why ("" when the configured backend answered).
+    """
+
+    status: str
+    x: np.ndarray
+    solver: str
+    note: str = ""
+    violation: float = 0.0
+
+
+class QP2Solver:
+    """QP2 by the configured backend (`BACKENDS`), falling back to the other one."""
+
+    def __init__(self, backend: str = "daqp") -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"QP2 solver {backend!r}: expected one of {list(BACKENDS)}")
+        self.backend = backend
+        self._order = (backend, *(b for b in BACKENDS if b != backend))
+
+    def project(
+        self, target: np.ndarray, C: np.ndarray, d: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    ) -> Projection:
+        """min ‖x − target‖² s.t. C x ≤ d (rows of unit norm), lb ≤ x ≤ ub."""
+        notes: list[str] = []
+        for name in self._order:
+            x, why = _SOLVE[name](target, C, d, lb, ub)
+            if x is not None:
+                x = np.minimum(np.maximum(x, lb), ub)  # a clip of rounding size (checked next)
+                excess = _excess(C, d, x)
+                if excess <= FEASIBLE_TOL:
+                    return Projection("optimal", x, name, "; ".join(notes))
+                why = f"its answer breaks a row by {excess:.3g}"
+            elif why == "infeasible":
+                violation, witness = least_violation(C, d, lb, ub)
+                if violation > FEASIBLE_TOL:
+                    return Projection("infeasible", witness, name, "; ".join(notes), violation)
+                why = f"called it infeasible, but its least violation is {violation:.3g}"
+            notes.append(f"{name} {why}")
+        return Projection("failed", np.zeros(len(target)), self.backend, "; ".join(notes))
+
+
+def _excess(C: np.ndarray, d: np.ndarray, x: np.ndarray) -> float:
+    return float((C.dot(x) - d).max()) if len(d) else 0.0
+
+
+def _daqp(target, C, d, lb, ub) -> tuple[np.ndarray | None, str]:
+    x, flag = project(target, C, d, lb, ub)
+    if flag == OPTIMAL:
+        return x, ""
+    return None, "infeasible" if flag == INFEASIBLE else f"failed (exit flag {flag})"
+
+
+def _proxqp(target, C, d, lb, ub) -> tuple[np.ndarray | None, str]:
+    """ProxQP's answer, polished to the exact optimum; (None, why) if that fails."""
+    n, m = len(target), len(d)
+    qp = proxsuite.proxqp.dense.QP(n, 0, m, True)
+    s = qp.settings
+    s.eps_abs, s.eps_rel, s.verbose = PROXQP_EPS, 0.0, False
+    qp.init(_identity(n), -target, None, None, C, _no_bound(m), d, lb, ub)
+    qp.solve()
+    status = qp.results.info.status
+    if status == proxsuite.proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE:
+        return None, "infeasible"
+    if status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+        return None, f"failed ({status.name})"
+    return polish(target, C, d, lb, ub, qp.results.z)
+
+
+def polish(
+    target: np.ndarray, C: np.ndarray, d: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+    z: np.ndarray,
+) -> tuple[np.ndarray | None, str]:
+    """Exact optimum of QP2 from an approximate one's multipliers z (m + n,): start from the
+    active set they show (rows with z_i > ACTIVE_Z hold with equality, bounds with |z| > ACTIVE_Z
+    are fixed), solve the KKT system, and repair the set (add the most violated row or bound,
+    drop the most negative multiplier) until x is primal feasible and the multipliers are dual
+    feasible — the KKT conditions of this convex QP, so x is then its exact optimum.
+    Returns (x, "") or (None, why) after POLISH_STEPS repairs."""
+    m = len(d)
+    active = set(np.flatnonzero(z[:m] > ACTIVE_Z).tolist())
+    side = np.where(z[m:] > ACTIVE_Z, 1, np.where(z[m:] < -ACTIVE_Z, -1, 0))  # +1 at ub, −1 at lb
+    for _ in range(POLISH_STEPS):
+        rows = np.array(sorted(active), dtype=int)
+        x, lam, grad = _kkt(target, C, d, lb, ub, rows, side)
+        if x is None:
+            return None, "polish failed: inconsistent active set"
+        row_excess = C.dot(x) - d if m else np.zeros(0)
+        bound_excess = np.maximum(lb - x, x - ub)
+        worst_row = int(np.argmax(row_excess)) if m else -1
+        worst_bound = int(np.argmax(bound_excess))
+        mult = np.concatenate((lam, -grad * side))  # every multiplier must be ≥ 0
+        if m and row_excess[worst_row] > FEASIBLE_TOL and row_excess[worst_row] >= bound_excess[
+            worst_bound
+        ]:
+            active.add(worst_row)
+        elif bound_excess[worst_bound] > FEASIBLE_TOL:
+            side[worst_bound] = 1 if x[worst_bound] > ub[worst_bound] else -1
+        elif len(mult) and mult.min() < -DUAL_TOL:
+            i = int(np.argmin(mult))
+            if i < len(rows):
+                active.discard(int(rows[i]))
+            else:
+                side[i - len(rows)] = 0
+        else:
+            return x, ""
+    return None, f"polish failed: no KKT point after {POLISH_STEPS} active-set repairs"
+
+
+def _kkt(target, C, d, lb, ub, rows, side):
+    """x, row multipliers λ (len(rows),) and the gradient of the Lagrangian without the bound
+    terms (n,) for min ‖x − target‖² with rows `rows` at equality and bounds `side` fixed."""
+    fixed, free = side != 0, side == 0
+    x = target.copy()
+    x[side > 0], x[side < 0] = ub[side > 0], lb[side < 0]
+    lam = np.zeros(len(rows))
+    if len(rows):
+        CA = C[rows]
+        CF = CA[:, free]
+        rhs = d[rows] - CA[:, fixed] @ x[fixed]
+        lam = np.linalg.lstsq(CF @ CF.T, CF @ target[free] - rhs, rcond=None)[0]
+        x[free] = target[free] - CF.T @ lam
+        if len(rhs) and np.abs(CF @ x[free] - rhs).max() > FEASIBLE_TOL:
+            return None, lam, None
+    grad = x - target + C[rows].T @ lam if len(rows) else x - target
+    return x, lam, grad
+
+
+_SOLVE = {"daqp": _daqp, "proxqp": _proxqp}
 
 
 def solve_lp(

@@ -229,6 +229,33 @@ class MobileArm:
         pin.computeJointJacobians(self.model, self.data, q)
         return self._points(), self.data.J
 
+    def motion_bounds(self, v_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds, over every configuration and every |u| ≤ v_max (nv,), on each edge point's
+        speed ‖ṗ_k‖ (m/s) and, with u held constant, acceleration ‖p̈_k‖ (m/s²); (k,) each.
+
+        ∂p/∂q_b is the unit axis e_b (prismatic b) or z_b × (p − o_b) (revolute b), of norm
+        g_kb ≤ 1 or ρ_kb, the length of the chain from joint b's origin to the point (sum of
+        the joint offsets, a triangle inequality). ∂²p/∂q_a∂q_b (a an ancestor of b, or a = b)
+        is 0 for a prismatic a and z_a × ∂p/∂q_b for a revolute a, so of norm ≤ g_kb. Hence
+        ‖ṗ‖ ≤ Σ_b v_b g_kb and ‖p̈‖ ≤ Σ_b g_kb v_b (v_b [b revolute] + 2 Σ_{revolute a < b} v_a).
+        """
+        model = self.model
+        v = np.asarray(v_max, dtype=float)
+        speed, accel = np.zeros(len(self.edge_names)), np.zeros(len(self.edge_names))
+        for k, fid in enumerate(self.edge_frame_ids):
+            chain = list(model.supports[self._parent_joints[k]])[1:]  # root first
+            reach = np.linalg.norm(model.frames[fid].placement.translation)
+            rotating = 0.0  # Σ v_a over the revolute joints above the current one
+            lengths = [np.linalg.norm(model.jointPlacements[c].translation) for c in chain]
+            for i, b in enumerate(chain):
+                kind = _joint_kind(model.joints[b])
+                vb = v[model.joints[b].idx_v]
+                g = 1.0 if kind == "prismatic" else reach + sum(lengths[i + 1 :])
+                speed[k] += vb * g
+                accel[k] += g * vb * ((vb if kind == "revolute" else 0.0) + 2.0 * rotating)
+                rotating += vb if kind == "revolute" else 0.0
+        return speed, accel
+
     def positions(self, q: np.ndarray) -> np.ndarray:
         """(k, 3) edge points from FK alone (no Jacobians; q is not checked)."""
         pin.forwardKinematics(self.model, self.data, q)
@@ -321,6 +348,16 @@ class MobileArm:
                 res.clear()
                 out[i, j] = coal.distance(geom, gtf, shape, tf, req, res)
         return out
+
+
+def _joint_kind(joint: pin.JointModel) -> str:
+    """"revolute" or "prismatic" for the 1-DOF joints a mobile arm is made of."""
+    name = joint.shortname()
+    if joint.nv == 1 and name.startswith("JointModelR"):
+        return "revolute"
+    if joint.nv == 1 and name.startswith("JointModelP"):
+        return "prismatic"
+    raise ValueError(f"joint type {name} is not supported (revolute or prismatic, 1 DOF)")
 
 
 def _radii(name: str, values: Sequence[float] | np.ndarray | None, n: int) -> np.ndarray:

@@ -4,8 +4,10 @@ Both give, for points P (n, 3): ``h(P)`` (n, m) one barrier value per face (m = 
 ellipsoid), ``grad_h(P)`` (n, m, 3), ``contains(P)`` (n,), ``margin(P)`` (n,) the smallest
 barrier value, and ``eroded(r)``, a set whose every point has its r-ball inside this one.
 The safety filter needs, without building new sets, the barriers of the set eroded by a radius
-per point: ``barrier_values(P, radii)`` (k, m) and ``barrier_rows(P, J, radii)``, which adds the
-rows −∇h·J (k, m, nv) of the CBF condition ``−∇h·J u ≤ γ h``.
+per point, in metres: ``barrier_values(P, radii)`` (k, m), 1-Lipschitz in p (so an edge point
+moving at speed v changes them at most at rate v), and the outward normals −∇h of chosen
+(point, face) pairs, ``normals(P, points, faces)`` (n, 3), from which it builds the CBF rows
+``−∇h·J u ≤ γ h``; `curvature` bounds ‖∇²h‖ (0 for a polytope) for the inter-tick bound.
 """
 
 from __future__ import annotations
@@ -21,14 +23,15 @@ from mobile_arm.qp import solve_lp
 class SafeSet(Protocol):
     """What the safety filter needs from a safe set."""
 
+    curvature: float  # bound on ‖∇²h‖ (1/m) where the filter uses h; 0 for a polytope
+
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """(k, m) barrier values at points P (k, 3) of the set eroded by radii (k,)."""
+        """(k, m) barrier values (m, 1-Lipschitz) at points P (k, 3) of the set eroded by
+        radii (k,): ≥ 0 exactly where the point's ball lies inside the set."""
         ...
 
-    def barrier_rows(
-        self, P: np.ndarray, J: np.ndarray, radii: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Barrier values (k, m) and CBF rows −∇h·J (k, m, nv) for Jacobians J (k, 3, nv)."""
+    def normals(self, P: np.ndarray, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        """(n, 3) −∇h of face faces[i] at point P[points[i]] (norm ≤ 1)."""
         ...
 
     def contains(self, P: np.ndarray) -> np.ndarray: ...
@@ -52,6 +55,7 @@ class Polytope:
     chebyshev_center: np.ndarray = field(init=False, repr=False)  # (3,)
     chebyshev_radius: float = field(init=False, repr=False)
     _At: np.ndarray = field(init=False, repr=False)  # (3, m) Aᵀ, contiguous
+    curvature: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:
         A = np.array(self.A, dtype=float)
@@ -111,12 +115,13 @@ class Polytope:
         return Polytope(self.A, self.b - r)
 
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        h = self.b - P @ self._At
+        """(k, m) b − r_k − a_j·p_k: the distance of point k's ball to face j's plane."""
+        h = self.b - P.dot(self._At)
         h -= radii[:, None]
         return h
 
-    def barrier_rows(self, P, J, radii) -> tuple[np.ndarray, np.ndarray]:
-        return self.barrier_values(P, radii), np.matmul(self.A, J)
+    def normals(self, P: np.ndarray, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        return self.A.take(faces, axis=0)
 
     def vertices(self) -> np.ndarray:
         """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""
@@ -164,13 +169,17 @@ class Ellipsoid:
     """{center + shape w : ‖w‖ ≤ 1}, shape (3, 3) symmetric positive definite (m).
 
     h(p) = 1 − ‖shape⁻¹ (p − center)‖²; erosion by r shrinks the shape uniformly by
-    (1 − r / σ_min), which is conservative (per-axis shrinking is not).
+    (1 − r / σ_min), which is conservative (per-axis shrinking is not). The filter's barrier is
+    in metres: σ_min (1 − ‖shape⁻¹ (p − c)‖) − r ≥ 0 exactly where the point lies in the set
+    shrunk for radius r, and it never exceeds the distance of the r-ball to the boundary.
     """
 
     center: np.ndarray  # (3,)
     shape: np.ndarray  # (3, 3)
     _inv2: np.ndarray = field(init=False, repr=False)  # shape⁻²
     _sigma_min: float = field(init=False, repr=False)
+    _inv: np.ndarray = field(init=False, repr=False)  # shape⁻¹
+    curvature: float = field(init=False, default=0.0)  # 2/σ_min: ‖∇²h‖ where ‖S⁻¹(p−c)‖ ≥ ½
 
     def __post_init__(self) -> None:
         c = np.array(self.center, dtype=float)
@@ -187,10 +196,13 @@ class Ellipsoid:
         if w[0] <= 1e-9:
             raise ValueError(f"Ellipsoid shape must be positive definite, eigenvalues {w}")
         S_inv = np.linalg.inv(S)
-        for name, value in (("center", c), ("shape", S), ("_inv2", S_inv @ S_inv)):
+        S_inv = (S_inv + S_inv.T) / 2
+        values = (("center", c), ("shape", S), ("_inv2", S_inv @ S_inv), ("_inv", S_inv))
+        for name, value in values:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "_sigma_min", float(w[0]))
+        object.__setattr__(self, "curvature", 2.0 / float(w[0]))
 
     def h(self, P: np.ndarray) -> np.ndarray:
         """(n, 1) 1 − (p − c)ᵀ S⁻² (p − c)."""
@@ -220,9 +232,14 @@ class Ellipsoid:
         return Ellipsoid(self.center, s * self.shape)
 
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """h_k = s_k|s_k| − ‖S⁻¹(p − c)‖²: the barrier of the ellipsoid shrunk by s_k."""
-        s = self.scale_for(radii)
-        return self.h(P) - 1.0 + (s * np.abs(s))[:, None]
+        """(k, 1) σ_min (1 − ‖S⁻¹(p_k − c)‖) − r_k (m): ≥ 0 exactly where p_k lies in the
+        ellipsoid shrunk by s_k = 1 − r_k/σ_min."""
+        w = (_points(P) - self.center) @ self._inv
+        return (self._sigma_min * (1.0 - np.linalg.norm(w, axis=1)) - radii)[:, None]
 
-    def barrier_rows(self, P, J, radii) -> tuple[np.ndarray, np.ndarray]:
-        return self.barrier_values(P, radii), -np.matmul(self.grad_h(P), J)
+    def normals(self, P: np.ndarray, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        """σ_min S⁻¹ ŵ with ŵ = w/‖w‖, w = S⁻¹(p − c) (0 at the centre), norm ≤ 1."""
+        w = (_points(P)[points] - self.center) @ self._inv
+        norm = np.linalg.norm(w, axis=1, keepdims=True)
+        unit = np.divide(w, norm, out=np.zeros_like(w), where=norm > 0)
+        return self._sigma_min * unit @ self._inv

@@ -25,19 +25,20 @@ WIDE = Config(filter=dataclasses.replace(Config().filter, margin=0.02))
 def reference(robot: MobileArm, f: SafetyFilter, q, u_p, safe_set) -> tuple[np.ndarray | None, str]:
     """Solve QP2 with every row (no pruning) by quadprog. Returns (u or None if infeasible, why)."""
     P, J = robot.edge_points(q), robot.edge_jacobians(q)
-    r = robot.edge_radii
+    r = robot.edge_radii + f.margins_for(safe_set)  # each point's ball grown by its margin
     if isinstance(safe_set, Polytope):
         h = safe_set.b[None, :] - r[:, None] - P @ safe_set.A.T  # (k, m)
         G = np.einsum("md,kdn->kmn", safe_set.A, J)  # a·J
-    else:
-        s = 1 - r / np.linalg.eigvalsh(safe_set.shape)[0]
+    else:  # metric barrier σ (1 − ‖S⁻¹(p − c)‖) − r
+        sigma = np.linalg.eigvalsh(safe_set.shape)[0]
         Sinv = np.linalg.inv(safe_set.shape)
         w = (P - safe_set.center) @ Sinv.T
-        h = (s * np.abs(s) - np.sum(w * w, axis=1))[:, None]
-        grad = -2 * w @ Sinv  # ∇h
+        nw = np.linalg.norm(w, axis=1)
+        h = (sigma * (1 - nw) - r)[:, None]
+        grad = -sigma * (w / nw[:, None]) @ Sinv  # ∇h
         G = -np.einsum("kd,kdn->kn", grad, J)[:, None, :]
     rows = G.reshape(-1, robot.nv)
-    up = (f.gamma * (h - f.margin)).reshape(-1)
+    up = (f.gamma * h).reshape(-1)
     norm = np.linalg.norm(rows, axis=1)
     if np.any((norm < 1e-12) & (up < 0)):
         return None, "unmovable row"
@@ -182,7 +183,7 @@ def test_safe_nominal_is_returned_unchanged(robot: MobileArm, seed: int, shrink:
     f = SafetyFilter(robot)
     q, u_p, S = random_problem(robot, rng)
     first = f.filter(q, u_p, S)
-    if first.braking or first.margins.min() < f.margin:
+    if first.braking or (first.margins < f.edge_margins).any():
         return  # u = 0 is feasible only when no edge point is inside the margin
     safe = first.u * shrink  # 0 and u* are feasible, so is everything between (convexity)
     res = f.filter(q, safe, S)
@@ -308,7 +309,7 @@ def test_demand_beyond_the_velocity_limits_brakes_and_names_the_face(robot: Mobi
     S = Polytope.from_box([-2, -2, -1], [2, 2, ceiling])
     res = SafetyFilter(robot, config=cfg).filter(q, np.zeros(9), S)
     assert res.status == Status.BRAKE_INFEASIBLE and np.all(res.u == 0)
-    assert "face 2" in res.conflict and "least violation" in res.conflict
+    assert "face 2" in res.conflict and "faster than the velocity limits allow" in res.conflict
 
 
 def test_distances_follow_the_base_pose(robot: MobileArm) -> None:
