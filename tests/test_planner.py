@@ -1,0 +1,159 @@
+"""Goal, travel path, safe sets and corridor, checked independently: coal distances along the
+path, quadprog distances between each safe set and each obstacle, the shared robot pose of
+consecutive regions, and the per-tick planner's outcomes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import quadprog
+
+from mobile_arm.box import Box
+from mobile_arm.config import Config, ConfigError
+from mobile_arm.planner import Goal, PlannerConfig, ReachAvoidPlanner, travel_path
+from mobile_arm.robot import MobileArm
+from mobile_arm.safe_sets import Polytope
+from mobile_arm.scene import ROOM_GOAL, ROOM_LOWER, ROOM_UPPER, maze_scene, random_room
+
+
+@pytest.fixture(scope="module")
+def arm() -> MobileArm:
+    return MobileArm.load()
+
+
+def polytope_box_distance(S: Polytope, box: Box) -> float:
+    """min ‖x − y‖ over x ∈ S, y ∈ box, by quadprog (independent of daqp and of the planner)."""
+    n = 3
+    B = box.to_3d(-10.0, 10.0)
+    # y = c + R z, |z| ≤ h: variables (x, z).
+    G = np.block([[np.eye(n), -B.rotation], [-B.rotation.T, np.eye(n)]]) + 1e-9 * np.eye(2 * n)
+    a = np.concatenate([-B.center, B.rotation.T @ B.center])
+    # quadprog: min ½ vᵀGv − aᵀv s.t. Cᵀ v ≥ b.
+    C = np.vstack([np.hstack([-S.A, np.zeros((len(S.b), n))]),
+                   np.hstack([np.zeros((n, n)), -np.eye(n)]),
+                   np.hstack([np.zeros((n, n)), np.eye(n)])])
+    lb = np.concatenate([-S.b, -B.half_sizes, -B.half_sizes])
+    v = quadprog.solve_qp(G, a, C.T, lb)[0]
+    x, y = v[:n], B.center + B.rotation @ v[n:]
+    return float(np.linalg.norm(x - y))
+
+
+def test_goal() -> None:
+    g = Goal.from_box([1, 2], [3, 4])
+    assert g.contains([2, 3]) and not g.contains([0, 3])
+    assert g.contains(np.array([[2, 3], [3.5, 3]])).tolist() == [True, False]
+    assert not g.contains([1.02, 3], margin=0.05)
+    with pytest.raises(ValueError, match="lower < upper"):
+        Goal.from_box([1, 2], [0, 4])
+    with pytest.raises(ValueError, match="finite"):
+        Goal(np.array([[1.0, 0], [0, 1], [-1, -1]]), np.array([1, np.nan, 1]))
+
+
+def test_planner_config(tmp_path: Path) -> None:
+    p = tmp_path / "c.toml"
+    p.write_text("[planner]\nk_p = 3.0\nmax_replans = 1\n")
+    cfg = PlannerConfig.load(p)
+    assert cfg.k_p == 3.0 and cfg.max_replans == 1
+    for text, key in (("k_p = -1.0", "planner.k_p"), ("switch_margin = 0.5", "switch_margin"),
+                      ("speed = 1.0", "speed"), ("max_replans = 1.5", "max_replans")):
+        p.write_text(f"[planner]\n{text}\n")
+        with pytest.raises(ConfigError, match=key):
+            PlannerConfig.load(p)
+    p.write_text("[planner]\nlookahead = 0.0\n")
+    planner = ReachAvoidPlanner(maze_scene(1.0).robot(), Goal.from_box([8, 8], [9, 9]),
+                                [0, 0], [10, 10], Config.load(p))
+    assert planner.cfg.lookahead == 0.0
+
+
+def test_travel_path_is_collision_free(arm: MobileArm) -> None:
+    goal = Goal.from_box(*ROOM_GOAL)
+    cfg = PlannerConfig()
+    for seed in range(4):
+        room = random_room(seed)
+        path = travel_path(arm, room.start_q, goal, room.obstacles, ROOM_LOWER, ROOM_UPPER)
+        assert path.ok, path.reason
+        Q = path.configurations
+        np.testing.assert_array_equal(Q[0], room.start_q)
+        assert goal.contains(Q[-1, :2], cfg.goal_margin)
+        np.testing.assert_array_equal(Q[:, 2:], np.repeat(room.start_q[None, 2:], len(Q), 0))
+        steps = np.abs(np.diff(Q[:, :2], axis=0)).max(axis=1)
+        assert steps.max() <= cfg.grid_step + 1e-9
+        clear = min(arm.distances(q, room.obstacles).min() for q in Q[1:])
+        assert clear >= cfg.margin
+
+
+def test_travel_path_failures(arm: MobileArm) -> None:
+    q = arm.neutral()
+    goal = Goal.from_box(*ROOM_GOAL)
+    blocker = Box([2.9, 1.9, 0.3], [0.6, 0.6, 0.3])
+    path = travel_path(arm, q, goal, [blocker], ROOM_LOWER, ROOM_UPPER)
+    assert not path.ok and "goal region is blocked" in path.reason
+    wall = Box([1.5, 1.0, 0.5], [0.1, 2.0, 0.5])
+    path = travel_path(arm, q, goal, [wall], ROOM_LOWER, ROOM_UPPER)
+    assert not path.ok and "no collision-free path" in path.reason
+    low = ROOM_UPPER.copy()
+    low[2] = 0.3
+    path = travel_path(arm, q, goal, [], ROOM_LOWER, low)
+    assert not path.ok and "does not fit" in path.reason
+
+
+def corridor_of(scene, robot):
+    planner = ReachAvoidPlanner(robot, Goal.from_box(*scene.goal_region), scene.lower,
+                                scene.upper)
+    planner.update_obstacles(scene.obstacles)
+    q = scene.start_q[scene.model_indices(robot)]
+    return planner, planner.build(q)
+
+
+@pytest.mark.parametrize("which", ["room-0", "room-3", "room-5", "maze"])
+def test_corridor_regions_are_free_and_share_a_pose(which: str) -> None:
+    scene = maze_scene(1.8) if which == "maze" else random_room(int(which[-1]), "4")
+    robot = scene.robot()
+    planner, corridor = corridor_of(scene, robot)
+    assert corridor.regions, corridor.reason
+    radii = robot.edge_radii
+    for i, c in enumerate(corridor.regions):
+        for box in scene.obstacles:
+            assert polytope_box_distance(c.safe_set, box) >= -1e-7
+        P = corridor.points[c.exit]
+        assert c.safe_set.barrier_values(P, radii).min() >= planner.cfg.margin - 1e-9
+        if i + 1 < len(corridor.regions):
+            nxt = corridor.regions[i + 1].safe_set
+            assert nxt.barrier_values(P, radii).min() >= planner.cfg.margin - 1e-9
+            assert corridor.regions[i + 1].exit > c.exit
+    assert corridor.regions[-1].exit == len(corridor.path) - 1
+    start = robot.positions(scene.start_q[scene.model_indices(robot)])
+    assert corridor.regions[0].safe_set.barrier_values(start, radii).min() >= 0
+
+
+def test_step_outcomes(arm: MobileArm) -> None:
+    room = random_room(2)
+    planner = ReachAvoidPlanner(arm, Goal.from_box(*ROOM_GOAL), ROOM_LOWER, ROOM_UPPER)
+    planner.update_obstacles(room.obstacles)
+    step = planner.step(room.start_q)
+    assert not step.done and step.u_nominal.shape == (arm.nv,)
+    assert np.all(np.abs(step.u_nominal) <= arm.velocity_limit + 1e-12)
+    assert step.safe_set.contains(arm.edge_points(room.start_q)).all()
+    corridor = planner.corridor
+    planner.update_obstacles(list(room.obstacles))  # same boxes: no rebuild
+    planner.step(room.start_q)
+    assert planner.corridor is corridor
+    at_goal = room.start_q.copy()
+    at_goal[:2] = (ROOM_GOAL[0] + ROOM_GOAL[1]) / 2
+    planner.update_obstacles(room.obstacles[:-1])  # changed: rebuilt from where the robot is
+    step = planner.step(at_goal)
+    assert planner.corridor is not corridor
+    assert step.done and step.outcome == "reached"
+
+
+def test_no_corridor_when_walled_off(arm: MobileArm) -> None:
+    planner = ReachAvoidPlanner(arm, Goal.from_box(*ROOM_GOAL), ROOM_LOWER, ROOM_UPPER)
+    planner.update_obstacles([Box([1.5, 1.0, 0.5], [0.1, 2.0, 0.5])])
+    step = planner.step(arm.neutral())
+    assert step.done and step.outcome == "no_corridor" and "no collision-free path" in step.reason
+    with pytest.raises(ValueError, match="3-D"):
+        planner.update_obstacles([Box([1.0, 1.0], [0.1, 0.1])])
+    with pytest.raises(ValueError, match="finite"):
+        planner.step(np.full(arm.nq, np.nan))
