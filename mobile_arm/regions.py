@@ -15,7 +15,9 @@ points by alternating two steps, starting from a small ball at the seeds' mean:
    numpy only).
 
 It stops when the ellipsoid's volume grows by less than `tolerance` (relative), or after
-`max_iterations` rounds, and says which in ``Region.stop_reason``.
+`max_iterations` rounds, and says which in ``Region.stop_reason``. Every round's polytope holds
+the seeds and misses the obstacles; the largest (exact volume) is returned with its ellipsoid, as
+a round can trade polytope volume for ellipsoid volume.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from mobile_arm.qp import INFEASIBLE, NO_BOUND, solve_lp, solve_qp
 from mobile_arm.safe_sets import Polytope
 
 CONVERGED, ITERATION_LIMIT = "converged", "iteration_limit"
+_ROUNDING = 1e-12  # m: faces sit this much inside their exact place, against rounding
 
 
 @dataclass(frozen=True)
@@ -118,21 +121,19 @@ def iris(
     b_bounds = np.concatenate([hi, -lo])
     C, d = 1e-3 * float(np.min(hi - lo)) * np.eye(n), S.mean(axis=0)
     log_det = float(np.linalg.slogdet(C)[1])
-    best: Region | None = None
+    best, best_volume = None, -np.inf
     for iteration in range(1, max_iterations + 1):
         A_planes, b_planes = _separating_planes(obs, C, d, S, r)
         A, b = np.vstack([A_planes, A_bounds]), np.concatenate([b_planes, b_bounds])
         C_new, d_new = inscribed_ellipsoid(A, b, start=(C, d))
+        volume = polytope_volume(A, b)
+        if volume > best_volume:
+            best, best_volume = Region(A, b, C_new, d_new, iteration, ITERATION_LIMIT), volume
         new_log_det = float(np.linalg.slogdet(C_new)[1])
-        gain = np.expm1(new_log_det - log_det)
-        if best is not None and gain < 0:  # the last planes shrank it: keep the previous region
-            return _replace(best, iteration, CONVERGED)
-        best = Region(A, b, C_new, d_new, iteration, ITERATION_LIMIT)
-        if iteration > 1 and gain < tolerance:
+        if iteration > 1 and np.expm1(new_log_det - log_det) < tolerance:
             return _replace(best, iteration, CONVERGED)
         C, d, log_det = C_new, d_new, new_log_det
-    assert best is not None
-    return best
+    return _replace(best, max_iterations, ITERATION_LIMIT)
 
 
 def _replace(region: Region, iterations: int, stop_reason: str) -> Region:
@@ -288,12 +289,12 @@ def _separating_planes(
         norm = float(np.linalg.norm(a))
         if dist[j] > 1e-12 and norm > 0:
             a /= norm
-            b = float(obs.support(a)[j]) - r
+            b = float(obs.support(a)[j]) - r - _ROUNDING
         if dist[j] <= 1e-12 or norm == 0 or np.max(seeds @ a) > b:
             a, b = _max_margin_plane(seeds, obs.corners[j], r, int(obs.index[j]))
         rows.append(a)
         offsets.append(b)
-        excluded |= obs.support(a) >= b + r
+        excluded |= obs.support(a) >= b + r + _ROUNDING
         excluded[j] = True
     return np.array(rows), np.array(offsets)
 
@@ -322,7 +323,7 @@ def _max_margin_plane(
             f"the seeds' convex hull comes {gap:.4g} m from obstacle {j}, closer than the "
             f"radius {r} m: no region holds them"
         )
-    return a, box_side - r
+    return a, box_side - r - _ROUNDING
 
 
 # -- maximum-volume inscribed ellipsoid -------------------------------------------------------
@@ -425,7 +426,7 @@ def _to_boundary(v: np.ndarray, dv: np.ndarray) -> float:
 
 def polytope_vertices(A: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """(v, n) vertices of the bounded {x : A x ≤ b} (n = 2 or 3), by solving every n-subset of
-    faces and keeping the feasible points."""
+    faces and keeping the feasible points, points closer than `tol` (relative) merged."""
     m, n = A.shape
     idx = np.array(list(combinations(range(m), n)))
     if len(idx) == 0:
@@ -434,12 +435,17 @@ def polytope_vertices(A: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> np.nda
     ok = np.abs(np.linalg.det(M)) > 1e-12
     X = np.linalg.solve(M[ok], b[idx[ok]][..., None])[..., 0]
     X = X[np.all(b + tol * (1 + np.abs(b)) >= X @ A.T, axis=1)]
-    return np.unique(np.round(X, 12), axis=0)
+    near = np.linalg.norm(X[:, None] - X[None], axis=2) <= tol * (1 + np.abs(X).max(initial=0))
+    return X[~np.any(np.tril(near, -1), axis=1)]  # one of each cluster of coincident points
 
 
 def polytope_volume(A: np.ndarray, b: np.ndarray) -> float:
-    """Area (n = 2) or volume (n = 3) of the bounded {x : A x ≤ b} (unit rows): the sum of the
-    pyramids from an interior point over the faces, (1/n) Σ height_i · area(face_i)."""
+    """Area (n = 2) or volume (n = 3) of the bounded {x : A x ≤ b}.
+
+    n = 2: the shoelace formula over the vertices in angular order. n = 3: the sum of the
+    tetrahedra (c, g_f, v_i, v_j) over every face f and every edge v_i v_j of it, with c an
+    interior point and g_f the face's centroid (a face repeated in A counts once).
+    """
     A = np.asarray(A, dtype=float)
     norms = np.linalg.norm(A, axis=1)
     A, b = A / norms[:, None], np.asarray(b, dtype=float) / norms
@@ -447,26 +453,18 @@ def polytope_volume(A: np.ndarray, b: np.ndarray) -> float:
     n = A.shape[1]
     if len(V) <= n:
         return 0.0
-    on = np.abs(V @ A.T - b) <= 1e-9 * (1 + np.abs(b))  # (v, m) vertex lies on face
-    _, faces = np.unique(on.T, axis=0, return_index=True)  # a face repeated counts once
     center = V.mean(axis=0)
-    total = sum((b[i] - A[i] @ center) * _face_area(V[on[:, i]], A[i]) for i in faces)
-    return float(total) / n
-
-
-def _face_area(face: np.ndarray, a: np.ndarray) -> float:
-    """(n − 1)-volume of a convex face given by its vertices (k, n) with unit normal a."""
-    if len(face) < face.shape[1]:
-        return 0.0
-    if face.shape[1] == 2:
-        return float(np.linalg.norm(face.max(axis=0) - face.min(axis=0)))
-    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(a, u)
-    P = (face - face.mean(axis=0)) @ np.column_stack([u, v])
-    P = P[np.argsort(np.arctan2(P[:, 1], P[:, 0]))]
-    x, y = P[:, 0], P[:, 1]
-    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+    P = V - center
+    if n == 2:
+        P = P[np.argsort(np.arctan2(P[:, 1], P[:, 0]))]
+        return 0.5 * abs(float(P[:, 0] @ np.roll(P[:, 1], -1) - P[:, 1] @ np.roll(P[:, 0], -1)))
+    on = np.abs(V @ A.T - b) <= 1e-9 * (1 + np.abs(b))  # (v, m): vertex lies on face
+    on = np.unique(on.T, axis=0).T  # a face repeated counts once
+    on = on[:, on.sum(axis=0) >= 3]
+    g = (on.T @ P) / on.sum(axis=0)[:, None]  # (f, 3) face centroids
+    i, j = np.nonzero(np.triu(on.astype(int) @ on.T.astype(int) >= 2, 1))  # edges
+    e, f = np.nonzero(on[i] & on[j])  # (edge, face) incidences
+    return float(np.sum(np.abs(np.linalg.det(np.stack([P[i[e]], P[j[e]], g[f]], axis=1))))) / 6
 
 
 def _unit_ball_volume(n: int) -> float:

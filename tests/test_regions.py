@@ -326,7 +326,7 @@ def test_iteration_limit_and_convergence_are_reported():
     assert one.iterations == 1 and one.stop_reason == "iteration_limit"
     full = iris(boxes, point, [0, 0], [4, 4], tolerance=1e-6, max_iterations=50)
     assert 1 < full.iterations <= 50
-    assert full.ellipsoid_volume() >= one.ellipsoid_volume() - 1e-12
+    assert full.volume() >= one.volume() * (1 - 1e-12)  # the largest polytope of its rounds
 
 
 def test_region_polytope_lifts_planar_regions_and_cuts_3d_ones():
