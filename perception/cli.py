@@ -1,40 +1,52 @@
-"""`mobile-arm perceive`: run the perception loop on a source, print detections and timing."""
+"""`mobile-arm perceive`: run the perception loop on a source, print detections and timing.
+
+Standard library only at module level: numpy, OpenCV, Pinocchio and Rerun load when the command
+runs.
+"""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
-from mobile_arm import MobileArm
-from mobile_arm.config import Config
-from perception.config import PerceptionConfig, load_config
-from perception.frame import Frame
-from perception.loop import PerceptionLoop, PoseFn, recorded_pose
-from perception.recording import PerceptionRecorder
-from perception.sources import FileSource, Source
-from perception.synthetic import demo_source
+    from mobile_arm.config import Config
+    from perception.config import PerceptionConfig
+    from perception.loop import PoseFn, Step
+    from perception.sources import Source
+
+SOURCES = "synthetic, realsense, a recorded .npz of frames or a RealSense .bag file"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this package's subcommands to the `mobile-arm` parser."""
-    p = sub.add_parser("perceive", help="detect obstacles and the target from an RGB-D source")
-    p.add_argument("--source", default="synthetic",
-                   help="synthetic, realsense, a recorded .npz of frames or a RealSense .bag")
-    p.add_argument("--record", metavar="OUT.rrd", help="save a Rerun recording")
-    p.add_argument("--frames", type=int, default=30, help="frames to process (default 30)")
+    from mobile_arm.recording import add_arguments
+
+    p = sub.add_parser(
+        "perceive", help="detect obstacles and the target from an RGB-D source",
+        description="Run the perception loop (segmentation, depth, oriented boxes, obstacle "
+        "map) on --source for --frames frames; print each frame's detections, then a summary "
+        "line.")
+    p.add_argument("--source", default="synthetic", help=SOURCES)
+    p.add_argument("--frames", type=int, default=30, help="frames to process, ≥ 1")
     p.add_argument("--seed", type=int, default=0, help="synthetic scene seed")
+    p.add_argument("--quiet", action="store_true", help="print only the summary line")
     p.add_argument("--q", type=parse_configuration, metavar="X,Y,YAW,J1,...,J6",
                    help="robot configuration the camera pose of a realsense or .bag source is "
                         "computed at: 9 comma-separated numbers, base x, y (m), yaw and J1-J6 "
                         "(rad); write --q=-0.1,... when it starts with a minus sign "
                         "(default: all zero, the neutral configuration)")
+    add_arguments(p)
     p.set_defaults(run=run)
 
 
 def parse_configuration(text: str) -> np.ndarray:
     """(9,) q from "x,y,yaw,j1,...,j6"; argparse.ArgumentTypeError on anything else."""
+    import numpy as np
+
     parts = [p.strip() for p in text.split(",")]
     try:
         q = np.array([float(p) for p in parts])
@@ -49,6 +61,17 @@ def parse_configuration(text: str) -> np.ndarray:
     return q
 
 
+def source_kind(spec: str) -> str:
+    """"synthetic" | "realsense" | "npz" | "bag" for a --source value; ValueError listing the
+    valid ones otherwise."""
+    if spec in ("synthetic", "realsense"):
+        return spec
+    suffix = Path(spec).suffix.lower()
+    if suffix in (".npz", ".bag"):
+        return suffix[1:]
+    raise ValueError(f"unknown --source {spec!r}: expected {SOURCES}")
+
+
 def open_source(spec: str, config: PerceptionConfig, seed: int = 0,
                 q: np.ndarray | None = None,
                 robot_config: Config | None = None) -> tuple[Source, PoseFn]:
@@ -57,18 +80,27 @@ def open_source(spec: str, config: PerceptionConfig, seed: int = 0,
     Synthetic and recorded frames carry their own camera pose. A RealSense camera or .bag has
     none: its pose is the robot model's camera frame at configuration `q` (default neutral).
     """
-    live = spec == "realsense" or spec.endswith(".bag")
+    from perception.loop import recorded_pose
+
+    kind = source_kind(spec)
+    live = kind in ("realsense", "bag")
     if q is not None and not live:
         raise ValueError("--q applies to a realsense or .bag source only; synthetic and "
                          "recorded frames carry their own camera pose")
+    if kind in ("npz", "bag") and not Path(spec).is_file():
+        raise FileNotFoundError(f"--source {spec}: file not found")
     if live:
         from perception.realsense import RealSenseSource
 
         pose = robot_pose(q, robot_config)  # before opening the camera: a bad q fails first
-        playback = None if spec == "realsense" else Path(spec)
+        playback = None if kind == "realsense" else Path(spec)
         return RealSenseSource(config.realsense, playback), pose
-    if spec == "synthetic":
+    if kind == "synthetic":
+        from perception.synthetic import demo_source
+
         return demo_source(seed), recorded_pose
+    from perception.sources import FileSource
+
     return FileSource(spec), recorded_pose
 
 
@@ -77,6 +109,9 @@ def robot_pose(q: np.ndarray | None = None, robot_config: Config | None = None) 
 
     ValueError if `q` has the wrong shape or lies outside the joint limits.
     """
+    from mobile_arm.robot import MobileArm
+    from perception.frame import Frame
+
     robot = MobileArm.load(config=robot_config)
     q = robot.neutral() if q is None else robot.check_configuration(q)
     out = [(name, q[i], lo, hi) for i, (name, lo, hi)
@@ -94,45 +129,92 @@ def robot_pose(q: np.ndarray | None = None, robot_config: Config | None = None) 
 
 
 def run(args: argparse.Namespace) -> int:
-    config_path = getattr(args, "config", None)
-    config = load_config(config_path)
-    source, pose = open_source(args.source, config, args.seed, getattr(args, "q", None),
-                               Config.load(config_path))
+    import numpy as np
+
+    from mobile_arm.recording import Recorder
+    from perception.loop import PerceptionLoop
+
+    if args.frames < 1:
+        raise ValueError(f"--frames must be at least 1, got {args.frames}")
+    config = args.config_file.section("perception")
+    source, pose = open_source(args.source, config, args.seed, args.q, args.config_file.core)
     loop = PerceptionLoop(source, pose, config)
-    recorder = PerceptionRecorder(args.record) if args.record else None
-    totals = []
+    rec = Recorder.from_args(args, application_id="mobile_arm_perceive")
+    steps: list[Step] = []
     try:
-        for _ in range(args.frames):
+        for i in range(args.frames):
             step = loop.step()
-            det = step.detection
-            timing = det.timing if det is not None else {}
-            n = step.frame.number if step.frame is not None else -1
-            boxes = det.obstacles if det is not None else []
-            target = "none" if step.target is None else _fmt(step.target)
-            line = (f"frame {n:4d} {step.status.value:9s} obstacles {len(boxes)} "
-                    f"(map {len(step.obstacles)}{', STALE' if step.stale else ''}) "
-                    f"target {target} total {timing.get('total', 0.0):6.2f} ms")
-            print(line)
-            for b in boxes:
-                print(f"    box centre {_fmt(b.center)} size {_fmt(2 * b.half_sizes)} "
-                      f"yaw {np.degrees(b.yaw):6.1f} deg ± {b.uncertainty * 100:.1f} cm")
-            if step.message:
-                print(f"    {step.message}")
-            if "total" in timing:
-                totals.append(timing)
-            if recorder is not None and step.frame is not None and step.world_T_camera is not None:
-                recorder.log_frame(step.frame, step.world_T_camera)
-                recorder.log_result(step.obstacles, step.target, timing, line)
+            steps.append(step)
+            line = _frame_report(step)
+            if not args.quiet:
+                print(line)
+            if rec.enabled and step.frame is not None and step.world_T_camera is not None:
+                _record(rec, i, step, config, line)
             if step.frame is None and args.source != "realsense":
                 break  # a recorded source has ended
     finally:
         loop.close()
-        if recorder is not None:
-            recorder.close()
-    if totals:
+        rec.close()
+    totals = [s.detection.timing for s in steps
+              if s.detection is not None and "total" in s.detection.timing]
+    if totals and not args.quiet:
         stages = {k: float(np.median([t.get(k, 0.0) for t in totals])) for k in totals[0]}
         print("median ms per stage: " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
+    print(_summary(steps, totals))
+    if rec.path is not None:
+        print(f"recording written to {rec.path}")
     return 0
+
+
+def _frame_report(step: Step) -> str:
+    """The frame's line, and one indented line per box and for a message."""
+    import numpy as np
+
+    det = step.detection
+    timing = det.timing if det is not None else {}
+    n = step.frame.number if step.frame is not None else -1
+    boxes = det.obstacles if det is not None else []
+    target = "none" if step.target is None else _fmt(step.target)
+    lines = [f"frame {n:4d} {step.status.value:9s} obstacles {len(boxes)} "
+             f"(map {len(step.obstacles)}{', STALE' if step.stale else ''}) "
+             f"target {target} total {timing.get('total', 0.0):6.2f} ms"]
+    lines += [f"    box centre {_fmt(b.center)} size {_fmt(2 * b.half_sizes)} "
+              f"yaw {np.degrees(b.yaw):6.1f} deg ± {b.uncertainty * 100:.1f} cm" for b in boxes]
+    if step.message:
+        lines.append(f"    {step.message}")
+    return "\n".join(lines)
+
+
+def _record(rec: Any, i: int, step: Step, config: PerceptionConfig, line: str) -> None:
+    from perception import recording
+
+    frame = step.frame
+    assert frame is not None and step.world_T_camera is not None
+    rec.set_time(i, float(frame.timestamp))
+    recording.log_frame(rec.stream, frame, step.world_T_camera,
+                        recording.class_mask(frame.color_bgr, config),
+                        depth_decimation=rec.config.depth_decimation,
+                        jpeg_quality=rec.config.jpeg_quality)
+    timing = step.detection.timing if step.detection is not None else {}
+    recording.log_detection(rec.stream, step.obstacles, step.target,
+                            recording.ground_truth(frame, config), timing, line.split("\n")[0])
+
+
+def _summary(steps: list[Step], totals: list[dict[str, float]]) -> str:
+    """One line: frames by status, the final map, the target, the median total time."""
+    import numpy as np
+
+    counts: dict[str, int] = {}
+    for s in steps:
+        counts[s.status.value] = counts.get(s.status.value, 0) + 1
+    last = steps[-1] if steps else None
+    target = "none" if last is None or last.target is None else _fmt(last.target)
+    median = f"{np.median([t['total'] for t in totals]):.2f} ms" if totals else "n/a"
+    return (f"perceive: {len(steps)} frames ("
+            + ", ".join(f"{c} {name}" for name, c in counts.items())
+            + f"); final map {len(last.obstacles) if last else 0} obstacles"
+            + f"{' (STALE)' if last is not None and last.stale else ''}, target {target}; "
+            f"median total {median}")
 
 
 def _fmt(v: np.ndarray) -> str:

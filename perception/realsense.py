@@ -47,14 +47,14 @@ class RealSenseSource:
 
     def __init__(self, config: RealSenseConfig | None = None,
                  playback: str | Path | None = None) -> None:
+        if playback is not None and not Path(playback).is_file():
+            raise FileNotFoundError(f"RealSense recording {playback} does not exist")
         rs = import_pyrealsense2()
         c = config or RealSenseConfig()
         self._rs = rs
         self._pipeline = rs.pipeline()
         cfg = rs.config()
         if playback is not None:
-            if not Path(playback).is_file():
-                raise FileNotFoundError(f"RealSense recording {playback} does not exist")
             cfg.enable_device_from_file(str(playback), repeat_playback=False)
         elif c.serial:
             cfg.enable_device(c.serial)

@@ -1,7 +1,8 @@
-"""Where frames come from: the `Source` protocol, recorded-frame files, and `open_source`."""
+"""Where frames come from: the `Source` protocol and recorded-frame files (`save_frames`)."""
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Protocol
@@ -50,8 +51,7 @@ class FileSource:
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"recorded frames file {p} does not exist")
-        with np.load(p) as data:
-            self._data = {key: data[key] for key in data.files}
+        self._data = _read_npz(p)
         fx, fy, ppx, ppy, w, h, *coeffs = self._data["intrinsics"].tolist()
         self.intrinsics = Intrinsics(fx, fy, ppx, ppy, int(w), int(h),
                                      str(self._data["model"]), tuple(coeffs))
@@ -77,3 +77,24 @@ class FileSource:
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+FRAME_KEYS = ("color", "depth", "timestamp", "number", "world_T_camera", "intrinsics", "model")
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of a `save_frames` file; ValueError naming the file if it is not one."""
+    what = f"{path} is not a recorded-frames .npz file (as written by perception.save_frames)"
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if not hasattr(data, "files"):
+                raise ValueError(f"{what}: it holds a single array")
+            arrays = {key: data[key] for key in data.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        if str(e).startswith(what):
+            raise
+        raise ValueError(f"{what}: numpy cannot read it as .npz") from None
+    missing = [k for k in FRAME_KEYS if k not in arrays]
+    if missing:
+        raise ValueError(f"{what}: it lacks {', '.join(missing)}")
+    return arrays

@@ -19,8 +19,10 @@ def test_check_runs_the_filter_and_reports(capsys: pytest.CaptureFixture[str]) -
 
 
 def test_check_rejects_bad_steps(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["check", "--steps", "0"]) == 1
-    assert "--steps must be at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["check", "--steps", "0"])
+    assert e.value.code == 2
+    assert "argument --steps: expected an integer ≥ 1, got 0" in capsys.readouterr().err
 
 
 def test_bad_config_is_an_error_naming_the_key(tmp_path: Path, capsys) -> None:

@@ -205,9 +205,13 @@ def test_same_world_boxes_from_every_configuration(detections):
     assert e["target"].max() < 0.015
 
 
-def test_cli_camera_pose_comes_from_the_robot_at_q(robot, configurations, monkeypatch):
+def test_cli_camera_pose_comes_from_the_robot_at_q(robot, configurations, monkeypatch,
+                                                   tmp_path):
     """A RealSense/.bag source gets world_T_camera = frame_pose("camera", q) (q: --q)."""
     import perception.realsense
+
+    bag = tmp_path / "run.bag"
+    bag.write_bytes(b"")
 
     class FakeCamera:
         def __init__(self, config, playback):
@@ -215,9 +219,9 @@ def test_cli_camera_pose_comes_from_the_robot_at_q(robot, configurations, monkey
 
     monkeypatch.setattr(perception.realsense, "RealSenseSource", FakeCamera)
     for q in (None, configurations[3]):
-        source, pose = open_source("run.bag", PerceptionConfig(), q=q)
+        source, pose = open_source(str(bag), PerceptionConfig(), q=q)
         expected = robot.frame_pose("camera", robot.neutral() if q is None else q)
-        assert str(source.playback) == "run.bag"
+        assert source.playback == bag
         np.testing.assert_allclose(pose(None), expected, atol=1e-12)
 
 

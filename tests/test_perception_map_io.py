@@ -5,6 +5,7 @@ import pytest
 import rerun as rr
 
 from mobile_arm.config import ConfigError
+from mobile_arm.recording import Recorder
 from perception import (
     Box,
     FileSource,
@@ -17,11 +18,11 @@ from perception import (
     SyntheticSource,
     detect,
     load_config,
+    recording,
     render,
     save_frames,
 )
 from perception.config import MapConfig
-from perception.recording import PerceptionRecorder
 from perception.synthetic import random_view
 
 K = Intrinsics.d435(320, 240)
@@ -79,19 +80,63 @@ def test_file_source_round_trip(tmp_path):
         FileSource(tmp_path / "missing.npz")
 
 
+def _chunks(path):
+    """{entity path: [record batch, ...]} of an .rrd file."""
+    out = {}
+    for c in rr.chunk.RrdReader(path).stream().to_chunks():
+        out.setdefault(str(c.entity_path), []).append(c.to_record_batch())
+    return out
+
+
 def test_rerun_recording_reads_back(tmp_path):
     path = tmp_path / "perception.rrd"
+    config = PerceptionConfig()
     loop = PerceptionLoop(SyntheticSource(VIEW.scene, [VIEW.world_T_camera], K))
-    rec = PerceptionRecorder(path)
-    for _ in range(3):
-        step = loop.step()
-        rec.log_frame(step.frame, step.world_T_camera)
-        rec.log_result(step.obstacles, step.target, step.detection.timing, "ok")
-    rec.close()
-    paths = {str(c.entity_path) for c in rr.chunk.RrdReader(path).stream().to_chunks()}
+    with Recorder(path) as rec:
+        for i in range(3):
+            step = loop.step()
+            rec.set_time(i, step.frame.timestamp)
+            mask = recording.class_mask(step.frame.color_bgr, config)
+            recording.log_frame(rec.stream, step.frame, step.world_T_camera, mask)
+            recording.log_detection(rec.stream, step.obstacles, step.target,
+                                    recording.ground_truth(step.frame, config),
+                                    step.detection.timing, "ok")
+    chunks = _chunks(path)
     for entity in ("/world/obstacles", "/world/target", "/world/camera", "/world/camera/rgb",
-                   "/world/camera/depth", "/timing/total_ms", "/log"):
-        assert entity in paths, (entity, sorted(paths))
+                   "/world/camera/depth", "/world/camera/mask", "/world/truth/obstacles",
+                   "/world/truth/target", "/timing/total_ms", "/log"):
+        assert entity in chunks, (entity, sorted(chunks))
+    truth = [c for b in chunks["/world/truth/obstacles"] for c in b.schema.names]
+    assert any("Boxes3D:centers" in n for n in truth), truth
+    # the mask has both classes and its annotation context names them
+    ids = np.unique(mask)
+    assert {0, recording.OBSTACLE_ID, recording.TARGET_ID} <= set(ids.tolist())
+    assert any("AnnotationContext" in n for b in chunks["/world/camera/mask"]
+               for n in b.schema.names)
+
+
+def test_class_mask_matches_the_synthetic_ground_truth():
+    config = PerceptionConfig()
+    frame = frames(1)[0]
+    mask = recording.class_mask(frame.color_bgr, config)
+    obstacles, targets = recording.ground_truth(frame, config)
+    ids = frame.truth.object_ids
+    colors = [o.color for o in frame.truth.scene.objects]
+    seen_obstacle = np.isin(ids, [i for i, c in enumerate(colors) if c == "red"])
+    seen_target = np.isin(ids, [i for i, c in enumerate(colors) if c == "green"])
+    assert len(obstacles) == colors.count("red") and len(targets) == colors.count("green")
+    # the opening removes a rim of at most a pixel or two: most object pixels are classified
+    assert (mask[seen_obstacle] == recording.OBSTACLE_ID).mean() > 0.9
+    assert (mask[seen_target] == recording.TARGET_ID).mean() > 0.9
+    assert (mask[ids < 0] == 0).mean() > 0.99
+    assert recording.ground_truth(_without_truth(frame), config) is None
+
+
+def _without_truth(frame):
+    """The same frame as a recorded file delivers it (no ground truth)."""
+    from dataclasses import replace
+
+    return replace(frame, truth=None)
 
 
 def test_cli_perceive(tmp_path, capsys):

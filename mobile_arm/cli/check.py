@@ -21,7 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "timing) as a Rerun .rrd file.",
     )
     p.add_argument("--steps", type=count(1), default=2000, help="filter ticks to run")
-    p.add_argument("--record", metavar="OUT.rrd", help="write the run as a Rerun recording")
+    from mobile_arm.recording import add_arguments
+
+    add_arguments(p)
     p.set_defaults(run=run)
 
 
@@ -44,10 +46,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"camera at ({', '.join(f'{c:+.4f}' for c in camera)}) m")
 
     box = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
-    rec = Recorder(args.record) if args.record else None
-    if rec:
-        rec.set_time(0, 0.0)
-        rec.log_safe_set(box)
+    rec = Recorder.from_args(args, application_id="mobile_arm_check")
+    rec.set_time(0, 0.0)
+    rec.log_safe_set(box)
     t = np.arange(args.steps) * f.dt
     phase = np.linspace(0.0, np.pi, robot.nv)
     times, worst, statuses = [], np.inf, {}
@@ -60,9 +61,9 @@ def run(args: argparse.Namespace) -> int:
         statuses[res.status.name] = statuses.get(res.status.name, 0) + 1
         if res.braking:
             brakes.append((k, res.conflict or res.status.value))
-        if rec:
+        if rec.enabled:
             rec.set_time(k, float(t[k]))
-            rec.log_robot(robot, q)
+            rec.log_robot(robot, q, res.margins)
             rec.log_filter(robot, u_p, res, times[-1] / 1e6)
         q = q + res.u * f.dt
         worst = min(worst, float(box.barrier_values(robot.edge_points(q), robot.edge_radii).min()))
@@ -70,9 +71,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"filter: {args.steps} ticks, " + ", ".join(f"{n} {c}" for n, c in statuses.items()))
     print(f"filter step: median {np.median(us):.1f} µs, p99 {np.percentile(us, 99):.1f} µs")
     print(f"smallest edge-point margin over the run: {worst * 1000:.3f} mm")
-    if rec:
-        rec.close()
-        print(f"recording written to {args.record}")
+    rec.close()
+    if rec.path is not None:
+        print(f"recording written to {rec.path}")
     return _verdict(worst, brakes, args.steps)
 
 
