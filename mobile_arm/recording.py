@@ -39,7 +39,7 @@ LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 class RecordingConfig:
     """``[recording]``: how much is recorded and how often."""
 
-    batch_ticks: int = 25  # per-tick series are sent every this many ticks (0.5 s at 50 Hz)
+    batch_ticks: int = 50  # per-tick series are sent every this many ticks (1 s at 50 Hz)
     images: bool = True  # record colour, depth and mask images
     image_rate_hz: float = 5.0  # camera pose and images at most this often (Hz)
     depth_decimation: int = 4  # depth is recorded at 1/n resolution
@@ -214,13 +214,14 @@ class Recorder:
 
     def _braking_event(self, res: Any) -> None:
         state = (res.status.name, str(res.conflict)) if res.braking else None
-        if self._brake is not None and (state is None or state != self._brake[:2]):
+        if self._brake is not None and state != self._brake[:2]:
             ticks = self._tick - self._brake[2]
-            self.log_text(f"brake released after {ticks} ticks", "INFO")
+            self._text(f"brake released after {ticks} ticks", "INFO", event="release")
             self._brake = None
         if state is not None and self._brake is None:
             self._brake = (*state, self._tick)
-            self.log_text(f"brake: {res.status.value}: {res.conflict}", "WARN")
+            self._text(f"braking: {res.status.value} ({res.conflict})", "WARN", event="brake",
+                       status=state[0], conflict=state[1])
 
     def log_timing(self, timing_ms: dict[str, float]) -> None:
         """``timing/<stage>_ms`` of this tick."""
@@ -325,12 +326,15 @@ class Recorder:
         """A ``log`` entry; `level` one of TRACE DEBUG INFO WARN(ING) ERROR CRITICAL."""
         if self.stream is None:
             return
-        from mobile_arm import rerun_log
-
         level = "WARN" if level.upper() == "WARNING" else level.upper()
         if level not in LEVELS:
             raise ValueError(f"log level {level!r}: expected one of {LEVELS}")
-        rerun_log.log_text(self.stream, message, level)
+        self._text(message, level)
+
+    def _text(self, message: str, level: str, **fields: str) -> None:
+        from mobile_arm import rerun_log
+
+        rerun_log.log_text(self.stream, message, level, **fields)
 
     def log_outcome(self, outcome: str, reason: str, summary: dict[str, Any]) -> None:
         """The run's outcome as a ``log`` entry and its JSON `summary` at ``run/summary``."""

@@ -12,7 +12,8 @@ Entity paths (DESIGN.md "Recording"; a path that changes is a breaking change):
   vertices (``…/ellipsoid`` the inscribed ellipsoid, Ellipsoids3D); ``world/goal_region``
   (static); ``world/workspace`` Points3D (static);
 - ``world/camera`` Transform3D + Pinhole, ``world/camera/rgb`` (JPEG), ``world/camera/depth``
-  (decimated), ``world/camera/mask`` SegmentationImage with its annotation context;
+  (decimated, uint16 mm), ``world/camera/mask`` SegmentationImage (decimated) with its
+  annotation context;
 - ``control/u_nominal``, ``control/u_safe`` (one named series per joint), ``control/margin/<edge
   point>`` (m), ``control/status`` (index into `STATUS_CODES`), ``control/active`` (the active
   constraints as "point:face" text), ``timing/<stage>_ms`` Scalars; ``log`` TextLog;
@@ -25,12 +26,14 @@ entity per batch) so recording costs little per tick. Timelines: ``tick`` (seque
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -55,77 +58,164 @@ STATUS_CODES = {s.name: i for i, s in enumerate(Status)}
 MASK_CLASSES = ((0, "background", (0, 0, 0)), (1, "obstacle", OBSTACLE_COLOR),
                 (2, "target", TARGET_COLOR))
 TIMELINES = ("tick", "time")
+_LINK_INDEX = np.array(LINKS)  # (4, 2) edge-point indices of the link segments
 
 
 # -- per-tick columns ---------------------------------------------------------------------------
-class TickColumns:
-    """Per-tick rows buffered per entity and sent with ``send_columns`` every `batch_ticks`.
+#: Component name -> (archetype, component type, encoding) of what `TickColumns` sends.
+COMPONENTS: dict[str, tuple[str | None, str | None, str]] = {
+    "Points3D:positions": ("Points3D", "Position3D", "vec3"),
+    "Points3D:colors": ("Points3D", "Color", "color"),
+    "Points3D:radii": ("Points3D", "Radius", "f32"),
+    "LineStrips3D:strips": ("LineStrips3D", "LineStrip3D", "strips"),
+    "LineStrips3D:colors": ("LineStrips3D", "Color", "color"),
+    "LineStrips3D:radii": ("LineStrips3D", "Radius", "f32"),
+    "Transform3D:translation": ("Transform3D", "Translation3D", "vec3"),
+    "Transform3D:mat3x3": ("Transform3D", "TransformMat3x3", "mat3"),
+    "Scalars:scalars": ("Scalars", "Scalar", "f64"),
+    "SeriesLines:names": ("SeriesLines", "Name", "str"),
+    "active": (None, None, "str"),
+}
+_INDEX_TYPES = {"tick": pa.int64(), "time": pa.duration("ns")}
 
-    ``row(path, archetype, lengths, **components)`` adds one row at the current tick; each
-    component is an array with `lengths` instances (1 for a single value). The buffer is sent
-    when `batch_ticks` ticks have been added, and by `send()`.
+
+class _Rows:
+    """The buffered rows of one entity (or of one group of scalar entities)."""
+
+    def __init__(self) -> None:
+        self.ticks: list[int] = []
+        self.times: list[float] = []
+        self.lengths: list[int] = []
+        self.values: dict[str, list] = {}
+
+    def add(self, tick: int, time: float, length: int, values: dict[str, Any]) -> None:
+        self.ticks.append(tick)
+        self.times.append(time)
+        self.lengths.append(length)
+        for name, v in values.items():
+            self.values.setdefault(name, []).append(v)
+
+
+class TickColumns:
+    """Per-tick rows buffered per entity and sent as Arrow record batches (Rerun splits them
+    into one chunk per entity), so a tick costs a few list appends.
+
+    ``row(path, {component: value}, length)`` adds one row at the current tick (component names
+    of `COMPONENTS`, each value holding `length` instances); ``scalars(paths, values)`` one
+    Scalars row for each of many entities from one (k,) array. Each entity (or group) is sent
+    every `batch_ticks` ticks, in turns (the i-th one seen when the tick count ≡ i), so the cost
+    is spread over the ticks; `send()` sends everything buffered.
     """
 
-    def __init__(self, stream: rr.RecordingStream, batch_ticks: int = 25) -> None:
+    def __init__(self, stream: rr.RecordingStream, batch_ticks: int = 50) -> None:
         self.stream = stream
         self.batch_ticks = max(1, int(batch_ticks))
-        self._rows: dict[str, tuple[list[int], list[float], list[int], dict]] = {}
-        self._tick, self._time, self._ticks_since_send = 0, 0.0, 0
+        self._rows: dict[str | tuple[str, ...], _Rows] = {}
+        self._slots: dict[str | tuple[str, ...], int] = {}
+        self._tick, self._time, self._count = 0, 0.0, 0
 
     def set_time(self, tick: int, seconds: float) -> None:
-        """Start a new tick (sends the buffer when the batch is full)."""
-        if self._ticks_since_send >= self.batch_ticks:
-            self.send()
+        """Start a new tick, sending the entities whose turn it is."""
+        turn = self._count % self.batch_ticks
+        self._send([key for key, slot in self._slots.items() if slot == turn])
         self._tick, self._time = int(tick), float(seconds)
-        self._ticks_since_send += 1
+        self._count += 1
 
-    def row(self, path: str, archetype: Any, lengths: int = 1,
-            extra: dict[Any, dict[str, Any]] | None = None, **components: Any) -> None:
-        """One row of `archetype` (e.g. ``rr.Scalars``) at `path` for the current tick; `extra`
-        adds components of other archetypes to the same row ({archetype: {name: value}})."""
-        parts = {archetype: components, **(extra or {})}
-        entry = self._rows.get(path)
-        if entry is None:
-            comps = {(a, k): [] for a, c in parts.items() for k in c}
-            entry = self._rows[path] = ([], [], [], comps)
-        ticks, times, lens, comps = entry
-        ticks.append(self._tick)
-        times.append(self._time)
-        lens.append(lengths)
-        for a, c in parts.items():
-            for name, value in c.items():
-                comps[(a, name)].append(value)
+    def _add(self, key: str | tuple[str, ...], length: int, values: dict[str, Any]) -> None:
+        rows = self._rows.get(key)
+        if rows is None:
+            rows = self._rows[key] = _Rows()
+            self._slots.setdefault(key, len(self._slots) % self.batch_ticks)
+        rows.add(self._tick, self._time, length, values)
+
+    def row(self, path: str, values: dict[str, Any], length: int = 1) -> None:
+        """One row at `path`: {component name: array of `length` instances}."""
+        self._add(path, length, values)
+
+    def scalars(self, paths: tuple[str, ...], values: np.ndarray) -> None:
+        """One Scalars row at each of `paths` (k,), the values (k,) of this tick."""
+        self._add(paths, 1, {"Scalars:scalars": np.asarray(values, dtype=float)})
 
     def send(self) -> None:
-        """Send every buffered row (one ``send_columns`` call per entity)."""
-        rows, self._rows, self._ticks_since_send = self._rows, {}, 0
-        for path, (ticks, times, lens, comps) in rows.items():
-            by_archetype: dict[Any, dict[str, Any]] = {}
-            for (a, name), values in comps.items():
-                by_archetype.setdefault(a, {})[name] = _concat(values)
-            columns = [c for a, data in by_archetype.items() for c in _columns(a, data, lens)]
-            self.stream.send_columns(
-                path,
-                indexes=[rr.TimeColumn("tick", sequence=ticks),
-                         rr.TimeColumn("time", duration=times)],
-                columns=columns,
-            )
+        """Send every buffered row."""
+        self._send(list(self._rows))
+
+    def _send(self, keys: list[str | tuple[str, ...]]) -> None:
+        batches: dict[tuple[int, ...], tuple[list, list, list]] = {}
+        for key in keys:
+            rows = self._rows.pop(key, None)
+            if rows is None:
+                continue
+            _, fields, arrays = _batch_for(batches, rows)
+            if isinstance(key, str):
+                for name, values in rows.values.items():
+                    arrays.append(_encode(name, values, rows.lengths))
+                    fields.append(_field(name, key, arrays[-1].type))
+                continue
+            V = np.stack(rows.values["Scalars:scalars"])  # (T, k)
+            offsets = pa.array(np.arange(len(V) + 1, dtype=np.int32))
+            for j, path in enumerate(key):
+                arrays.append(pa.ListArray.from_arrays(offsets, pa.array(V[:, j])))
+                fields.append(_field("Scalars:scalars", path, arrays[-1].type))
+        for index, fields, arrays in batches.values():
+            fields = [pa.field(n, _INDEX_TYPES[n], metadata={"rerun:kind": "index",
+                                                            "rerun:index_name": n})
+                      for n in TIMELINES] + fields
+            batch = pa.RecordBatch.from_arrays([*index, *arrays], schema=pa.schema(fields))
+            rr.send_record_batch(batch, recording=self.stream)
 
 
-def _columns(archetype: Any, data: dict[str, Any], lens: list[int]) -> Any:
-    """`archetype`'s columns of `data`, partitioned into rows of `lens` instances."""
-    columns = archetype.columns(**data)
-    return columns.partition(lens) if any(n != 1 for n in lens) else columns
+def _batch_for(batches: dict, rows: _Rows) -> tuple[list, list, list]:
+    """The (index arrays, fields, arrays) of the record batch for `rows`' ticks."""
+    key = tuple(rows.ticks)
+    if key not in batches:
+        ns = np.round(np.asarray(rows.times) * 1e9).astype(np.int64)
+        index = [pa.array(rows.ticks, pa.int64()), pa.array(ns, pa.duration("ns"))]
+        batches[key] = (index, [], [])
+    return batches[key]
 
 
-def _concat(values: list) -> Any:
-    """Stack one component's rows: arrays along axis 0, lists of strips or strings joined."""
-    first = values[0]
-    if isinstance(first, np.ndarray):
-        return np.concatenate([np.atleast_1d(v) if v.ndim < 2 else v for v in values])
-    if isinstance(first, list):
-        return [x for v in values for x in v]
-    return np.asarray(values)
+def _field(name: str, path: str, dtype: pa.DataType) -> pa.Field:
+    """The Arrow field of component `name` at entity `path`, with Rerun's metadata."""
+    archetype, component_type, _ = COMPONENTS[name]
+    metadata = {"rerun:kind": "data", "rerun:entity_path": path, "rerun:component": name}
+    if archetype is not None:
+        metadata["rerun:archetype"] = f"rerun.archetypes.{archetype}"
+        metadata["rerun:component_type"] = f"rerun.components.{component_type}"
+    return pa.field(name, dtype, metadata=metadata)
+
+
+def _encode(name: str, values: list, lengths: list[int]) -> pa.Array:
+    """One list-per-row Arrow column of component `name` from its rows."""
+    kind = COMPONENTS[name][2]
+    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32))
+    if kind == "str":
+        flat: pa.Array = pa.array([x for v in values for x in v], pa.utf8())
+    else:
+        X = np.concatenate(values)
+        if kind == "color":
+            X = X.astype(np.uint32)
+            alpha = X[:, 3] if X.shape[1] == 4 else np.uint32(255)
+            X = (X[:, 0] << 24) | (X[:, 1] << 16) | (X[:, 2] << 8) | alpha
+            flat = pa.array(X, pa.uint32())
+        elif kind in ("f32", "f64"):
+            flat = pa.array(X.ravel(), pa.float32() if kind == "f32" else pa.float64())
+        else:
+            flat = _encode_points(kind, X)
+    return pa.ListArray.from_arrays(offsets, flat)
+
+
+def _encode_points(kind: str, X: np.ndarray) -> pa.Array:
+    """vec3 (n, 3), mat3 (n, 3, 3) stored column-major, strips (n, 2, 3) as Arrow arrays."""
+    if kind == "mat3":
+        data = pa.array(X.transpose(0, 2, 1).reshape(-1).astype(np.float32))
+        return pa.FixedSizeListArray.from_arrays(data, 9)
+    points = pa.FixedSizeListArray.from_arrays(pa.array(X.reshape(-1).astype(np.float32)), 3)
+    if kind == "vec3":
+        return points
+    n_strips, n_points = X.shape[:2]
+    offsets = pa.array(np.arange(0, n_strips * n_points + 1, n_points, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, points)
 
 
 # -- robot ----------------------------------------------------------------------------------------
@@ -172,6 +262,12 @@ def _collision_shapes(robot: MobileArm) -> list[tuple[tuple[int, pin.SE3], Any]]
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _geometry_joints(robot: MobileArm) -> tuple[int, ...]:
+    """Ids of the joints that carry collision geometry (their transforms are logged per tick)."""
+    return tuple(sorted({placement[0] for placement, _ in _collision_shapes(robot)} - {0}))
+
+
 def _geometry_model(robot: MobileArm) -> pin.GeometryModel | None:
     """The collision geometry of the default URDF (None for a model without it, e.g. the rod)."""
     from mobile_arm.urdf import mobile_arm_urdf
@@ -196,41 +292,49 @@ def robot_rows(cols: TickColumns, robot: MobileArm, q: np.ndarray,
     P = robot.positions(robot.check_configuration(q))
     k = len(P)
     colors = margin_colors(margins) if margins is not None else np.full((k, 3), 230, np.uint8)
-    cols.row("world/robot/edge_points", rr.Points3D, k, positions=P, colors=colors,
-             radii=np.full(k, EDGE_RADIUS))
+    cols.row("world/robot/edge_points", {"Points3D:positions": P, "Points3D:colors": colors}, k)
     worse = [i if margins is None or margins[i] <= margins[j] else j for i, j in LINKS]
-    cols.row("world/robot/links", rr.LineStrips3D, len(LINKS),
-             strips=[P[[i, j]] for i, j in LINKS],
-             radii=np.full(len(LINKS), robot.config.robot.link_radius),
-             colors=colors[worse])
-    if robot.model.existFrame("tool"):
-        tool = pin.updateFramePlacement(robot.model, robot.data, robot.model.getFrameId("tool"))
-        cols.row("world/robot/tool", rr.Points3D, 1, positions=tool.translation[None, :])
-    for j in range(1, robot.model.njoints):
-        M = robot.data.oMi[j]
-        cols.row(f"world/robot/model/{robot.model.names[j]}", rr.Transform3D,
-                 translation=M.translation[None, :], mat3x3=M.rotation[None, :, :])
+    cols.row("world/robot/links", {
+        "LineStrips3D:strips": P[_LINK_INDEX],
+        "LineStrips3D:radii": np.full(len(LINKS), robot.config.robot.link_radius),
+        "LineStrips3D:colors": colors[worse],
+    }, len(LINKS))
+    model, data = robot.model, robot.data
+    if model.existFrame("tool"):
+        tool = pin.updateFramePlacement(model, data, model.getFrameId("tool"))
+        cols.row("world/robot/tool", {"Points3D:positions": tool.translation[None, :]})
+    for j in _geometry_joints(robot):
+        M = data.oMi[j]
+        cols.row(f"world/robot/model/{model.names[j]}", {
+            "Transform3D:translation": M.translation[None, :],
+            "Transform3D:mat3x3": M.rotation[None, :, :],
+        })
+
+
+@functools.lru_cache(maxsize=8)
+def _margin_paths(edge_names: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(f"control/margin/{n}" for n in edge_names)
 
 
 def filter_rows(cols: TickColumns, robot: MobileArm, u_nominal: np.ndarray, res: FilterResult,
                 step_ms: float) -> None:
-    """u_nominal and u_safe (nv,), the margin of each edge point (m), the status, the active
-    constraints and the filter's solve time (ms)."""
-    nv, names = robot.nv, {rr.SeriesLines: {"names": list(robot.joint_names)}}
+    """u_nominal and u_safe (nv,) as named series, the margin of each edge point (m), the
+    status, the active constraints and the filter's solve time (ms)."""
+    names = list(robot.joint_names)
     for path, u in (("control/u_nominal", u_nominal), ("control/u_safe", res.u)):
-        cols.row(path, rr.Scalars, nv, names, scalars=np.asarray(u, dtype=float))
-    for name, m in zip(robot.edge_names, res.margins, strict=True):
-        cols.row(f"control/margin/{name}", rr.Scalars, scalars=np.array([m], dtype=float))
-    cols.row("control/status", rr.Scalars, scalars=np.array([STATUS_CODES[res.status.name]], float))
-    active = ",".join(f"{p}:{j}" for p, j in res.active)
-    cols.row("control/active", rr.AnyValues, active=[active])
-    cols.row("timing/filter_ms", rr.Scalars, scalars=np.array([step_ms], dtype=float))
+        values = {"Scalars:scalars": np.asarray(u, dtype=float), "SeriesLines:names": names}
+        cols.row(path, values, robot.nv)
+    cols.scalars(_margin_paths(tuple(robot.edge_names)), res.margins)
+    status = np.array([STATUS_CODES[res.status.name]], dtype=float)
+    cols.row("control/status", {"Scalars:scalars": status})
+    cols.row("control/active", {"active": [",".join(f"{p}:{j}" for p, j in res.active)]})
+    cols.row("timing/filter_ms", {"Scalars:scalars": np.array([step_ms], dtype=float)})
 
 
 def timing_rows(cols: TickColumns, timing_ms: dict[str, float]) -> None:
     """``timing/<stage>_ms`` for each stage of one tick."""
     for stage, ms in timing_ms.items():
-        cols.row(f"timing/{stage}_ms", rr.Scalars, scalars=np.array([ms], dtype=float))
+        cols.row(f"timing/{stage}_ms", {"Scalars:scalars": np.array([ms], dtype=float)})
 
 
 # -- sets, boxes, points ------------------------------------------------------------------------
@@ -380,8 +484,8 @@ def log_camera_pose(stream: rr.RecordingStream, world_T_camera: np.ndarray,
 def log_camera_images(stream: rr.RecordingStream, color_bgr: np.ndarray | None = None,
                       depth_m: np.ndarray | None = None, mask: np.ndarray | None = None,
                       depth_decimation: int = 4, jpeg_quality: int = 80) -> None:
-    """Colour (H, W, 3) BGR uint8 as JPEG, depth (H, W) m decimated, class mask (H, W) (ids of
-    `MASK_CLASSES`)."""
+    """Colour (H, W, 3) BGR uint8 as JPEG; depth (H, W) m and the class mask (H, W) (ids of
+    `MASK_CLASSES`), both decimated by `depth_decimation`."""
     import cv2
 
     if color_bgr is not None:
@@ -389,12 +493,14 @@ def log_camera_images(stream: rr.RecordingStream, color_bgr: np.ndarray | None =
         if ok:
             stream.log("world/camera/rgb",
                        rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
-    if depth_m is not None:
-        d = max(1, int(depth_decimation))
-        depth = np.nan_to_num(np.asarray(depth_m, dtype=np.float32)[::d, ::d])
-        stream.log("world/camera/depth", rr.DepthImage(depth, meter=1.0))
+    d = max(1, int(depth_decimation))
+    if depth_m is not None:  # millimetres as uint16 (the D435's own format), 0 = no data
+        mm = np.nan_to_num(np.asarray(depth_m, dtype=float)[::d, ::d] * 1000.0, posinf=0.0)
+        depth = np.clip(np.round(mm), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+        stream.log("world/camera/depth", rr.DepthImage(depth, meter=1000.0))
     if mask is not None:
-        stream.log("world/camera/mask", rr.SegmentationImage(np.asarray(mask, dtype=np.uint8)))
+        mask = np.asarray(mask, dtype=np.uint8)[::d, ::d]
+        stream.log("world/camera/mask", rr.SegmentationImage(mask))
 
 
 def log_mask_classes(stream: rr.RecordingStream) -> None:
@@ -405,9 +511,12 @@ def log_mask_classes(stream: rr.RecordingStream) -> None:
 
 
 # -- text, summary, blueprint -------------------------------------------------------------------
-def log_text(stream: rr.RecordingStream, message: str, level: str = "INFO") -> None:
-    """One ``log`` entry with a level (TRACE, DEBUG, INFO, WARN, ERROR, CRITICAL)."""
-    stream.log("log", rr.TextLog(message, level=level))
+def log_text(stream: rr.RecordingStream, message: str, level: str = "INFO",
+             **fields: str) -> None:
+    """One ``log`` entry with a level (TRACE, DEBUG, INFO, WARN, ERROR, CRITICAL); `fields`
+    (e.g. event, status, conflict) go with it as text columns for `mobile_arm.inspect`."""
+    extra = [rr.AnyValues(**fields)] if fields else []
+    stream.log("log", rr.TextLog(message, level=level), *extra)
 
 
 def log_summary(stream: rr.RecordingStream, summary: dict[str, Any]) -> None:

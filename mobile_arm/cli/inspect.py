@@ -1,4 +1,4 @@
-"""`mobile-arm inspect`: placeholder until its issue lands (the owner replaces this module)."""
+"""`mobile-arm inspect run.rrd`: summarise a recording headless (text, or ``--json``)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,24 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    for name in ("inspect",):
-        p = sub.add_parser(name, help=f"{name} (not built yet)")
-        p.set_defaults(run=run)
+    p = sub.add_parser(
+        "inspect",
+        help="summarise a Rerun recording of a run (headless)",
+        description="Reads a .rrd recording back with Rerun's own reader and prints ticks and "
+        "duration, the outcome, the smallest margin of each edge point and where it happened, "
+        "every braking event with its conflict, filter statuses and timing statistics per "
+        "stage. --json prints the same as one JSON object for scripts.",
+    )
+    p.add_argument("recording", metavar="RUN.rrd", help="the recording to read")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError(f"{args.command} is not built yet")
+    import json
+
+    from mobile_arm.inspect import format_text, inspect_recording
+
+    report = inspect_recording(args.recording)
+    print(json.dumps(report, indent=2) if args.json else format_text(report))
+    return 0

@@ -1,0 +1,242 @@
+"""Read a run's recording back with Rerun's own reader and summarise it for a person or a script.
+
+`inspect_recording(path)` gives a JSON-ready dict: ticks and duration, the outcome and reason
+(``run/summary``), the smallest margin of each edge point with the tick, time and position where
+it happened, every braking event with its conflict (``log``), the filter statuses, per-stage
+timing statistics (``timing/<stage>_ms``) and the count of log entries per level. `format_text`
+renders it for a terminal. Nothing here needs a display.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MARGIN_PREFIX = "/control/margin/"
+TIMING_PREFIX = "/timing/"
+
+
+@dataclass
+class _Series:
+    """Rows of one per-tick entity: ticks, times (s) and one value list per row."""
+
+    ticks: list[int] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    values: list[Any] = field(default_factory=list)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, list[Any]]:
+        order = np.argsort(self.ticks, kind="stable")
+        return (np.asarray(self.ticks)[order], np.asarray(self.times)[order],
+                [self.values[i] for i in order])
+
+
+@dataclass
+class _Recording:
+    """What `inspect_recording` reads: per-tick series by entity, log rows, static values."""
+
+    series: dict[str, _Series] = field(default_factory=dict)
+    log: list[dict[str, Any]] = field(default_factory=list)
+    static: dict[str, dict[str, Any]] = field(default_factory=dict)
+    ticks: set[int] = field(default_factory=set)
+    times: list[float] = field(default_factory=list)
+
+
+def read_recording(path: str | Path) -> _Recording:
+    """Every chunk of the ``.rrd`` file, by entity; raises OSError if it cannot be read."""
+    import rerun as rr
+
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"recording {p} does not exist")
+    if not p.is_file():
+        raise OSError(f"recording {p} is not a file (expected a .rrd file)")
+    try:
+        chunks = rr.chunk.RrdReader(str(p)).stream().to_chunks()
+    except (RuntimeError, ValueError) as e:
+        raise OSError(f"{p} is not a readable Rerun recording: {e}") from None
+    out = _Recording()
+    for chunk in chunks:
+        _add_chunk(out, str(chunk.entity_path), chunk.to_record_batch(), chunk.is_static)
+    return out
+
+
+def _add_chunk(out: _Recording, entity: str, batch: Any, static: bool) -> None:
+    names = batch.schema.names
+    if static:
+        row = {n: batch.column(n).to_pylist()[-1] for n in names if n != "rerun.controls.RowId"}
+        out.static.setdefault(entity, {}).update(row)
+        return
+    if "tick" not in names:
+        return
+    ticks = batch.column("tick").to_pylist()
+    times = (batch.column("time").cast("int64").to_numpy(zero_copy_only=False) / 1e9
+             if "time" in names else np.full(len(ticks), np.nan))
+    out.ticks.update(t for t in ticks if t is not None)
+    out.times.extend(float(t) for t in times if np.isfinite(t))
+    if entity == "/log":
+        cols = {n: batch.column(n).to_pylist() for n in names
+                if n.startswith("TextLog:") or n in ("event", "status", "conflict")}
+        for i, (tick, time) in enumerate(zip(ticks, times, strict=True)):
+            row = {k: (v[i][0] if v[i] else None) for k, v in cols.items()}
+            out.log.append({"tick": tick, "time_s": float(time), **row})
+        return
+    component = _value_component(entity, names)
+    if component is None:
+        return
+    s = out.series.setdefault(entity, _Series())
+    s.ticks.extend(ticks)
+    s.times.extend(float(t) for t in times)
+    s.values.extend(batch.column(component).to_pylist())
+
+
+def _value_component(entity: str, names: list[str]) -> str | None:
+    """The column inspect reads for an entity (None: not needed)."""
+    if entity.startswith((MARGIN_PREFIX, TIMING_PREFIX)) or entity == "/control/status":
+        return "Scalars:scalars" if "Scalars:scalars" in names else None
+    if entity == "/world/robot/edge_points" and "Points3D:positions" in names:
+        return "Points3D:positions"
+    return None
+
+
+def inspect_recording(path: str | Path) -> dict[str, Any]:
+    """The summary of a recording (see the module docstring for its keys)."""
+    rec = read_recording(path)
+    summary = _run_summary(rec)
+    ticks = sorted(rec.ticks)
+    return {
+        "path": str(path),
+        "ticks": len(ticks),
+        "first_tick": ticks[0] if ticks else None,
+        "last_tick": ticks[-1] if ticks else None,
+        "duration_s": (max(rec.times) - min(rec.times)) if rec.times else 0.0,
+        "outcome": summary.get("outcome"),
+        "reason": summary.get("reason"),
+        "summary": summary,
+        "min_margin": _min_margins(rec),
+        "braking_events": _braking_events(rec),
+        "statuses": _statuses(rec),
+        "timing_ms": _timing(rec),
+        "log_levels": dict(Counter(r.get("TextLog:level") or "INFO" for r in rec.log)),
+        "errors": [r["TextLog:text"] for r in rec.log
+                   if r.get("TextLog:level") in ("ERROR", "CRITICAL")],
+    }
+
+
+def _run_summary(rec: _Recording) -> dict[str, Any]:
+    text = rec.static.get("/run/summary", {}).get("TextDocument:text")
+    if not text:
+        return {}
+    try:
+        value = json.loads(text[0] if isinstance(text, list) else text)
+    except json.JSONDecodeError:
+        return {}
+    return value if isinstance(value, dict) else {}
+
+
+def _min_margins(rec: _Recording) -> dict[str, dict[str, Any]]:
+    """Per edge point: the smallest margin (m), its tick, time (s) and position (m) if logged."""
+    names = rec.static.get("/world/robot", {}).get("edge_names") or []
+    positions = rec.series.get("/world/robot/edge_points")
+    at_tick: dict[int, Any] = {}
+    if positions is not None:
+        at_tick = dict(zip(positions.ticks, positions.values, strict=True))
+    out = {}
+    for entity, s in sorted(rec.series.items()):
+        if not entity.startswith(MARGIN_PREFIX):
+            continue
+        point = entity[len(MARGIN_PREFIX):]
+        ticks, times, values = s.arrays()
+        m = np.array([v[0] if v else np.nan for v in values], dtype=float)
+        if not np.any(np.isfinite(m)):
+            continue
+        i = int(np.nanargmin(m))
+        entry: dict[str, Any] = {"margin_m": float(m[i]), "tick": int(ticks[i]),
+                                 "time_s": float(times[i]), "position": None}
+        P = at_tick.get(int(ticks[i]))
+        if P is not None and point in names and names.index(point) < len(P):
+            entry["position"] = [float(x) for x in P[names.index(point)]]
+        out[point] = entry
+    return out
+
+
+def _braking_events(rec: _Recording) -> list[dict[str, Any]]:
+    """Each braking event: tick, time, status, conflict and how many ticks it lasted."""
+    events: list[dict[str, Any]] = []
+    for row in sorted(rec.log, key=lambda r: (r["tick"], r["time_s"])):
+        if row.get("event") == "brake":
+            events.append({"tick": row["tick"], "time_s": row["time_s"],
+                           "status": row.get("status"), "conflict": row.get("conflict"),
+                           "ticks": None})
+        elif row.get("event") == "release" and events and events[-1]["ticks"] is None:
+            events[-1]["ticks"] = row["tick"] - events[-1]["tick"]
+    return events
+
+
+def _statuses(rec: _Recording) -> dict[str, int]:
+    """Ticks per filter status (from ``control/status``)."""
+    from mobile_arm.rerun_log import STATUS_CODES
+
+    s = rec.series.get("/control/status")
+    if s is None:
+        return {}
+    names = {code: name for name, code in STATUS_CODES.items()}
+    counts = Counter(names.get(int(v[0]), str(v[0])) for v in s.values if v)
+    return dict(counts)
+
+
+def _timing(rec: _Recording) -> dict[str, dict[str, float]]:
+    """Per stage: count, median, p99, max and mean (ms)."""
+    out = {}
+    for entity, s in sorted(rec.series.items()):
+        if not entity.startswith(TIMING_PREFIX):
+            continue
+        stage = entity[len(TIMING_PREFIX):].removesuffix("_ms")
+        ms = np.array([v[0] for v in s.values if v], dtype=float)
+        if len(ms):
+            out[stage] = {"count": len(ms), "median": float(np.median(ms)),
+                          "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
+                          "mean": float(ms.mean())}
+    return out
+
+
+def format_text(report: dict[str, Any]) -> str:
+    """The report as lines for a terminal."""
+    lines = [f"recording {report['path']}",
+             f"  ticks {report['ticks']} ({report['first_tick']}..{report['last_tick']}), "
+             f"duration {report['duration_s']:.3f} s"]
+    outcome = report["outcome"] or "(none recorded)"
+    lines.append(f"  outcome {outcome}" + (f": {report['reason']}" if report["reason"] else ""))
+    if report["statuses"]:
+        lines.append("  filter statuses " + ", ".join(f"{k} {v}"
+                                                      for k, v in report["statuses"].items()))
+    if report["min_margin"]:
+        lines.append("  smallest margin per edge point:")
+        worst = sorted(report["min_margin"].items(), key=lambda kv: kv[1]["margin_m"])
+        for point, e in worst:
+            where = "" if e["position"] is None else " at ({:+.3f}, {:+.3f}, {:+.3f}) m".format(
+                *e["position"])
+            lines.append(f"    {point:<16} {e['margin_m'] * 1000:9.3f} mm  tick {e['tick']} "
+                         f"(t = {e['time_s']:.3f} s){where}")
+    events = report["braking_events"]
+    lines.append(f"  braking events: {len(events)}")
+    for e in events:
+        lasted = "until the end" if e["ticks"] is None else f"{e['ticks']} ticks"
+        lines.append(f"    tick {e['tick']} (t = {e['time_s']:.3f} s) {e['status']}, {lasted}: "
+                     f"{e['conflict']}")
+    if report["timing_ms"]:
+        lines.append("  timing (ms)          median       p99       max   count")
+        for stage, t in report["timing_ms"].items():
+            lines.append(f"    {stage:<16} {t['median']:9.3f} {t['p99']:9.3f} {t['max']:9.3f} "
+                         f"{t['count']:7d}")
+    levels = ", ".join(f"{k} {v}" for k, v in sorted(report["log_levels"].items()))
+    lines.append(f"  log entries: {levels or 'none'}")
+    lines.extend(f"    ERROR {msg}" for msg in report["errors"])
+    return "\n".join(lines)
+
+
+__all__ = ["format_text", "inspect_recording", "read_recording"]
