@@ -51,9 +51,6 @@ JOINT_TOL = 1e-9  # rad or m: a joint this close past a limit is at the limit (r
 MAX_NOMINAL = 1e3  # |u_p| beyond this many velocity limits is rejected as bad input
 NO_JOINT_MOVES_IT = " is within the margin and no joint moves it"
 
-# p × n for rows of P and N: P[:, _C1] * N[:, _C2] − P[:, _C2] * N[:, _C1].
-_C1, _C2 = np.array([1, 2, 0]), np.array([2, 0, 1])
-
 
 class Status(enum.Enum):
     """Outcome of one filter step; the BRAKE_* ones return u = 0."""
@@ -165,6 +162,8 @@ class SafetyFilter:
         #: (k,) margin δ_k (m) of each edge point in a polytope: max(margin, dt A_k / 2γ).
         self.edge_margins = self._margins(0.0)
         self._polytope_radii = robot.edge_radii + self.edge_margins
+        self._reach_h = (self.speed_bound / self.gamma)[:, None]  # γ h ≥ V_k: cannot bind
+        self._support = robot.support[:, 0]  # (k, nv)
         self._wheels, self._wheel_up = self._wheel_terms()
 
     def margins_for(self, safe_set: SafeSet) -> np.ndarray:
@@ -261,38 +260,35 @@ class SafetyFilter:
         """Barrier rows n·J_k u ≤ γ h that can bind, as (flat (edge point, face) indices, unit
         rows C (n, nv), bounds d (n,)), or the message of a row that cannot hold.
 
-        A row's normal speed is at most the point's speed bound V_k (‖n‖ ≤ 1), so rows with
-        γ h ≥ V_k are dropped before they are built; the rest are built from Pinocchio's joint
-        Jacobian in two matmuls, n·(J_lin + J_ang × p) = n·J_lin + (p × n)·J_ang, masked by the
-        joints that move the point, then judged by their exact reach (module docstring).
+        A row's normal speed is at most the point's speed bound V_k (‖n‖ ≤ 1), so only rows
+        with γ h < V_k are built (by the safe set, from Pinocchio's joint Jacobian), masked by
+        the joints that move the point, then judged by their exact reach (module docstring).
         """
-        d = h.ravel() * self.gamma
-        flat = (d < np.repeat(self.speed_bound, h.shape[1])).nonzero()[0]
-        points, faces = np.divmod(flat, h.shape[1])
-        N = safe_set.normals(P, points, faces)  # (n, 3)
-        Pk = P.take(points, axis=0)
-        X = Pk[:, _C1] * N[:, _C2] - Pk[:, _C2] * N[:, _C1]  # p × n
-        C = N.dot(J[:3])
-        C += X.dot(J[3:])
-        C *= self.robot.support[points, 0]
-        d = d.take(flat)
+        m = h.shape[1]
+        flat = np.flatnonzero(h < self._reach_h)
+        C = safe_set.cbf_rows(P, J, flat)
+        points = flat // m
+        C *= self._support.take(points, axis=0)
+        d = h.take(flat)
+        d *= self.gamma
         reach = np.abs(C).dot(self.v_max)
-        stuck = reach + d < -ROW_NOISE
-        if stuck.any():
-            i = int(np.argmax(stuck))
-            name = self._row_name(flat[i], h.shape[1])
+        slack = reach + d
+        if len(flat) and slack.min() < -ROW_NOISE:
+            i = int(np.argmin(slack))
+            name = self._row_name(flat[i], m)
             if reach[i] <= ROW_NOISE:
                 return name + NO_JOINT_MOVES_IT
             return (
                 f"{name} is within the margin and must move back at {-d[i]:.3g} m/s, faster "
                 f"than the velocity limits allow ({reach[i]:.3g} m/s)"
             )
-        keep = ((reach > d) & (reach > ROW_NOISE)).nonzero()[0]
-        C, d = C.take(keep, axis=0), d.take(keep)
+        keep = np.flatnonzero(reach > np.maximum(d, ROW_NOISE))
+        if len(keep) < len(flat):
+            flat, C, d = flat.take(keep), C.take(keep, axis=0), d.take(keep)
         norm = np.sqrt(np.einsum("ij,ij->i", C, C))
         C /= norm[:, None]
         d /= norm
-        return flat.take(keep), C, d
+        return flat, C, d
 
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity bounds ∩ joint-limit barriers: −γ_j (q − lo) ≤ u ≤ γ_j (hi − q)."""

@@ -5,9 +5,9 @@ ellipsoid), ``grad_h(P)`` (n, m, 3), ``contains(P)`` (n,), ``margin(P)`` (n,) th
 barrier value, and ``eroded(r)``, a set whose every point has its r-ball inside this one.
 The safety filter needs, without building new sets, the barriers of the set eroded by a radius
 per point, in metres: ``barrier_values(P, radii)`` (k, m), 1-Lipschitz in p (so an edge point
-moving at speed v changes them at most at rate v), and the outward normals −∇h of chosen
-(point, face) pairs, ``normals(P, points, faces)`` (n, 3), from which it builds the CBF rows
-``−∇h·J u ≤ γ h``; `curvature` bounds ‖∇²h‖ (0 for a polytope) for the inter-tick bound.
+moving at speed v changes them at most at rate v), and the CBF rows ``−∇h·J_k`` of chosen
+(point, face) pairs, ``cbf_rows(P, J, flat)``, built from the robot's joint Jacobian J (6, nv);
+`curvature` bounds ‖∇²h‖ (0 for a polytope) for the inter-tick bound.
 """
 
 from __future__ import annotations
@@ -30,11 +30,21 @@ class SafeSet(Protocol):
         radii (k,): ≥ 0 exactly where the point's ball lies inside the set."""
         ...
 
-    def normals(self, P: np.ndarray, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-        """(n, 3) −∇h of face faces[i] at point P[points[i]] (norm ≤ 1)."""
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """(n, nv) rows −∇h_kj · (J_lin + J_ang × p_k) for flat = k·m + j, J (6, nv) the world
+        joint Jacobian (linear rows first); the caller masks the joints that do not move p_k."""
         ...
 
     def contains(self, P: np.ndarray) -> np.ndarray: ...
+
+
+# p × n for rows of P and N: P[:, _C1] * N[:, _C2] − P[:, _C2] * N[:, _C1].
+_C1, _C2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    """(3, 3) [a]×, with [a]× w = a × w."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 def _points(P: np.ndarray) -> np.ndarray:
@@ -55,6 +65,7 @@ class Polytope:
     chebyshev_center: np.ndarray = field(init=False, repr=False)  # (3,)
     chebyshev_radius: float = field(init=False, repr=False)
     _At: np.ndarray = field(init=False, repr=False)  # (3, m) Aᵀ, contiguous
+    _K: np.ndarray = field(init=False, repr=False)  # (4m, 6) see cbf_rows
     curvature: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:
@@ -80,6 +91,12 @@ class Polytope:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "_At", np.ascontiguousarray(A.T))
+        # Row (k, j) at joint v is a_j·J_lin + p_k·(a_j × J_ang): with Z = K J, rows i·m + j of
+        # Z (i < 3) hold (a_j × J_ang)_i and rows 3m + j hold a_j·J_lin.
+        K = np.zeros((4, len(b), 6))
+        K[3, :, :3] = A
+        K[:3, :, 3:] = np.stack([_skew(a) for a in A], axis=1)
+        object.__setattr__(self, "_K", K.reshape(-1, 6))
         object.__setattr__(self, "chebyshev_radius", radius)
 
     @classmethod
@@ -120,8 +137,14 @@ class Polytope:
         h -= radii[:, None]
         return h
 
-    def normals(self, P: np.ndarray, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-        return self.A.take(faces, axis=0)
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """Every (point, face) row from two matmuls, P Z[:3m] + Z[3m:] with Z = K J; then the
+        chosen ones."""
+        m, nv = len(self.b), J.shape[1]
+        Z = self._K.dot(J)
+        rows = P.dot(Z[: 3 * m].reshape(3, m * nv))
+        rows += Z[3 * m :].reshape(-1)
+        return rows.reshape(-1, nv).take(flat, axis=0)
 
     def vertices(self) -> np.ndarray:
         """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""
@@ -237,9 +260,13 @@ class Ellipsoid:
         w = (_points(P) - self.center) @ self._inv
         return (self._sigma_min * (1.0 - np.linalg.norm(w, axis=1)) - radii)[:, None]
 
-    def normals(self, P: np.ndarray, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-        """σ_min S⁻¹ ŵ with ŵ = w/‖w‖, w = S⁻¹(p − c) (0 at the centre), norm ≤ 1."""
-        w = (_points(P)[points] - self.center) @ self._inv
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """n·(J_lin + J_ang × p) = n·J_lin + (p × n)·J_ang with the outward normal
+        n = −∇h = σ_min S⁻¹ ŵ, ŵ = w/‖w‖, w = S⁻¹(p − c) (0 at the centre; ‖n‖ ≤ 1)."""
+        Pk = _points(P)[flat]
+        w = (Pk - self.center) @ self._inv
         norm = np.linalg.norm(w, axis=1, keepdims=True)
         unit = np.divide(w, norm, out=np.zeros_like(w), where=norm > 0)
-        return self._sigma_min * unit @ self._inv
+        N = self._sigma_min * unit @ self._inv
+        X = Pk[:, _C1] * N[:, _C2] - Pk[:, _C2] * N[:, _C1]
+        return N @ J[:3] + X @ J[3:]
