@@ -201,7 +201,11 @@ def travel_path(
                        obstacles, lower, upper)
     start = tuple(int(np.argmin(np.abs(a - q[i]))) for a, i in zip(axes, body.guide, strict=True))
     free[start] = True  # the robot is there; its real clearance is checked by coal
-    goal_nodes = free & _in_goal(goal, grid[..., :2], cfg.goal_margin)
+    in_goal = _in_goal(goal, grid[..., :2], cfg.goal_margin)
+    if not in_goal.any():
+        return TravelPath(False, f"no base position of the {step:.3g} m grid over the workspace "
+                          "lies in the goal region: it is outside the workspace or too small")
+    goal_nodes = free & in_goal
     if not goal_nodes.any():
         return TravelPath(False, "the goal region is blocked: no collision-free pose of the robot "
                           "(in its travel posture) has its base inside it")
@@ -223,11 +227,14 @@ def _axis(x0: float, lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def _in_goal(goal: Goal, xy: np.ndarray, margin: float) -> np.ndarray:
+    """Grid nodes `margin` deep in the goal, or less deep (never on its edge, which the robot
+    would approach without entering) for a goal region narrower than twice the margin."""
     flat = xy.reshape(-1, 2)
-    inside = goal.contains(flat, margin)
-    if not np.any(inside):  # a goal region narrower than twice the margin
-        inside = goal.contains(flat)
-    return np.asarray(inside).reshape(xy.shape[:-1])
+    for depth in (margin, margin / 2, margin / 5, margin / 20):
+        inside = np.asarray(goal.contains(flat, depth))
+        if inside.any():
+            break
+    return inside.reshape(xy.shape[:-1])
 
 
 def _footprints(obstacles: Sequence[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

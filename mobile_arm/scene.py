@@ -170,6 +170,9 @@ def scene_from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
     kind = robot.get("kind", "mobile_arm")
     _expect(kind in KINDS, "robot.kind", kind, f"one of {list(KINDS)}")
     rod = kind == "rod"
+    other = "joints" if rod else "length"
+    _expect(other not in robot, f"robot.{other}", robot.get(other),
+            f"no {other} for kind = {kind!r}")
     n = 2 if rod else 3
     length = _number(robot.get("length", 1.4), "robot.length", positive=True) if rod else 0.0
     joints = _joints(robot.get("joints", list(ARM_JOINTS)), rod)

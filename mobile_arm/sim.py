@@ -50,6 +50,7 @@ class SimResult:
     clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     edge_names: tuple[str, ...] = ()
     joint_names: tuple[str, ...] = ()
+    samples_ms: dict[str, np.ndarray] = field(default_factory=dict)  # per tick (per region: iris)
 
     @property
     def q_final(self) -> np.ndarray:
@@ -259,6 +260,7 @@ class _Run:
         result.margins = np.array(self.margins).reshape(-1, len(self.robot.edge_names))
         result.clearance = np.array(self.clearance)
         stages = {**self.times, "iris": planner.iris_ms}
+        result.samples_ms = {k: np.array(v) for k, v in stages.items()}
         result.timing_ms = {k: _stats(v) for k, v in stages.items() if v}
         if self.recorder is not None:
             self.recorder.log_outcome(outcome, reason, result.to_json())
