@@ -85,12 +85,13 @@ class MecanumDriver(SerialLink):
         self._check()
         v = np.asarray(velocity, dtype=float)
         if v.shape != (3,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"base velocity must be 3 finite values, got {velocity!r}")
+            raise ValueError("base velocity must be 3 finite values (vx, vy m/s, wz rad/s), "
+                             f"got ({_fmt(v.ravel())})")
         sent = self.kinematics.saturate(v)
         if sent is not v:
             self.stats["saturated"] += 1
-            warnings.warn(f"base velocity {v} exceeds the wheel-speed limit "
-                          f"{self.kinematics.max_wheel_speed} m/s; scaled to {sent}",
+            warnings.warn(f"base velocity ({_fmt(v)}) exceeds the wheel-speed limit "
+                          f"{self.kinematics.max_wheel_speed:g} m/s; scaled to ({_fmt(sent)})",
                           frames.SaturationWarning, stacklevel=2)
         frame = frames.encode_command(sent)
         self._write(frame)
@@ -201,3 +202,7 @@ class MecanumDriver(SerialLink):
                 self._set_fault(DriverTimeout(
                     f"no valid feedback frame from the base on {self.port} for "
                     f"{self.cfg.feedback_timeout} s; zero velocity sent, call recover()"))
+
+
+def _fmt(v: np.ndarray) -> str:
+    return ", ".join(f"{x:.4g}" for x in v)

@@ -209,9 +209,10 @@ class MirobotDriver(SerialLink):
         self._stream = None
         q_deg = rads_to_degs(q)
         if q_deg.shape != (6,) or not np.all(np.isfinite(q_deg)):
-            raise ValueError(f"joint target must be 6 finite angles, got {q!r}")
+            raise ValueError(f"joint target must be 6 finite angles J1..J6, got {q_deg.size}: "
+                             f"({', '.join(f'{v:.4g}' for v in q_deg.ravel())}) deg")
         if speed is not None and not (math.isfinite(speed) and speed > 0):
-            raise ValueError(f"move speed must be a positive number of rad/s, got {speed!r}")
+            raise ValueError(f"move speed must be a positive number of rad/s, got {speed:.4g}")
         start = rads_to_degs(self.status().joints)
         target = start + q_deg if relative else q_deg
         self.check_limits(degs_to_rads(target))
@@ -231,7 +232,8 @@ class MirobotDriver(SerialLink):
         now = time.monotonic()
         qdot_deg = rads_to_degs(qdot)
         if qdot_deg.shape != (6,) or not np.all(np.isfinite(qdot_deg * dt)):
-            raise ValueError(f"joint velocity must be 6 finite values, got {qdot!r}")
+            raise ValueError("joint velocity must be 6 finite values J1..J6, got "
+                             f"({', '.join(f'{v:.4g}' for v in qdot_deg.ravel())}) deg/s")
         peak = float(np.max(np.abs(qdot_deg) / self.vmax_deg_s))
         if peak > 1.0:
             qdot_deg = qdot_deg / peak

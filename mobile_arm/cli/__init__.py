@@ -49,7 +49,8 @@ class _Version(argparse.Action):
             text = version("mobile-arm")
         except PackageNotFoundError:
             text = "unknown (not installed)"
-        parser.exit(0, f"mobile-arm {text}\n")
+        print(f"mobile-arm {text}")
+        parser.exit(0)
 
 
 def build_parser() -> argparse.ArgumentParser:

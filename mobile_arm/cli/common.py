@@ -103,10 +103,11 @@ def signals_deferred() -> Iterator[None]:
 
 _API_HINTS = (  # Python API advice in library messages → what an operator types
     (re.compile(r"call recover\(\), then home\(\) or unlock\(\)"),
-     "then run `mobile-arm arm home` (or `mobile-arm arm unlock`)"),
+     "run `mobile-arm arm home` (or `mobile-arm arm unlock`)"),
     (re.compile(r"home\(\) or unlock\(\)"), "`mobile-arm arm home` or `mobile-arm arm unlock`"),
+    (re.compile(r"\(home or unlock first\)"),
+     "(run `mobile-arm arm home` or `mobile-arm arm unlock` first)"),
     (re.compile(r"[,;]? ?call recover\(\)"), ""),
-    (re.compile(r"\(axes locked; \)"), "(axes locked)"),
 )
 
 

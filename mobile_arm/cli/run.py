@@ -1,15 +1,69 @@
-"""`mobile-arm run`: placeholder until its issue lands (the owner replaces this module)."""
+"""`mobile-arm run`: the onboard daemon, on the robot or on simulated hardware.
+
+    mobile-arm run --config robot.toml                 # the robot: serial ports, RealSense
+    mobile-arm run --sim [--scene FILE] [--seed S]     # both firmware simulators on ptys, a
+                                                       # synthetic camera, the real daemon
+    mobile-arm run --sim --record run.rrd              # one Rerun recording of the run
+
+JSON lines on stdout (one per event: every state transition, safe stops, the summary), a
+one-screen summary on stderr. Exit codes: 0 done, 2 fault (safe stop), 3 mission failed (the
+planner or the grasp gave up; safe stop), 128 + N after signal N (SIGTERM: 143). A bad config
+file fails before anything connects.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    for name in ("run",):
-        p = sub.add_parser(name, help=f"{name} (not built yet)")
-        p.set_defaults(run=run)
+    p = sub.add_parser("run", help="run the onboard daemon (robot, or --sim)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sim", action="store_true",
+                   help="simulated hardware: firmware simulators on ptys, synthetic camera")
+    p.add_argument("--scene", metavar="FILE",
+                   help="scene file (default: [daemon] scene; with --sim a seeded grasp room)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the built-in --sim scene")
+    p.add_argument("--no-grasp", action="store_true", help="end in the goal region")
+    try:
+        from mobile_arm.recording import add_arguments
+    except ImportError:  # pragma: no cover - the recording module is part of the package
+        pass
+    else:
+        add_arguments(p)
+    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    raise RuntimeError(f"{args.command} is not built yet")
+    from mobile_arm.runtime.config import load_settings
+
+    settings = load_settings(getattr(args, "config", None))  # before anything connects
+    from mobile_arm.robot import MobileArm
+    from mobile_arm.runtime.launch import launch
+
+    robot = MobileArm.load(config=settings.core)
+    scene = _scene(args, settings)
+    result = launch(robot, scene, settings, sim=args.sim, seed=args.seed,
+                    grasp=settings.daemon.grasp and not args.no_grasp,
+                    record=_option(args, "record", settings.daemon.record),
+                    live=_option(args, "live", settings.daemon.live))
+    print(result.screen(), file=sys.stderr)
+    return result.exit_code
+
+
+def _option(args: argparse.Namespace, name: str, default: str) -> str | None:
+    value = getattr(args, name, None)
+    return value if value is not None else (default or None)
+
+
+def _scene(args: argparse.Namespace, settings: Any) -> Any:
+    from mobile_arm.scene import grasp_room, load_scene
+
+    path = args.scene or settings.daemon.scene
+    if path:
+        return load_scene(path)
+    if args.sim:
+        return grasp_room(args.seed, settings.core)
+    raise ValueError("no scene: give --scene FILE or [daemon] scene (the goal region or target)")
