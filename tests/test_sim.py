@@ -162,3 +162,29 @@ def test_cli_scene_outcome_not_reached(capsys, tmp_path: Path) -> None:
 def test_cli_bad_length(capsys) -> None:
     rc, _, err = run_cli(capsys, "sim", "maze", "--length", "nan")
     assert rc == 1 and "--length" in err
+
+
+def test_recording_read_back(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    from mobile_arm.recording import Recorder
+
+    room = random_room(1)
+    path = tmp_path / "run.rrd"
+    with Recorder(path) as rec:
+        r = simulate(room, recorder=rec, max_ticks=40)
+    assert r.outcome == "timeout"
+    chunks = list(RrdReader(str(path)).stream().to_chunks())
+    paths = {c.entity_path for c in chunks}
+    expected = {"/world/obstacles", "/world/safe_set/current", "/world/goal_region",
+                "/world/robot/edge_points", "/world/robot/links", "/control/u_nominal",
+                "/control/u_safe", "/control/margin/J1", "/timing/planner_ms",
+                "/timing/filter_ms", "/timing/check_ms"}
+    assert expected <= paths
+    assert {f"/world/safe_set/corridor/{i}" for i in range(r.regions)} <= paths
+    boxes = next(c for c in chunks if c.entity_path == "/world/obstacles").to_record_batch()
+    centers = np.array(boxes.column("Boxes3D:centers").to_pylist()[0])
+    quats = np.array(boxes.column("Boxes3D:quaternions").to_pylist()[0])
+    np.testing.assert_allclose(centers, [b.center for b in room.obstacles], atol=1e-6)
+    np.testing.assert_allclose(np.abs(quats), [np.abs(b.quaternion_xyzw()) for b in room.obstacles],
+                               atol=1e-6)
