@@ -317,3 +317,28 @@ def test_arm_moves_after_a_clean_session(arm_sim: MirobotSim) -> None:
         drv.home()
         drv.move_joints(np.radians([3, 0, 0, 0, 0, 0]))
     assert np.isclose(arm_sim.joints_deg()[0], 3.0, atol=1e-3)
+
+
+# -- benchmarks ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("bench", ["bench_drivers", "bench_perception"])
+def test_bench_help_needs_nothing_heavy(bench: str) -> None:
+    path = Path(__file__).parents[1] / "tools" / f"{bench}.py"
+    code = (f"import runpy, sys; sys.argv = ['{bench}', '--help']\n"
+            f"try:\n    runpy.run_path({str(path)!r}, run_name='__main__')\n"
+            "except SystemExit as e:\n    assert e.code == 0\n"
+            "print(sorted(m for m in ('numpy', 'cv2', 'serial', 'pinocchio') if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60, check=True)
+    assert "usage:" in proc.stdout and "target" in proc.stdout.lower()
+    assert proc.stdout.strip().endswith("[]")
+
+
+def test_bench_verdict_prints_missed_and_fails(capsys: pytest.CaptureFixture[str]) -> None:
+    import runpy
+
+    bench = runpy.run_path(str(Path(__file__).parents[1] / "tools" / "bench_drivers.py"))
+    assert bench["verdict"]("CPU 6.00 %", False, "≤ 5 %") == 1
+    assert bench["verdict"]("CPU 4.00 %", True, "≤ 5 %") == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out == ["CPU 6.00 % (target ≤ 5 %): MISSED", "CPU 4.00 % (target ≤ 5 %): OK"]

@@ -5,7 +5,8 @@
 Prints: `?` status round-trip (median, p99) through MirobotDriver and the simulator; encode and
 decode cost of base frames (µs); CPU time of both drivers at a 50 Hz control rate (this
 process's threads only: the simulators run in a subprocess, `mobile-arm sim-hw`), as a percentage
-of one core (target ≤ 5 %).
+of one core (target ≤ 5 %: prints MISSED and exits 1 when it is missed).
+Needs only the runtime dependencies (no extra).
 """
 
 from __future__ import annotations
@@ -16,12 +17,13 @@ import subprocess
 import sys
 import time
 import timeit
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    from drivers.mecanum import MecanumDriver
+    from drivers.mirobot import MirobotDriver
 
-from drivers import frames
-from drivers.mecanum import MecanumDriver
-from drivers.mirobot import MirobotDriver
+CPU_TARGET = 5.0  # % of one core for both drivers at 50 Hz
 
 
 def start_sims() -> tuple[subprocess.Popen, str, str]:
@@ -43,6 +45,10 @@ def bench_status(arm: MirobotDriver, n: int = 500) -> tuple[float, float]:
 
 
 def bench_codec() -> dict[str, float]:
+    import numpy as np
+
+    from drivers import frames
+
     v = np.array([0.2, -0.1, 0.3])
     fb = frames.encode_feedback(False, v, np.array([0, 0, 9.8]), np.array([0, 0, 0.3]), 24.5)
     stream = fb * 100
@@ -58,6 +64,8 @@ def bench_codec() -> dict[str, float]:
 
 def bench_cpu(arm: MirobotDriver, base: MecanumDriver, seconds: float) -> float:
     """CPU % of one core used by this process while both drivers run a 50 Hz loop."""
+    import numpy as np
+
     qdot = np.radians([10.0, 5.0, -5.0, 10.0, 5.0, 10.0])
     period = 0.02
     t0, c0 = time.monotonic(), time.process_time()
@@ -77,6 +85,9 @@ def main() -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=5.0, help="length of the CPU run (s)")
     args = p.parse_args()
+    from drivers.mecanum import MecanumDriver
+    from drivers.mirobot import MirobotDriver
+
     proc, arm_port, base_port = start_sims()
     try:
         with MirobotDriver(arm_port) as arm, MecanumDriver(base_port) as base:
@@ -87,12 +98,18 @@ def main() -> int:
                 print(f"{name:16s} {us:7.2f} µs per frame")
             base.wait_feedback()
             cpu = bench_cpu(arm, base, args.seconds)
-            print(f"CPU of both drivers at 50 Hz: {cpu:.2f} % of one core (target <= 5 %)")
             print(f"arm stats {arm.stats}\nbase stats {base.stats}")
     finally:
         proc.terminate()
         proc.wait(timeout=5)
-    return 0
+    return verdict(f"CPU of both drivers at 50 Hz: {cpu:.2f} % of one core", cpu <= CPU_TARGET,
+                   f"≤ {CPU_TARGET:g} %")
+
+
+def verdict(measured: str, ok: bool, target: str) -> int:
+    """Print the measurement against its target, OK or MISSED; the exit code (1 if missed)."""
+    print(f"{measured} (target {target}): {'OK' if ok else 'MISSED'}")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

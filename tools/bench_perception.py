@@ -1,6 +1,9 @@
 """Benchmark: 640 x 480 frame -> world boxes, per stage, on one core.
 
     python tools/bench_perception.py [--scenes 50] [--repeats 5]
+
+Target: median total ≤ 11 ms (90 Hz); prints MISSED and exits 1 when it is missed. Needs only
+the runtime dependencies (no extra).
 """
 
 from __future__ import annotations
@@ -8,19 +11,22 @@ from __future__ import annotations
 import argparse
 import os
 
-import cv2
-import numpy as np
-
-from perception import Detector, Intrinsics, NoiseModel, render
-from perception.pipeline import STAGES
-from perception.synthetic import random_view
+BUDGET_MS = 11.0  # median total per frame
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", type=int, default=50)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenes", type=int, default=50, help="random scenes (default 50)")
+    parser.add_argument("--repeats", type=int, default=5, help="passes over them (default 5)")
     args = parser.parse_args()
+    import cv2
+    import numpy as np
+
+    from perception import Detector, Intrinsics, NoiseModel, render
+    from perception.pipeline import STAGES
+    from perception.synthetic import random_view
+
     cv2.setNumThreads(1)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
@@ -46,8 +52,10 @@ def main() -> int:
     for stage, ms in timings.items():
         print(f"{stage:12s} {np.median(ms):8.3f} {np.quantile(ms, 0.9):8.3f}")
     median = float(np.median(timings["total"]))
-    print(f"total median {median:.2f} ms = {1000.0 / median:.0f} Hz (budget 11 ms, 90 Hz)")
-    return 0 if median <= 11.0 else 1
+    ok = median <= BUDGET_MS
+    print(f"total median {median:.2f} ms = {1000.0 / median:.0f} Hz "
+          f"(target ≤ {BUDGET_MS:g} ms, 90 Hz): {'OK' if ok else 'MISSED'}")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
