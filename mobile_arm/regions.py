@@ -9,8 +9,9 @@ points by alternating two steps, starting from a small ball at the seeds' mean:
    from E. Nearest obstacle first, each plane is moved `radius` toward E (so every face lies at
    distance ≥ radius from every obstacle: the region is eroded inside the loop) and every
    obstacle it already keeps out, by ≥ radius, gets no plane of its own. A plane that would cut a
-   seed off is replaced by the max-margin plane between the seeds and that box; if none leaves
-   `radius` of room, the obstacle is reported (ValueError). The workspace bounds are faces too.
+   seed off is replaced by the plane normal to the shortest segment between the seeds' convex
+   hull and that box; if that leaves less than `radius` of room, the obstacle is reported
+   (ValueError). The workspace bounds are faces too.
 2. The maximum-volume ellipsoid inscribed in the polytope (log det, primal-dual Newton steps,
    numpy only).
 
@@ -30,11 +31,11 @@ from itertools import combinations, product
 import numpy as np
 
 from mobile_arm.box import Box
-from mobile_arm.qp import INFEASIBLE, NO_BOUND, solve_lp, solve_qp
+from mobile_arm.qp import NO_BOUND, OPTIMAL, SOFT_OPTIMAL, solve_lp, solve_qp
 from mobile_arm.safe_sets import Polytope
 
 CONVERGED, ITERATION_LIMIT = "converged", "iteration_limit"
-_ROUNDING = 1e-12  # m: faces sit this much inside their exact place, against rounding
+_ROUNDING = 1e-12  # faces sit this fraction of (1 + |offset|) inside their exact place
 
 
 @dataclass(frozen=True)
@@ -53,13 +54,24 @@ class Region:
     iterations: int
     stop_reason: str
 
+    def __post_init__(self) -> None:
+        for name in ("A", "b", "C", "d"):
+            value = np.array(getattr(self, name), dtype=float)
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
     @property
     def dim(self) -> int:
         return self.A.shape[1]
 
     def contains(self, points: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """(k,) bool: which of points (k, n) (or one (n,)) satisfy A x ≤ b + tol."""
-        P = np.asarray(points, dtype=float).reshape(-1, self.dim)
+        P = np.asarray(points, dtype=float)
+        P = P.reshape(1, -1) if P.ndim == 1 else P
+        if P.ndim != 2 or P.shape[1] != self.dim:
+            raise ValueError(
+                f"points must be ({self.dim},) or (k, {self.dim}), got {np.shape(points)}"
+            )
         return np.all(self.b + tol >= P @ self.A.T, axis=1)
 
     def vertices(self) -> np.ndarray:
@@ -137,7 +149,12 @@ def iris(
 
 
 def _replace(region: Region, iterations: int, stop_reason: str) -> Region:
-    return Region(region.A, region.b, region.C, region.d, iterations, stop_reason)
+    """The region without the faces that touch it nowhere (every vertex strictly inside them,
+    so dropping them leaves the set unchanged), with its iterations and stop reason."""
+    A, b = region.A, region.b
+    V = polytope_vertices(A, b)
+    touched = np.any(np.abs(V @ A.T - b) <= 1e-9 * (1 + np.abs(b)), axis=0)
+    return Region(A[touched], b[touched], region.C, region.d, iterations, stop_reason)
 
 
 # -- input ------------------------------------------------------------------------------------
@@ -172,14 +189,14 @@ def _check_input(
             f"seed {i} {S[i].tolist()} is not strictly inside the bounds "
             f"{lo.tolist()}..{hi.tolist()}"
         )
-    r = float(radius)
+    r = _number(radius)
     if not (np.isfinite(r) and r >= 0):
-        raise ValueError(f"radius must be a finite distance ≥ 0 m, got {radius}")
+        raise ValueError(f"radius must be a finite distance ≥ 0 m, got {radius!r}")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, int | np.integer) \
             or max_iterations < 1:
         raise ValueError(f"max_iterations must be an integer ≥ 1, got {max_iterations!r}")
-    if not (np.isfinite(tolerance) and tolerance > 0):
-        raise ValueError(f"tolerance must be a positive fraction, got {tolerance}")
+    if not (np.isfinite(_number(tolerance)) and _number(tolerance) > 0):
+        raise ValueError(f"tolerance must be a positive fraction, got {tolerance!r}")
     for j, box in enumerate(obstacles):
         if not isinstance(box, Box) or box.dim != n:
             raise ValueError(f"obstacle {j} must be a {n}-D Box, got {box!r}")
@@ -192,6 +209,16 @@ def _check_input(
                 f"than radius {r} m from every obstacle"
             )
     return lo, hi, S, r
+
+
+def _number(value: object) -> float:
+    """float(value), NaN for anything that is not a real number (strings included)."""
+    if isinstance(value, str | bytes):
+        return float("nan")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return float("nan")
 
 
 @dataclass(frozen=True)
@@ -289,41 +316,67 @@ def _separating_planes(
         norm = float(np.linalg.norm(a))
         if dist[j] > 1e-12 and norm > 0:
             a /= norm
-            b = float(obs.support(a)[j]) - r - _ROUNDING
+            b = float(_offset(obs.support(a)[j], r))
         if dist[j] <= 1e-12 or norm == 0 or np.max(seeds @ a) > b:
-            a, b = _max_margin_plane(seeds, obs.corners[j], r, int(obs.index[j]))
+            a, b = _seed_plane(seeds, obs, j, r)
         rows.append(a)
         offsets.append(b)
-        excluded |= obs.support(a) >= b + r + _ROUNDING
+        excluded |= _offset(obs.support(a), r) >= b  # kept out as far as by a face of its own
         excluded[j] = True
     return np.array(rows), np.array(offsets)
 
 
-def _max_margin_plane(
-    seeds: np.ndarray, corners: np.ndarray, r: float, j: int
-) -> tuple[np.ndarray, float]:
-    """The face a·x ≤ b (unit a) with every seed inside and the box (its corners (2ⁿ, n)) at
-    distance ≥ r beyond it, from the max-margin separator min ‖w‖² s.t. w·s + β ≤ −1 (seeds),
-    w·c + β ≥ 1 (corners). Raises ValueError naming obstacle j if there is none."""
-    n = seeds.shape[1]
-    H = np.diag(np.r_[np.ones(n), 0.0])
-    rows = np.vstack([np.hstack([seeds, np.ones((len(seeds), 1))]),
-                      -np.hstack([corners, np.ones((len(corners), 1))])])
-    upper = -np.ones(len(rows))
-    w, flag = solve_qp(H, np.zeros(n + 1), rows, upper, np.full(len(rows), -NO_BOUND),
-                       eps_prox=1e-6)
-    norm = float(np.linalg.norm(w[:n]))
-    if flag == INFEASIBLE or not np.isfinite(norm) or norm == 0:
-        raise ValueError(f"the seeds' convex hull meets obstacle {j}: no convex region holds them")
-    a = w[:n] / norm
-    box_side = float(np.min(corners @ a))
+def _seed_plane(seeds: np.ndarray, obs: _Obstacles, j: int, r: float) -> tuple[np.ndarray, float]:
+    """The face a·x ≤ b (unit a) with every seed inside and box j at distance ≥ r beyond it,
+    normal to the segment between the closest points of the seeds' hull and the box. Raises
+    ValueError naming the obstacle if the hull comes closer than r."""
+    x, y = _closest_hull_points(seeds, obs.centers[j], obs.half[j], obs.R[j])
+    gap_vector = y - x
+    norm = float(np.linalg.norm(gap_vector))
+    a = gap_vector / norm if norm > 0 else np.zeros_like(x)
+    box_side = float(np.min(obs.corners[j] @ a))
     gap = box_side - float(np.max(seeds @ a))
+    name = int(obs.index[j])
+    if not gap > 0:
+        raise ValueError(f"the seeds' convex hull meets obstacle {name}: no convex region "
+                         f"holds them")
     if gap < r:
         raise ValueError(
-            f"the seeds' convex hull comes {gap:.4g} m from obstacle {j}, closer than the "
+            f"the seeds' convex hull comes {gap:.4g} m from obstacle {name}, closer than the "
             f"radius {r} m: no region holds them"
         )
-    return a, box_side - r - _ROUNDING
+    return a, float(_offset(box_side, r))
+
+
+def _closest_hull_points(
+    seeds: np.ndarray, center: np.ndarray, half: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points x of the seeds' convex hull and y of the box (center, half, R).
+
+    One seed: y is its projection onto the box. More: min ‖Sᵀλ − (c + R z)‖² over the simplex
+    λ ≥ 0, Σλ = 1 and |z| ≤ h, by daqp (proximal iterations: the Hessian is singular), in
+    coordinates centred on the seeds.
+    """
+    if len(seeds) == 1:
+        local = np.clip(R.T @ (seeds[0] - center), -half, half)
+        return seeds[0], center + R @ local
+    k, n = seeds.shape
+    origin = seeds.mean(axis=0)
+    M = np.hstack([(seeds - origin).T, -R])  # (n, k + n): x − y + c = M (λ, z)
+    c = center - origin
+    big = np.full(k, NO_BOUND)
+    v, flag = solve_qp(M.T @ M, -M.T @ c, np.r_[np.ones(k), np.zeros(n)][None, :],
+                       np.r_[big, half, 1.0], np.r_[np.zeros(k), -half, 1.0], eps_prox=1e-6)
+    if flag not in (OPTIMAL, SOFT_OPTIMAL):
+        raise RuntimeError(f"the seed-hull distance QP failed (daqp exit flag {flag})")
+    lam, z = np.clip(v[:k], 0.0, None), np.clip(v[k:], -half, half)
+    return origin + (seeds - origin).T @ (lam / lam.sum()), center + R @ z
+
+
+def _offset(support: np.ndarray | float, r: float) -> np.ndarray | float:
+    """Face offset b for a box whose support along the face normal is `support`: the box at
+    distance r beyond the face, less a rounding margin."""
+    return support - r - _ROUNDING * (1.0 + np.abs(support))
 
 
 # -- maximum-volume inscribed ellipsoid -------------------------------------------------------
@@ -376,7 +429,13 @@ def _interior_point(
 
 def _primal_dual(A: np.ndarray, tol: float = 1e-10, max_steps: int = 100):
     """Newton steps on the MVIE optimality conditions for {x : A x ≤ 1} (0 strictly inside).
-    Returns (C² (n, n), centre (n,))."""
+    Returns (C² (n, n), centre (n,)).
+
+    Unknowns x (n), weights y (m), slacks z (m); h_i(y) = ‖C a_i‖ with C² = (Aᵀ diag(y) A)⁻¹,
+    −∂h/∂y = D = (Q ∘ Q) / 2h (rows), Q = A C² Aᵀ. The Newton system for
+    F = (Aᵀ(y∘h), 1 − A x − h − z, y∘z − μ) is reduced to an m×m solve with G = D + diag(z/y)
+    and an n×n one; steps keep 1 − A x, y and z positive.
+    """
     m, n = A.shape
     x = np.zeros(n)
     y = np.ones(m)
@@ -384,10 +443,6 @@ def _primal_dual(A: np.ndarray, tol: float = 1e-10, max_steps: int = 100):
     t = float(np.min(1.0 / h))
     y /= t * t  # the ellipsoid of these weights touches the nearest face
     z = np.maximum(0.1, 1.0 - t * h)
-    J = np.zeros((n + 2 * m, n + 2 * m))
-    i = np.arange(m)
-    J[n + i, n + m + i] = -1.0
-    J[n:n + m, :n] = -A
     for _ in range(max_steps):
         slack = 1.0 - A @ x
         E2 = np.linalg.inv(A.T @ (A * y[:, None]))
@@ -396,39 +451,43 @@ def _primal_dual(A: np.ndarray, tol: float = 1e-10, max_steps: int = 100):
         yz = y * z
         gap = float(yz.mean())
         mu = max(min(0.5, gap) * gap, 1e-14)
-        F = np.concatenate([A.T @ (y * h), slack - h - z, yz - mu])
-        residual = float(np.max(np.abs(F)))
+        F1, F2, F3 = A.T @ (y * h), slack - h - z, yz - mu
+        residual = max(float(np.max(np.abs(F1))), float(np.max(np.abs(F2))),
+                       float(np.max(np.abs(F3))))
         if residual < tol and mu <= 1e-13:
             break
-        D = Q * Q / (2.0 * h[:, None])  # −∂h/∂y
-        J[:n, n:n + m] = A.T * h - (A.T * y) @ D
-        J[n:n + m, n:n + m] = D
-        J[n + m + i, n + i] = z
-        J[n + m + i, n + m + i] = y
-        step = np.linalg.solve(J, -F)
-        dx, dy, dz = step[:n], step[n:n + m], step[n + m:]
-        alpha = min(1.0, max(0.75, 1.0 - residual) * min(
-            _to_boundary(slack, -A @ dx), _to_boundary(y, dy), _to_boundary(z, dz)))
+        D = Q * Q / (2.0 * h[:, None])
+        K = A.T * h - (A.T * y) @ D  # ∂F1/∂y
+        G = D + np.diag(z / y)
+        W = np.linalg.solve(G, np.column_stack([A, -F2 - F3 / y]))  # dy = W (dx, 1)
+        KW = K @ W
+        dx = np.linalg.solve(KW[:, :n], -F1 - KW[:, n])
+        dy = W[:, :n] @ dx + W[:, n]
+        dz = (-F3 - z * dy) / y
+        v, dv = np.concatenate([slack, y, z]), np.concatenate([-A @ dx, dy, dz])
+        shrink = dv < 0
+        bound = float(np.min(-v[shrink] / dv[shrink])) if np.any(shrink) else np.inf
+        alpha = min(1.0, max(0.75, 1.0 - residual) * bound)
         x += alpha * dx
         y += alpha * dy
         z += alpha * dz
     return np.linalg.inv(A.T @ (A * y[:, None])), x
 
 
-def _to_boundary(v: np.ndarray, dv: np.ndarray) -> float:
-    """Largest α with v + α dv ≥ 0 (v > 0)."""
-    neg = dv < 0
-    return float(np.min(-v[neg] / dv[neg])) if np.any(neg) else np.inf
-
-
 # -- polytope geometry ------------------------------------------------------------------------
+
+
+@functools.cache
+def _subsets(m: int, n: int) -> np.ndarray:
+    """(C(m, n), n) every n-subset of range(m)."""
+    return np.array(list(combinations(range(m), n)), dtype=int).reshape(-1, n)
 
 
 def polytope_vertices(A: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """(v, n) vertices of the bounded {x : A x ≤ b} (n = 2 or 3), by solving every n-subset of
     faces and keeping the feasible points, points closer than `tol` (relative) merged."""
     m, n = A.shape
-    idx = np.array(list(combinations(range(m), n)))
+    idx = _subsets(m, n)
     if len(idx) == 0:
         return np.zeros((0, n))
     M = A[idx]

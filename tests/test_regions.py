@@ -78,6 +78,23 @@ def metric_closest_point(box: Box, C: np.ndarray, d: np.ndarray) -> np.ndarray:
     return box.center + box.rotation @ z
 
 
+def seed_hull_distance(seeds: np.ndarray, box: Box) -> float:
+    """quadprog: distance between the convex hull of a few points (k, n) and a box, as
+    min ‖Sᵀλ − c − R z‖ over λ ≥ 0, Σλ = 1, |z| ≤ h (regularised by 1e-10: ≤ 1e-5 m off).
+    coal's convex hull would need full-dimensional points."""
+    k, n = seeds.shape
+    M = np.hstack([seeds.T, -box.rotation])
+    G = M.T @ M + 1e-10 * np.eye(k + n)
+    a = M.T @ box.center
+    Ci = np.vstack([np.r_[np.ones(k), np.zeros(n)],  # Σλ = 1 (equality, first)
+                    np.c_[np.eye(k), np.zeros((k, n))],  # λ ≥ 0
+                    np.c_[np.zeros((n, k)), -np.eye(n)],  # −z ≥ −h
+                    np.c_[np.zeros((n, k)), np.eye(n)]])  # z ≥ −h
+    lo = np.r_[1.0, np.zeros(k), -box.half_sizes, -box.half_sizes]
+    v = quadprog.solve_qp(G, a, Ci.T, lo, 1)[0]
+    return float(np.linalg.norm(M @ v - box.center))
+
+
 def barrier_mvie(A: np.ndarray, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reference MVIE by a plain log-det barrier method (a different algorithm from the
     library's primal-dual one): symmetric B, Newton on −t log det B − Σ log((b − a·d)² − ‖B a‖²)
@@ -283,7 +300,8 @@ def test_erosion_is_exact(n):
 
 def test_several_seeds_are_all_kept_inside():
     """A corridor between two boxes with seeds along it and a small box near the first seed:
-    its tangent plane from the ellipsoid would cut that seed off; the max-margin plane keeps it."""
+    its tangent plane from the ellipsoid would cut that seed off; the plane normal to the
+    shortest segment between the seeds' hull and the box keeps it."""
     boxes = [Box([2.0, 0.5], [1.5, 0.4]), Box([2.0, 2.5], [1.5, 0.4]), Box([0.5, 1.9], [0.1, 0.1])]
     seeds = np.array([[0.2, 1.5], [3.8, 1.5], [2.0, 1.2], [2.0, 1.8]])
     region = iris(boxes, seeds, [0, 0], [4, 3])
@@ -406,3 +424,99 @@ def test_bad_input_is_a_clear_error(kwargs, message):
     with pytest.raises(ValueError, match=message):
         iris(args.pop("obstacles"), args.pop("seeds"), args.pop("lower"), args.pop("upper"),
              **args)
+
+
+# -- adversarial review findings ---------------------------------------------------------------
+
+
+def test_untouched_faces_are_dropped_and_the_set_is_unchanged():
+    from mobile_arm.regions import _replace
+
+    A = np.vstack([np.eye(2), -np.eye(2), [[1.0, 0.0], [0.0, -1.0]], [[0.6, 0.8]]])
+    b = np.array([1.0, 1.0, 1.0, 1.0, 3.0, 5.0, 1.4])  # two far faces, one through a corner
+    region = _replace(Region(A, b, np.eye(2), np.zeros(2), 1, "converged"), 1, "converged")
+    assert len(region.b) == 5  # the corner face (0.6·1 + 0.8·1 = 1.4) stays
+    X = np.random.default_rng(0).uniform(-2, 2, (20_000, 2))
+    assert np.array_equal(region.contains(X), np.all(b >= X @ A.T, axis=1))
+
+
+def test_region_is_read_only_and_checks_point_shapes():
+    region = iris([BOX], [1.0, 1.0], [0, 0], [4, 4])
+    with pytest.raises(ValueError, match="read-only"):
+        region.A[0, 0] = 5.0
+    with pytest.raises(ValueError, match=r"\(k, 2\)"):
+        region.contains(np.zeros((4, 3)))
+    assert region.contains([1.0, 1.0]).shape == (1,)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_translated_and_scaled_scenes_give_the_same_region(n):
+    """Far from the origin (1 km) and 100× larger: the same region, moved and scaled, still
+    disjoint from every box."""
+    boxes, point = random_scene(40 + n, n)
+    lower, upper = np.zeros(n), np.full(n, 4.0)
+    ref = iris(boxes, point, lower, upper)
+    for shift, scale in ((1000.0, 1.0), (0.0, 100.0)):
+        moved = [Box(scale * box.center + shift, scale * box.half_sizes, box.rotation)
+                 for box in boxes]
+        region = iris(moved, scale * point + shift, scale * lower + shift, scale * upper + shift)
+        check_region(region, moved, scale * point + shift, scale * lower + shift,
+                     scale * upper + shift, 0.0)
+        assert region.volume() == pytest.approx(ref.volume() * scale**n, rel=1e-6)
+
+
+def test_narrow_passage_with_radius():
+    """Two walls 0.2 m apart and radius 0.099: a sliver 2 mm wide, still exact."""
+    walls = [Box([1.0, 2.0], [0.9, 2.0]), Box([3.1, 2.0], [0.9, 2.0])]
+    region = iris(walls, [2.05, 2.0], [0, 0], [4.0, 4.0], radius=0.099)
+    check_region(region, walls, [2.05, 2.0], [0, 0], [4, 4], 0.099)
+    V = region.vertices()
+    assert V[:, 0].min() == pytest.approx(1.999, abs=1e-9)
+    assert V[:, 0].max() == pytest.approx(2.101, abs=1e-9)
+
+
+def test_seed_on_a_box_face_counts_as_inside_it():
+    with pytest.raises(ValueError, match="inside obstacle 0"):
+        iris([BOX], [2.5, 2.0], [0, 0], [4, 4])
+
+
+def test_non_numeric_parameters_are_clear_errors():
+    for kwargs in ({"radius": "0.1"}, {"radius": None}, {"tolerance": "x"}, {"tolerance": None}):
+        with pytest.raises(ValueError, match=r"radius|tolerance"):
+            iris([BOX], [1.0, 1.0], [0, 0], [4, 4], **kwargs)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.sampled_from([2, 3]),
+       radius=st.sampled_from([0.0, 0.1]), k=st.integers(2, 5))
+def test_several_random_seeds_are_kept_or_the_failure_is_real(seed, n, radius, k):
+    """Seeds near each other: either a valid region holding all of them, or a ValueError that is
+    true: the seeds' hull really comes within the radius of a box (coal)."""
+    boxes, point = random_scene(seed, n, count=8, radius=radius)
+    rng = np.random.default_rng(seed)
+    seeds = [point]
+    while len(seeds) < k:
+        p = np.clip(point + rng.normal(scale=0.4, size=n), 0.05, 3.95)
+        if all(box.distance(p)[0] > radius for box in boxes):
+            seeds.append(p)
+    seeds = np.array(seeds)
+    lower, upper = np.zeros(n), np.full(n, 4.0)
+    try:
+        region = iris(boxes, seeds, lower, upper, radius)
+    except ValueError as error:
+        assert "obstacle" in str(error)
+        assert min(seed_hull_distance(seeds, box) for box in boxes) <= radius + 1e-4
+        return
+    check_region(region, boxes, seeds, lower, upper, radius)
+
+
+def test_many_obstacles_stay_fast_and_exact():
+    import time
+
+    boxes, point = random_scene(77, 3, count=200, size=8.0)
+    iris(boxes, point, np.zeros(3), np.full(3, 8.0))
+    t0 = time.perf_counter()
+    region = iris(boxes, point, np.zeros(3), np.full(3, 8.0))
+    elapsed = time.perf_counter() - t0
+    check_region(region, boxes, point, np.zeros(3), np.full(3, 8.0), 0.0)
+    assert elapsed < 0.5  # generous: a few ms in practice; guards against a per-box slow path
