@@ -1,5 +1,16 @@
 """Grasp IK and the grasp motion: tool to the target, approach from above, through the filter.
 
+`run_grasp` moves the arm (base held: its nominal command is zero) in two phases, each a
+joint-space motion u_p = k (q_goal − q) bent by the SafetyFilter inside an IRIS safe set grown
+around the robot's edge points at the start and the goal posture of the phase:
+
+1. to the pre-grasp posture (tool backed off along the approach), the target's own box among
+   the obstacles;
+2. the last centimetres down to the grasp posture, with the target's box removed from the
+   obstacles (the gripper must enclose it);
+
+then the gripper closes. Every tick is checked by coal against every obstacle but the target.
+
 `solve_ik` finds arm joints (base fixed) with the tool point at a target and, optionally, the
 tool's pointing axis along an approach direction: Levenberg-Marquardt on Pinocchio's frame
 Jacobian, clipped to the joint limits, from several seeds (the current configuration first);
@@ -12,15 +23,21 @@ The tool axis is the direction the gripper points, from J5 through J6 (−z of t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from mobile_arm.box import Box
+from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import load_section, require
+from mobile_arm.regions import iris
 from mobile_arm.robot import MobileArm
+from mobile_arm.safe_sets import Polytope
 
 ARM = ("J1", "J2", "J3", "J4", "J5", "J6")
 
@@ -257,4 +274,264 @@ def solve_ik(
     return GraspIK(robot, config).solve(target, q_current, approach)
 
 
-__all__ = ["GraspConfig", "GraspIK", "IKResult", "solve_ik"]
+#: Outcomes of `run_grasp`.
+OUTCOMES = ("grasped", "unreachable", "no_safe_set", "stalled", "collision", "timeout", "missed")
+STALL_S = 1.0  # no progress toward the phase's posture for this long: stalled (s)
+POSTURE_TOL = 1e-3  # rad: a phase ends when every arm joint is this close to its posture
+_BALL = np.vstack([np.eye(3), -np.eye(3), np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
+                   / math.sqrt(3.0)])  # (14, 3) directions sampling a ball's surface
+
+
+@dataclass
+class GraspResult:
+    """How a grasp ended: `outcome` (one of OUTCOMES) with `reason`; `q_final` (nq,),
+    `tool_error_m` the final tool-to-target distance, `trajectory` (T, nq) from the start,
+    `ticks`, `min_clearance_m` (coal, every body to every obstacle but the target), `phases`
+    [(name, ticks)], `gripper_closed`."""
+
+    outcome: str
+    reason: str
+    q_final: np.ndarray
+    tool_error_m: float
+    trajectory: np.ndarray
+    ticks: int = 0
+    min_clearance_m: float = math.inf
+    collisions: int = 0
+    phases: list[tuple[str, int]] = field(default_factory=list)
+    gripper_closed: bool = False
+    timing_ms: dict[str, list[float]] = field(default_factory=dict, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome == "grasped"
+
+
+class PartitionedSafeSet:
+    """A safe set per group of edge points: point k must stay in polytope `sets[group[k]]`.
+
+    The grasp keeps the base (which holds still) in one set and the arm in another: one convex
+    set around the whole robot cannot leave out a target that sits between the base's front and
+    the gripper. Faces are padded to the largest count with barrier values `PAD` (never rows).
+    """
+
+    curvature = 0.0
+    PAD = 1e6
+
+    def __init__(self, sets: Sequence[Polytope], group: np.ndarray) -> None:
+        self.sets, self.group = list(sets), np.asarray(group, dtype=int)
+        self.m = max(s.n_faces for s in self.sets)
+        self._members = [np.flatnonzero(self.group == g) for g in range(len(self.sets))]
+
+    def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        h = np.full((len(P), self.m), self.PAD)
+        for S, idx in zip(self.sets, self._members, strict=True):
+            h[idx, : S.n_faces] = S.barrier_values(P[idx], radii[idx])
+        return h
+
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        k, j = np.divmod(flat, self.m)
+        out = np.empty((len(flat), J.shape[1]))
+        local = np.empty(len(P), dtype=int)
+        for g, (S, idx) in enumerate(zip(self.sets, self._members, strict=True)):
+            mine = self.group[k] == g
+            if mine.any():
+                local[idx] = np.arange(len(idx))
+                out[mine] = S.cbf_rows(P[idx], J, local[k[mine]] * S.n_faces + j[mine])
+        return out
+
+    def contains(self, P: np.ndarray) -> np.ndarray:
+        return np.all(self.barrier_values(P, np.zeros(len(P))) >= 0, axis=1)
+
+
+def grasp_safe_set(
+    robot: MobileArm, postures: Sequence[np.ndarray], obstacles: Sequence[Box],
+    lower: np.ndarray, upper: np.ndarray,
+) -> PartitionedSafeSet:
+    """IRIS safe sets for the base (its edge points where it stands) and for the arm (its edge
+    points, and the balls of those with a radius sampled by 14 points each, at every posture);
+    ValueError when there is none."""
+    model = robot.model
+    base_joint = model.getJointId("base_yaw") if model.existJointName("base_yaw") else 0
+    on_base = np.array([model.frames[model.getFrameId(n)].parentJoint <= base_joint
+                        for n in robot.edge_names])
+    r = robot.edge_radii
+    sets = []
+    for members in (on_base, ~on_base):
+        seeds = []
+        for q in postures[:1] if members is on_base else postures:
+            P = robot.edge_points(q)[members]
+            rk = r[members]
+            seeds += [P, (P[rk > 0, None, :] + rk[rk > 0, None, None] * _BALL).reshape(-1, 3)]
+        region = iris(list(obstacles), np.vstack(seeds), lower, upper, 0.0)
+        sets.append(Polytope(region.A, region.b))
+    return PartitionedSafeSet(sets, (~on_base).astype(int))
+
+
+def run_grasp(
+    robot: MobileArm, safety_filter: SafetyFilter, q: np.ndarray, target: np.ndarray,
+    obstacles: Sequence[Box], target_box: Box | None, *, recorder: Any = None,
+    config: GraspConfig | None = None, lower: np.ndarray | None = None,
+    upper: np.ndarray | None = None, start_tick: int = 0,
+) -> GraspResult:
+    """Grasp `target` (3,) from configuration q (nq,): pre-grasp, final approach, gripper.
+
+    `obstacles` are every box but the target's (a box equal to `target_box` is dropped);
+    `lower`, `upper` (3,) the free-space bounds (default: 2 m around the robot, the floor at
+    z = −0.01); `start_tick` continues the recording's timeline.
+    """
+    cfg = config or GraspConfig()
+    q = robot.check_configuration(q).copy()
+    t = np.asarray(target, dtype=float).reshape(-1)
+    if t.shape != (3,) or not np.all(np.isfinite(t)):
+        raise ValueError(f"target must be a finite (3,) point, got {t.tolist()}")
+    others = [b for b in obstacles if target_box is None or not _same(b, target_box)]
+    lo = np.r_[q[:2] - 2.0, -0.01] if lower is None else np.asarray(lower, float)
+    hi = np.r_[q[:2] + 2.0, 2.0] if upper is None else np.asarray(upper, float)
+    run = _GraspRun(robot, safety_filter, q, t, others, recorder, cfg, start_tick)
+    ik = GraspIK(robot, cfg)
+    a = np.asarray(cfg.approach, dtype=float) / np.linalg.norm(cfg.approach)
+    grasp = ik.solve(t, q, a)
+    if not grasp.ok:
+        return run.end("unreachable", f"grasp posture: {grasp.reason}")
+    pre_point = pregrasp_point(robot, t, a, target_box, cfg)
+    pre = ik.solve(pre_point, grasp.q, a)
+    if not pre.ok:
+        return run.end("unreachable", f"pre-grasp posture: {pre.reason}")
+    with_target = [*others, target_box] if target_box is not None else others
+    for name, goal, boxes in (("pregrasp", pre.q, with_target), ("approach", grasp.q, others)):
+        try:
+            S = grasp_safe_set(robot, [run.q, goal], boxes, lo, hi)
+        except ValueError as e:
+            return run.end("no_safe_set", f"{name}: no convex safe set holds the robot: {e}")
+        ended = run.phase(name, goal, S)
+        if ended is not None:
+            return ended
+    if run.tool_error() > cfg.ik_accept:  # the filter moved the base: re-aim from where it is
+        again = ik.solve(t, run.q, a, seeds=1)
+        if again.ok:
+            ended = run.phase("correction", again.q, S)
+            if ended is not None:
+                return ended
+    run.close_gripper()
+    err = run.tool_error()
+    if err > cfg.grasp_tolerance:
+        return run.end("missed", f"the tool stopped {err * 1000:.1f} mm from the target "
+                       f"(tolerance {cfg.grasp_tolerance * 1000:.1f} mm)")
+    return run.end("grasped", f"tool {err * 1000:.2f} mm from the target, gripper closed")
+
+
+def _same(a: Box, b: Box) -> bool:
+    return bool(np.array_equal(a.center, b.center) and np.array_equal(a.half_sizes, b.half_sizes)
+                and np.array_equal(a.rotation, b.rotation))
+
+
+class _GraspRun:
+    """The state of one grasp motion: q, trajectory, clearance, recording."""
+
+    def __init__(self, robot, safety_filter, q, target, obstacles, recorder, cfg, start_tick):
+        self.robot, self.filter, self.q, self.target = robot, safety_filter, q, target
+        self.obstacles, self.cfg = obstacles, cfg
+        self.recorder = recorder if recorder is not None and recorder.enabled else None
+        self.dt = safety_filter.dt
+        self.tick0, self.tick = start_tick, start_tick
+        self.trajectory = [q.copy()]
+        self.clearance = math.inf
+        self.collisions = 0
+        self.phases: list[tuple[str, int]] = []
+        self.closed = False
+        self.timing: dict[str, list[float]] = {"filter": [], "check": []}
+        self.arm = slice(3, robot.nq) if robot.nq == 9 else np.arange(robot.nq)
+        self.base = [robot.index(n) for n in ("base_x", "base_y", "base_yaw")
+                     if n in robot.joint_names]
+
+    def tool_error(self) -> float:
+        return float(np.linalg.norm(self.robot.frame_pose("tool", self.q)[:3, 3] - self.target))
+
+    def phase(self, name: str, goal: np.ndarray, S: PartitionedSafeSet) -> GraspResult | None:
+        """Drive the arm to `goal` inside S; None when it got there, else the ending result."""
+        cfg, robot = self.cfg, self.robot
+        if self.recorder is not None:
+            self.recorder.log_safe_set(S.sets[-1])
+            self.recorder.log_text(f"grasp: {name} phase")
+        v_max = robot.velocity_limit
+        best, best_tick = math.inf, self.tick
+        start = self.tick
+        limit = self.tick + int(cfg.max_time_s / self.dt)
+        while True:
+            dq = goal - self.q  # the base's nominal is zero (the filter may still move it)
+            dq[self.base] = 0.0
+            dist = float(np.abs(dq).max())
+            if dist <= POSTURE_TOL:
+                self.phases.append((name, self.tick - start))
+                return None
+            if dist < best - 1e-6:
+                best, best_tick = dist, self.tick
+            elif (self.tick - best_tick) * self.dt > STALL_S:
+                return self.end("stalled", f"{name}: no progress for {STALL_S:g} s, "
+                                f"{dist:.4f} rad from the posture ({self.last_status})")
+            if self.tick >= limit:
+                return self.end("timeout", f"{name}: not done after {cfg.max_time_s:g} s")
+            u_p = np.clip(cfg.gain * dq, -v_max, v_max)
+            ended = self.step(u_p, S)
+            if ended is not None:
+                return ended
+
+    def step(self, u_p: np.ndarray, S: PartitionedSafeSet) -> GraspResult | None:
+        """One filtered tick; the result when it collided."""
+        t0 = time.perf_counter()
+        res = self.filter.filter(self.q, u_p, S)
+        t1 = time.perf_counter()
+        self.last_status = res.status.value + (f": {res.conflict}" if res.conflict else "")
+        self.q = self.q + res.u * self.dt
+        self.tick += 1
+        self.trajectory.append(self.q.copy())
+        c = self._clearance()
+        self.timing["filter"].append(1e3 * (t1 - t0))
+        self.timing["check"].append(1e3 * (time.perf_counter() - t1))
+        if self.recorder is not None:
+            self.recorder.set_time(self.tick, self.tick * self.dt)
+            self.recorder.log_robot(self.robot, self.q, res.margins)
+            self.recorder.log_filter(self.robot, u_p, res, self.timing["filter"][-1])
+        if c < 0:
+            self.collisions += 1
+            return self.end("collision", f"clearance {c:.4f} m at tick {self.tick} (coal)")
+        return None
+
+    last_status = "nominal"
+
+    def _clearance(self) -> float:
+        if not self.obstacles:
+            return math.inf
+        c = float(self.robot.distances(self.q, self.obstacles).min())
+        self.clearance = min(self.clearance, c)
+        return c
+
+    def close_gripper(self) -> None:
+        """Hold still while the gripper closes."""
+        for _ in range(max(1, round(self.cfg.gripper_close_s / self.dt))):
+            self.tick += 1
+            self.trajectory.append(self.q.copy())
+            if self.recorder is not None:
+                self.recorder.set_time(self.tick, self.tick * self.dt)
+                self.recorder.log_robot(self.robot, self.q)
+        self.closed = True
+        self.phases.append(("close_gripper", round(self.cfg.gripper_close_s / self.dt)))
+        if self.recorder is not None:
+            self.recorder.log_text("grasp: gripper closed")
+
+    def end(self, outcome: str, reason: str) -> GraspResult:
+        if self.recorder is not None:
+            self.recorder.log_text(f"grasp {outcome}: {reason}",
+                                   level="INFO" if outcome == "grasped" else "WARN")
+        return GraspResult(
+            outcome, reason, self.q.copy(), self.tool_error(), np.array(self.trajectory),
+            self.tick - self.tick0, self.clearance, self.collisions, self.phases, self.closed,
+            self.timing,
+        )
+
+
+__all__ = [
+    "OUTCOMES", "GraspConfig", "GraspIK", "GraspResult", "IKResult", "PartitionedSafeSet",
+    "grasp_safe_set",
+    "pregrasp_point", "run_grasp", "solve_ik",
+]
