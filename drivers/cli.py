@@ -152,14 +152,18 @@ def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
         raise  # refused before anything was sent
     except BaseException as e:
         _stop_arm(arm)
-        cause = {KeyboardInterrupt: "Ctrl-C"}.get(type(e), type(e).__name__)
-        if type(e).__name__ == "Terminated":
-            cause = "SIGTERM"
-        _say(args, f"arm stopped after {cause} (feed hold, then soft reset); if the axes "
+        _say(args, f"arm stopped after {_cause(e)} (feed hold, then soft reset); if the axes "
              f"are locked, {UNLOCK_HINT}")
         raise
     finally:
         arm.close()
+
+
+def _cause(e: BaseException) -> str:
+    """What interrupted a command, as the operator knows it."""
+    if type(e).__name__ == "Terminated":  # mobile_arm.cli.common.Terminated (SIGTERM)
+        return "SIGTERM"
+    return "Ctrl-C" if isinstance(e, KeyboardInterrupt) else "an error"
 
 
 def _stop_arm(arm: MirobotDriver) -> None:
@@ -317,9 +321,9 @@ def _base_session(args: argparse.Namespace) -> Iterator[MecanumDriver]:
     base = MecanumDriver(args.port, baud=args.baud, config=_drivers_config(args))
     try:
         yield base
-    except BaseException:
+    except BaseException as e:
         base.close()
-        _say(args, "base stopped (zero velocity sent)")
+        _say(args, f"base stopped after {_cause(e)} (zero velocity sent)")
         raise
     finally:
         base.close()

@@ -48,6 +48,14 @@ def test_sim_hw_refuses_to_replace_a_regular_file(tmp_path: Path, flag: str) -> 
     assert victim.read_text() == "the user's data" and not victim.is_symlink()
 
 
+def test_sim_hw_removes_the_arm_link_when_the_base_link_is_refused(tmp_path: Path) -> None:
+    arm, victim = tmp_path / "arm", tmp_path / "taken"
+    victim.write_text("x")
+    rc, _, err = _finish(_start("sim-hw", "--arm-link", str(arm), "--base-link", str(victim)))
+    assert rc == 1 and str(victim) in err
+    assert not arm.is_symlink() and victim.read_text() == "x"
+
+
 def test_sim_hw_removes_only_its_own_link(tmp_path: Path) -> None:
     arm, base = tmp_path / "arm", tmp_path / "base"
     proc = _start("sim-hw", "--arm-link", str(arm), "--base-link", str(base))
@@ -106,7 +114,8 @@ def test_error_during_arm_move_stops_the_arm(homed_sim: MirobotSim, tmp_path: Pa
     homed_sim.mute(1.0)  # status replies stop: the move's wait fails with a timeout
     rc, _, err = _finish(proc)
     assert rc == 1
-    assert "arm stopped after DriverTimeout" in err and "sent no status" in err
+    assert "arm stopped after an error (feed hold, then soft reset)" in err
+    assert "sent no status" in err
     _assert_stopped(homed_sim, 60.0)
 
 
@@ -127,7 +136,7 @@ def test_signal_during_base_drive_stops_the_base(base_sim: MecanumSim, sig: int,
     proc.send_signal(sig)
     rc, _, err = _finish(proc)
     stopped_at = time.monotonic()
-    assert rc == code and "base stopped (zero velocity sent)" in err
+    assert rc == code and "base stopped after " in err and "(zero velocity sent)" in err
     # zero commanded at once, long before the firmware's own 1 s watchdog would
     assert not base_sim.target_velocity.any()
     assert time.monotonic() - stopped_at < 0.5

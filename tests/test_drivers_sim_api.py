@@ -57,20 +57,22 @@ def test_garbage_is_line_noise_the_driver_survives(arm_sim: MirobotSim,
     assert homed_arm.status().state.value == "Idle"
 
 
-@pytest.mark.parametrize("kind", ["file", "foreign_link", "dangling_link"])
+@pytest.mark.parametrize("kind", ["file", "fifo", "foreign_link", "dangling_link"])
 def test_link_never_replaces_what_it_did_not_create(tmp_path: Path, kind: str) -> None:
     link = tmp_path / "ttyUSB0"
     if kind == "file":
         link.write_text("user data")
+    elif kind == "fifo":  # stands in for a device node (mknod needs root)
+        os.mkfifo(link)
     elif kind == "foreign_link":
         (tmp_path / "real").write_text("x")
         link.symlink_to(tmp_path / "real")
     else:
         link.symlink_to("/dev/pts/999999")
-    before = os.readlink(link) if link.is_symlink() else link.read_text()
+    before = os.readlink(link) if link.is_symlink() else os.stat(link).st_ino
     with pytest.raises(LinkExistsError, match="already exists and was not created"):
         MirobotSim(link=link)
-    after = os.readlink(link) if link.is_symlink() else link.read_text()
+    after = os.readlink(link) if link.is_symlink() else os.stat(link).st_ino
     assert after == before
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 from collections.abc import Iterator, Sequence
 
@@ -26,8 +25,8 @@ from mobile_arm.cli.common import (
     DefaultsFormatter,
     OneLineParser,
     Terminated,
-    install_signal_handlers,
     load_config_file,
+    signals_as_exceptions,
 )
 
 COMMANDS = (check, sim, inspect, run, config, drivers.cli, perception.cli)
@@ -84,23 +83,9 @@ def _subparsers(parser: argparse.ArgumentParser) -> Iterator[argparse.ArgumentPa
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse `argv`, validate the config file, run the chosen subcommand, return its exit
     code."""
-    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    install_signal_handlers()
     try:
-        args = build_parser().parse_args(argv)
-        out = CommandLine(args.command)
-        try:
-            with out.notices():
-                args.config_file = load_config_file(args.config)
-                return int(args.run(args) or 0)
-        except (ValueError, RuntimeError) as e:
-            out.error(str(e))
-            return 1
-        except OSError as e:
-            if isinstance(e, BrokenPipeError):
-                raise
-            out.error(f"{e.strerror}: {e.filename}" if e.strerror and e.filename else str(e))
-            return 1
+        with signals_as_exceptions():
+            return _run(build_parser().parse_args(argv))
     except Terminated:
         return EXIT_SIGTERM
     except KeyboardInterrupt:
@@ -109,9 +94,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Validate the config file, run the command; its errors as one line (exit 1)."""
+    out = CommandLine(args.command)
+    try:
+        with out.notices():
+            args.config_file = load_config_file(args.config)
+            return int(args.run(args) or 0)
+    except (ValueError, RuntimeError) as e:
+        out.error(str(e))
+        return 1
+    except OSError as e:
+        if isinstance(e, BrokenPipeError):
+            raise
+        out.error(f"{e.strerror}: {e.filename}" if e.strerror and e.filename else str(e))
+        return 1
 
 
 if __name__ == "__main__":

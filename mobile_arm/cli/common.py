@@ -14,6 +14,7 @@ import logging
 import re
 import signal
 import sys
+import threading
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -69,7 +70,11 @@ def _schema(name: str, missing_ok: bool = False) -> Any:
     module, cls = SECTION_SCHEMAS[name]
     try:
         return getattr(importlib.import_module(module), cls)
-    except (ImportError, AttributeError):
+    except ModuleNotFoundError as e:  # only the schema's own module missing, not a broken one
+        if missing_ok and e.name is not None and module.startswith(e.name):
+            return None
+        raise
+    except AttributeError:
         if missing_ok:
             return None
         raise
@@ -83,22 +88,22 @@ def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     raise Terminated
 
 
-def install_signal_handlers() -> None:
-    """SIGTERM raises `Terminated` (a KeyboardInterrupt); SIGINT keeps raising
-    KeyboardInterrupt."""
+@contextmanager
+def signals_as_exceptions() -> Iterator[None]:
+    """Within the block, SIGTERM raises `Terminated` and SIGINT KeyboardInterrupt in the main
+    thread; the previous handlers are restored after it. Elsewhere than in the main thread
+    (where handlers cannot be set), a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGTERM, _raise_terminated)
     signal.signal(signal.SIGINT, signal.default_int_handler)
-
-
-@contextmanager
-def signals_deferred() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM until the block ends (a stop sequence is never cut short)."""
-    mask = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, mask)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 _API_HINTS = (  # Python API advice in library messages → what an operator types
@@ -181,36 +186,6 @@ class DefaultsFormatter(argparse.HelpFormatter):
                 or not action.option_strings):
             return text
         return f"{text} (default: %(default)s)"
-
-
-def finite(unit: str) -> Any:
-    """An argparse `type` for a finite float in `unit` (the unit the user types)."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number ({unit}), got {text!r}") from None
-        if value != value or value in (float("inf"), float("-inf")):
-            raise argparse.ArgumentTypeError(f"expected a finite number ({unit}), got {text!r}")
-        return value
-
-    parse.__name__ = f"number in {unit}"
-    return parse
-
-
-def positive(unit: str) -> Any:
-    """An argparse `type` for a finite float > 0 in `unit`."""
-    number = finite(unit)
-
-    def parse(text: str) -> float:
-        value = number(text)
-        if value <= 0:
-            raise argparse.ArgumentTypeError(f"expected a positive number ({unit}), got {text}")
-        return value
-
-    parse.__name__ = f"positive number in {unit}"
-    return parse
 
 
 def count(minimum: int = 1) -> Any:

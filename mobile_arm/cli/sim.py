@@ -71,6 +71,8 @@ def run_sim(args: argparse.Namespace) -> int:
     elif args.world == "maze":
         scene = maze_scene(_length(1.4 if args.length is None else args.length))
     else:
+        if args.seed < 0:
+            raise ValueError(f"--seed must be an integer ≥ 0, got {args.seed}")
         scene = random_room(args.seed, args.joints or "full", config)
     title = f"sim {args.world} ({scene.name})"
     if scene.goal_region is None and scene.goal_target is not None:
