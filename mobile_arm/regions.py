@@ -443,30 +443,31 @@ def _primal_dual(A: np.ndarray, tol: float = 1e-10, max_steps: int = 100):
     t = float(np.min(1.0 / h))
     y /= t * t  # the ellipsoid of these weights touches the nearest face
     z = np.maximum(0.1, 1.0 - t * h)
+    AT = A.T.copy()
+    diagonal = np.arange(m) * (m + 1)
     for _ in range(max_steps):
         slack = 1.0 - A @ x
-        E2 = np.linalg.inv(A.T @ (A * y[:, None]))
-        Q = A @ E2 @ A.T
-        h = np.sqrt(np.diag(Q))
+        AE = A @ np.linalg.inv((AT * y) @ A)
+        Q = AE @ AT
+        h = np.sqrt(Q.flat[diagonal])
         yz = y * z
         gap = float(yz.mean())
         mu = max(min(0.5, gap) * gap, 1e-14)
-        F1, F2, F3 = A.T @ (y * h), slack - h - z, yz - mu
-        residual = max(float(np.max(np.abs(F1))), float(np.max(np.abs(F2))),
-                       float(np.max(np.abs(F3))))
+        F1, F2, F3 = AT @ (y * h), slack - h - z, yz - mu
+        residual = float(np.abs(np.concatenate([F1, F2, F3])).max())
         if residual < tol and mu <= 1e-13:
             break
         D = Q * Q / (2.0 * h[:, None])
-        K = A.T * h - (A.T * y) @ D  # ∂F1/∂y
-        G = D + np.diag(z / y)
-        W = np.linalg.solve(G, np.column_stack([A, -F2 - F3 / y]))  # dy = W (dx, 1)
+        K = AT * h - (AT * y) @ D  # ∂F1/∂y
+        D.flat[diagonal] += z / y  # G = D + diag(z/y)
+        W = np.linalg.solve(D, np.column_stack([A, -F2 - F3 / y]))  # dy = W (dx, 1)
         KW = K @ W
         dx = np.linalg.solve(KW[:, :n], -F1 - KW[:, n])
         dy = W[:, :n] @ dx + W[:, n]
         dz = (-F3 - z * dy) / y
         v, dv = np.concatenate([slack, y, z]), np.concatenate([-A @ dx, dy, dz])
         shrink = dv < 0
-        bound = float(np.min(-v[shrink] / dv[shrink])) if np.any(shrink) else np.inf
+        bound = float(np.min(-v[shrink] / dv[shrink])) if shrink.any() else np.inf
         alpha = min(1.0, max(0.75, 1.0 - residual) * bound)
         x += alpha * dx
         y += alpha * dy
