@@ -200,6 +200,9 @@ def travel_path(
     free = _free_poses(grid[..., :2], yaw, center, half + clearance, (z_lo, z_hi), clearance,
                        obstacles, lower, upper)
     start = tuple(int(np.argmin(np.abs(a - q[i]))) for a, i in zip(axes, body.guide, strict=True))
+    cramped = "" if free[start] else (
+        f" (the start itself is within the planning clearance, {clearance:.3f} m beyond the "
+        "robot's bounding box, of an obstacle or the workspace bounds)")
     free[start] = True  # the robot is there; its real clearance is checked by coal
     in_goal = _in_goal(goal, grid[..., :2], cfg.goal_margin)
     if not in_goal.any():
@@ -207,12 +210,13 @@ def travel_path(
                           "lies in the goal region: it is outside the workspace or too small")
     goal_nodes = free & in_goal
     if not goal_nodes.any():
-        return TravelPath(False, "the goal region is blocked: no collision-free pose of the robot "
-                          "(in its travel posture) has its base inside it")
+        return TravelPath(False, "the goal region is blocked: no pose of the robot (in its "
+                          "travel posture) with its base inside it is collision-free and inside "
+                          "the workspace")
     dist = _wavefront(free, goal_nodes)
     if not np.isfinite(dist[start]):
         return TravelPath(False, "no collision-free path for the robot (in its travel posture) "
-                          "from the start to the goal region")
+                          "from the start to the goal region" + cramped)
     nodes = _descend(dist, start)
     Q = np.repeat(q[None], len(nodes), axis=0)
     Q[:, body.guide] = np.array([grid[n] for n in nodes])

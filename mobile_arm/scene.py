@@ -33,6 +33,7 @@ JOINT_CASES = {
     "full": ARM_JOINTS,
 }
 KINDS = ("mobile_arm", "rod")
+MAX_COORDINATE = 1e4  # m (or rad): any larger scene number is a mistake
 _KEYS = {
     "robot": {"kind", "joints", "length"},
     "workspace": {"lower", "upper"},
@@ -199,8 +200,9 @@ def _expect(ok: bool, key: str, value: Any, expected: str) -> None:
 
 def _number(value: Any, key: str, positive: bool = False) -> float:
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    _expect(ok and (not positive or value > 0), key, value,
-            "a positive finite number" if positive else "a finite number")
+    ok = ok and abs(value) <= MAX_COORDINATE and (not positive or value > 0)
+    kind = "a positive number" if positive else "a finite number"
+    _expect(ok, key, value, f"{kind} within ±{MAX_COORDINATE:g} (m or rad)")
     return float(value)
 
 

@@ -135,6 +135,8 @@ def simulate(
     """Run `scene` to its outcome. `goal` overrides the scene's goal region; `progress(tick,
     q_full, plan)` is called every tick; `recorder` (mobile_arm.recording.Recorder) records."""
     config = config or Config()
+    if max_ticks is not None and not (isinstance(max_ticks, int) and max_ticks >= 1):
+        raise ValueError(f"max_ticks must be an integer ≥ 1, got {max_ticks!r}")
     if goal is None:
         if scene.goal_region is None:
             raise ValueError("the scene has no [goal] region: pass a goal (e.g. from the goal "
