@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -72,9 +73,8 @@ class SerialLink:
                 raise PortInUse(f"{self._label} port {self.port} is in use by another program "
                                 "(another mobile-arm command, the daemon or a terminal); "
                                 "close it first") from None
-            reason = getattr(e, "strerror", None) or str(e)
             raise DriverDisconnected(
-                f"cannot open {self._label} port {self.port}: {reason}") from None
+                f"cannot open {self._label} port {self.port}: {_open_failure(e)}") from None
         self._serial.reset_input_buffer()
 
     def _start_threads(self, **loops: Callable[[], None]) -> None:
@@ -175,3 +175,13 @@ class SerialLink:
     def _send_stop(self) -> None:
         """Write the device's stop bytes if the line is alive. Never raises."""
         raise NotImplementedError
+
+
+def _open_failure(e: Exception) -> str:
+    """Why a port did not open, in a few words (pyserial's texts repeat the path and errno)."""
+    code = getattr(e, "errno", None)
+    if isinstance(code, int):
+        return os.strerror(code)
+    if "Inappropriate ioctl" in str(e):
+        return "not a serial device"
+    return str(e)

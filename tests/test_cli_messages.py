@@ -311,6 +311,37 @@ def test_help_does_not_import_heavy_modules() -> None:
     assert out.strip() == "[]"
 
 
+def test_command_modules_import_only_what_they_use(tmp_path: Path) -> None:
+    """With the `mobile_arm` package itself loaded lazily (a stub here, so its own eager
+    imports do not count), building the parser and loading the whole config for `arm status`
+    import neither Pinocchio, Rerun nor OpenCV."""
+    root = Path(__file__).parents[1]
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[drivers]\nreply_timeout = 1.0\n[perception]\nmin_depth = 0.2\n")
+    code = (
+        "import sys, types\n"
+        f"m = types.ModuleType('mobile_arm'); m.__path__ = [{str(root / 'mobile_arm')!r}]\n"
+        "sys.modules['mobile_arm'] = m\n"
+        "import mobile_arm.cli as c\n"
+        "c.build_parser()\n"
+        f"c.load_config_file({str(cfg)!r})\n"
+        "import drivers.mirobot, drivers.mecanum\n"
+        "print(sorted(k for k in ('pinocchio', 'coal', 'rerun', 'cv2') if k in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize(("port", "reason"), [("/dev/nonexistent", "No such file or directory"),
+                                              ("/tmp", "Is a directory"),
+                                              ("/dev/null", "not a serial device")])
+def test_port_open_failure_in_a_few_words(port: str, reason: str,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["arm", "--port", port, "status"]) == 1
+    line = _one_error_line(capsys.readouterr().err, "arm")
+    assert line == f"mobile-arm arm: error: cannot open Mirobot port {port}: {reason}"
+
+
 def test_arm_moves_after_a_clean_session(arm_sim: MirobotSim) -> None:
     """Regression: the line-ending flush on open does not disturb a normal session."""
     with MirobotDriver(arm_sim.path, config=FAST) as drv:
