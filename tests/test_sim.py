@@ -188,3 +188,20 @@ def test_recording_read_back(tmp_path: Path) -> None:
     np.testing.assert_allclose(centers, [b.center for b in room.obstacles], atol=1e-6)
     np.testing.assert_allclose(np.abs(quats), [np.abs(b.quaternion_xyzw()) for b in room.obstacles],
                                atol=1e-6)
+
+
+def test_cli_demo(capsys) -> None:
+    rc, out, err = run_cli(capsys, "demo", "--json")
+    data = json.loads(out)
+    assert rc == 0 and data["outcome"] == "reached" and data["collisions"] == 0
+    assert data["scene"]["robot"]["joints"] == ["J1", "J2", "J3", "J4", "J5", "J6"]
+    assert "tick" in err and "region" in err  # the progress line
+
+
+def test_cli_demo_grasp_needs_the_task(capsys) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("mobile_arm.grasp_task") is not None:
+        pytest.skip("the grasp task is built: its own tests cover demo --task grasp")
+    rc, _, err = run_cli(capsys, "demo", "--task", "grasp")
+    assert rc == 1 and "not available" in err and len(err.strip().splitlines()) == 1

@@ -148,17 +148,21 @@ def _plain(value: Any) -> Any:
 
 
 class _Progress:
-    """One status line on stderr, rewritten while the run goes (every 0.5 s simulated)."""
+    """A status line on stderr while the run goes: rewritten in place on a terminal (every 0.5 s
+    simulated), one line every 2 s simulated otherwise (logs)."""
 
     def __init__(self, scene: Any) -> None:
         self.scene, self.width = scene, 0
+        self.tty = sys.stderr.isatty()
 
     def __call__(self, tick: int, q: Any, plan: Any) -> None:
-        if tick % 25:
+        if tick % (25 if self.tty else 100):
             return
         line = (f"tick {tick:5d}  base ({q[0]:+.2f}, {q[1]:+.2f}) m  region {plan.region_index}")
-        self.width = max(self.width, len(line))
-        sys.stderr.write("\r" + line.ljust(self.width))
+        if self.tty:
+            self.width = max(self.width, len(line))
+            line = "\r" + line.ljust(self.width)
+        sys.stderr.write(line if self.tty else line + "\n")
         sys.stderr.flush()
 
     def done(self) -> None:
@@ -197,10 +201,10 @@ def _summary(title: str, scene: Any, out: dict[str, Any], args: argparse.Namespa
             print(f"  {label:<38} {v:.4f}" if isinstance(v, float) else f"  {label:<38} {v}")
     timing = out.get("timing_ms") or {}
     if timing:
-        print(f"  {'timing (ms)':<16} {'median':>9} {'p99':>9}")
+        print(f"  {'timing (ms)':<20} {'median':>9} {'p99':>9}")
         for stage, s in timing.items():
             name = "iris (per region)" if stage == "iris" else f"{stage} (per tick)"
-            print(f"  {name:<16} {s['median']:>9.3f} {s['p99']:>9.3f}")
+            print(f"  {name:<20} {s['median']:>9.3f} {s['p99']:>9.3f}")
     for what, path in (("recording", args.record), ("trajectory", args.trajectory)):
         if path:
             print(f"{what} written to {path}")
