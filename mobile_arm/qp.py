@@ -36,7 +36,7 @@ FEASIBLE_TOL = 1e-9  # accepted row or bound violation of an answer (distance in
 DUAL_TOL = 1e-9  # accepted negative multiplier in the polished KKT point
 PROXQP_EPS = 1e-9  # ProxQP's absolute tolerance before the polish
 ACTIVE_Z = 1e-7  # a ProxQP multiplier above this marks its row or bound active
-POLISH_STEPS = 20  # active-set repairs the polish may make
+POLISH_STEPS = 3  # active-set repairs the polish may make, per row and bound
 
 
 def solve_qp(
@@ -134,7 +134,10 @@ def _daqp(target, C, d, lb, ub) -> tuple[np.ndarray | None, str]:
 
 
 def _proxqp(target, C, d, lb, ub) -> tuple[np.ndarray | None, str]:
-    """ProxQP's answer, polished to the exact optimum; (None, why) if that fails."""
+    """ProxQP's answer, polished to the exact optimum; (None, why) if that fails. The polish
+    starts from ProxQP's multipliers, or from no active row where ProxQP did not solve (it
+    calls some feasible, degenerate problems infeasible): a KKT point it reaches is the
+    optimum either way."""
     n, m = len(target), len(d)
     qp = proxsuite.proxqp.dense.QP(n, 0, m, True)
     s = qp.settings
@@ -142,11 +145,13 @@ def _proxqp(target, C, d, lb, ub) -> tuple[np.ndarray | None, str]:
     qp.init(_identity(n), -target, None, None, C, _no_bound(m), d, lb, ub)
     qp.solve()
     status = qp.results.info.status
-    if status == proxsuite.proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE:
+    solved = status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+    x, why = polish(target, C, d, lb, ub, qp.results.z if solved else np.zeros(m + n))
+    if x is None and status == proxsuite.proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE:
         return None, "infeasible"
-    if status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-        return None, f"failed ({status.name})"
-    return polish(target, C, d, lb, ub, qp.results.z)
+    if x is None and not solved:
+        return None, f"failed ({status.name}, {why})"
+    return x, why
 
 
 def polish(
@@ -158,11 +163,12 @@ def polish(
     are fixed), solve the KKT system, and repair the set (add the most violated row or bound,
     drop the most negative multiplier) until x is primal feasible and the multipliers are dual
     feasible — the KKT conditions of this convex QP, so x is then its exact optimum.
-    Returns (x, "") or (None, why) after POLISH_STEPS repairs."""
+    Returns (x, "") or (None, why) after POLISH_STEPS · (m + n) repairs."""
     m = len(d)
     active = set(np.flatnonzero(z[:m] > ACTIVE_Z).tolist())
     side = np.where(z[m:] > ACTIVE_Z, 1, np.where(z[m:] < -ACTIVE_Z, -1, 0))  # +1 at ub, −1 at lb
-    for _ in range(POLISH_STEPS):
+    steps = POLISH_STEPS * (m + len(target))
+    for _ in range(steps):
         rows = np.array(sorted(active), dtype=int)
         x, lam, grad = _kkt(target, C, d, lb, ub, rows, side)
         if x is None:
@@ -186,7 +192,7 @@ def polish(
                 side[i - len(rows)] = 0
         else:
             return x, ""
-    return None, f"polish failed: no KKT point after {POLISH_STEPS} active-set repairs"
+    return None, f"polish failed: no KKT point after {steps} active-set repairs"
 
 
 def _kkt(target, C, d, lb, ub, rows, side):

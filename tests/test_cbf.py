@@ -14,12 +14,17 @@ from hypothesis import strategies as st
 from mobile_arm import Config
 from mobile_arm.cbf import SafetyFilter, Status
 from mobile_arm.mecanum import MecanumKinematics
+from mobile_arm.qp import BACKENDS
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Ellipsoid, Polytope
 
 # A wide margin makes edge points near a face demand inward speed, so that conflicts with the
 # velocity bounds, the wheel limit and opposite faces (infeasible problems) really occur.
 WIDE = Config(filter=dataclasses.replace(Config().filter, margin=0.02))
+
+
+def with_solver(config: Config, solver: str) -> Config:
+    return dataclasses.replace(config, filter=dataclasses.replace(config.filter, solver=solver))
 
 
 def reference(robot: MobileArm, f: SafetyFilter, q, u_p, safe_set) -> tuple[np.ndarray | None, str]:
@@ -121,12 +126,15 @@ def cross_check(robot: MobileArm, f: SafetyFilter, problems) -> dict[str, int]:
     return counts
 
 
-def test_filter_matches_exact_solver_on_10000_problems(robot: MobileArm) -> None:
-    f = SafetyFilter(robot, config=WIDE)
+@pytest.mark.parametrize(("solver", "n"), [("daqp", 10_000), ("proxqp", 1_000)])
+def test_filter_matches_exact_solver_on_seeded_problems(
+    robot: MobileArm, solver: str, n: int
+) -> None:
+    f = SafetyFilter(robot, config=with_solver(WIDE, solver))
     rng = np.random.default_rng(2024)
-    counts = cross_check(robot, f, (random_problem(robot, rng) for _ in range(10_000)))
+    counts = cross_check(robot, f, (random_problem(robot, rng) for _ in range(n)))
     assert counts["false_infeasible"] == 0, counts
-    assert counts["infeasible"] > 100 and counts["filtered"] > 3000, counts
+    assert counts["infeasible"] > n // 100 and counts["filtered"] > 0.3 * n, counts
     assert counts["postcheck"] <= 0.01 * counts["feasible"], counts
 
 
@@ -156,11 +164,14 @@ def test_ellipsoid_sets_match_exact_solver(robot: MobileArm) -> None:
     assert counts["false_infeasible"] == 0 and counts["filtered"] > 100, counts
 
 
-@settings(max_examples=300, deadline=None)
+@pytest.mark.parametrize("solver", BACKENDS)
+@settings(max_examples=200, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
-def test_command_keeps_every_edge_point_in_the_set(robot: MobileArm, seed: int) -> None:
+def test_command_keeps_every_edge_point_in_the_set(
+    robot: MobileArm, solver: str, seed: int
+) -> None:
     rng = np.random.default_rng(seed)
-    f = SafetyFilter(robot)
+    f = SafetyFilter(robot, config=with_solver(robot.config, solver))
     q, u_p, S = random_problem(robot, rng)
     res = f.filter(q, u_p, S)
     if res.braking:
@@ -176,11 +187,14 @@ def test_command_keeps_every_edge_point_in_the_set(robot: MobileArm, seed: int) 
     assert mk.within_limit(robot.base_velocity_map(q) @ res.u, tol=1e-7)
 
 
-@settings(max_examples=300, deadline=None)
+@pytest.mark.parametrize("solver", BACKENDS)
+@settings(max_examples=200, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), shrink=st.floats(0.0, 0.99))
-def test_safe_nominal_is_returned_unchanged(robot: MobileArm, seed: int, shrink: float) -> None:
+def test_safe_nominal_is_returned_unchanged(
+    robot: MobileArm, solver: str, seed: int, shrink: float
+) -> None:
     rng = np.random.default_rng(seed)
-    f = SafetyFilter(robot)
+    f = SafetyFilter(robot, config=with_solver(robot.config, solver))
     q, u_p, S = random_problem(robot, rng)
     first = f.filter(q, u_p, S)
     if first.braking or (first.margins < f.edge_margins).any():
