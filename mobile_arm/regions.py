@@ -136,9 +136,10 @@ def iris(
     best, best_volume = None, -np.inf
     for iteration in range(1, max_iterations + 1):
         A_planes, b_planes = _separating_planes(obs, C, d, S, r)
-        A, b = np.vstack([A_planes, A_bounds]), np.concatenate([b_planes, b_bounds])
+        A, b, V = _touching_faces(np.vstack([A_planes, A_bounds]),
+                                  np.concatenate([b_planes, b_bounds]))
         C_new, d_new = inscribed_ellipsoid(A, b, start=(C, d))
-        volume = polytope_volume(A, b)
+        volume = _volume(A, b, V)
         if volume > best_volume:
             best, best_volume = Region(A, b, C_new, d_new, iteration, ITERATION_LIMIT), volume
         new_log_det = float(np.linalg.slogdet(C_new)[1])
@@ -149,12 +150,16 @@ def iris(
 
 
 def _replace(region: Region, iterations: int, stop_reason: str) -> Region:
-    """The region without the faces that touch it nowhere (every vertex strictly inside them,
-    so dropping them leaves the set unchanged), with its iterations and stop reason."""
-    A, b = region.A, region.b
+    return Region(region.A, region.b, region.C, region.d, iterations, stop_reason)
+
+
+def _touching_faces(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The faces of the bounded {A x ≤ b} that touch it, and its vertices (v, n). A face with
+    every vertex strictly inside it is dropped: the polytope is the hull of its vertices, so the
+    set is unchanged."""
     V = polytope_vertices(A, b)
     touched = np.any(np.abs(V @ A.T - b) <= 1e-9 * (1 + np.abs(b)), axis=0)
-    return Region(A[touched], b[touched], region.C, region.d, iterations, stop_reason)
+    return A[touched], b[touched], V
 
 
 # -- input ------------------------------------------------------------------------------------
@@ -509,7 +514,11 @@ def polytope_volume(A: np.ndarray, b: np.ndarray) -> float:
     A = np.asarray(A, dtype=float)
     norms = np.linalg.norm(A, axis=1)
     A, b = A / norms[:, None], np.asarray(b, dtype=float) / norms
-    V = polytope_vertices(A, b)
+    return _volume(A, b, polytope_vertices(A, b))
+
+
+def _volume(A: np.ndarray, b: np.ndarray, V: np.ndarray) -> float:
+    """polytope_volume for unit rows A (m, n), b (m,) and the vertices V (v, n)."""
     n = A.shape[1]
     if len(V) <= n:
         return 0.0

@@ -430,14 +430,14 @@ def test_bad_input_is_a_clear_error(kwargs, message):
 
 
 def test_untouched_faces_are_dropped_and_the_set_is_unchanged():
-    from mobile_arm.regions import _replace
+    from mobile_arm.regions import _touching_faces
 
     A = np.vstack([np.eye(2), -np.eye(2), [[1.0, 0.0], [0.0, -1.0]], [[0.6, 0.8]]])
     b = np.array([1.0, 1.0, 1.0, 1.0, 3.0, 5.0, 1.4])  # two far faces, one through a corner
-    region = _replace(Region(A, b, np.eye(2), np.zeros(2), 1, "converged"), 1, "converged")
-    assert len(region.b) == 5  # the corner face (0.6·1 + 0.8·1 = 1.4) stays
+    A2, b2, V = _touching_faces(A, b)
+    assert len(b2) == 5 and len(V) == 4  # the corner face (0.6·1 + 0.8·1 = 1.4) stays
     X = np.random.default_rng(0).uniform(-2, 2, (20_000, 2))
-    assert np.array_equal(region.contains(X), np.all(b >= X @ A.T, axis=1))
+    assert np.array_equal(np.all(b2 >= X @ A2.T, axis=1), np.all(b >= X @ A.T, axis=1))
 
 
 def test_region_is_read_only_and_checks_point_shapes():
