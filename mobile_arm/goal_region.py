@@ -26,7 +26,7 @@ from mobile_arm.robot import MobileArm
 from mobile_arm.workspace import Workspace
 
 GRID = 0.02  # m: spacing of the base-position samples
-CLEARANCE = 0.01  # m: clearance of the robot from obstacles in the goal postures
+CLEARANCE = 0.005  # m: clearance of the robot from obstacles in the goal postures
 BOUNDS_TOL = 1e-9
 WARM_ITERATIONS = 15  # LM iterations from a neighbouring sample's posture
 MAX_COLD = 24  # cold IK solves (every seed) looking for a first grasp posture

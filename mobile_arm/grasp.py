@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from mobile_arm.box import Box
+from mobile_arm.camera import aim_camera
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import load_section, require
 from mobile_arm.regions import iris
@@ -287,7 +288,8 @@ class GraspResult:
     """How a grasp ended: `outcome` (one of OUTCOMES) with `reason`; `q_final` (nq,),
     `tool_error_m` the final tool-to-target distance, `trajectory` (T, nq) from the start,
     `ticks`, `min_clearance_m` (coal, every body to every obstacle but the target), `phases`
-    [(name, ticks)], `gripper_closed`."""
+    [(name, ticks)], `gripper_closed`. `tool_error_m` is measured to the `target` given, also
+    when the grasp aimed at a measured one."""
 
     outcome: str
     reason: str
@@ -299,6 +301,9 @@ class GraspResult:
     collisions: int = 0
     phases: list[tuple[str, int]] = field(default_factory=list)
     gripper_closed: bool = False
+    target_source: str = "ground_truth"  # or "perception": what the grasp aimed at
+    target_used: np.ndarray | None = None  # (3,) that point
+    look_reason: str = ""  # why the camera's measurement was not used, if it was not
     timing_ms: dict[str, list[float]] = field(default_factory=dict, repr=False)
 
     @property
@@ -345,11 +350,11 @@ class PartitionedSafeSet:
 
 def grasp_safe_set(
     robot: MobileArm, postures: Sequence[np.ndarray], obstacles: Sequence[Box],
-    lower: np.ndarray, upper: np.ndarray,
+    lower: np.ndarray, upper: np.ndarray, base_postures: int = 1,
 ) -> PartitionedSafeSet:
-    """IRIS safe sets for the base (its edge points where it stands) and for the arm (its edge
-    points, and the balls of those with a radius sampled by 14 points each, at every posture);
-    ValueError when there is none."""
+    """IRIS safe sets for the base (its edge points at the first `base_postures` postures) and
+    for the arm (its edge points, and the balls of those with a radius sampled by 14 points
+    each, at every posture); ValueError when there is none."""
     model = robot.model
     base_joint = model.getJointId("base_yaw") if model.existJointName("base_yaw") else 0
     on_base = np.array([model.frames[model.getFrameId(n)].parentJoint <= base_joint
@@ -358,7 +363,7 @@ def grasp_safe_set(
     sets = []
     for members in (on_base, ~on_base):
         seeds = []
-        for q in postures[:1] if members is on_base else postures:
+        for q in postures[:base_postures] if members is on_base else postures:
             P = robot.edge_points(q)[members]
             rk = r[members]
             seeds += [P, (P[rk > 0, None, :] + rk[rk > 0, None, None] * _BALL).reshape(-1, 3)]
@@ -372,12 +377,17 @@ def run_grasp(
     obstacles: Sequence[Box], target_box: Box | None, *, recorder: Any = None,
     config: GraspConfig | None = None, lower: np.ndarray | None = None,
     upper: np.ndarray | None = None, start_tick: int = 0,
+    look: Callable[[np.ndarray], np.ndarray | None] | None = None,
+    dock: np.ndarray | None = None,
 ) -> GraspResult:
     """Grasp `target` (3,) from configuration q (nq,): pre-grasp, final approach, gripper.
 
     `obstacles` are every box but the target's (a box equal to `target_box` is dropped);
     `lower`, `upper` (3,) the free-space bounds (default: 2 m around the robot, the floor at
-    z = −0.01); `start_tick` continues the recording's timeline.
+    z = −0.01); `start_tick` continues the recording's timeline. With `look` (the camera:
+    q ↦ measured target (3,) or None), the arm first turns the camera onto the target (J1, J3,
+    through the filter) and grasps the measured target (`target_source` "perception"). With
+    `dock` (x, y, yaw), the base first drives straight there (arm held), through the filter.
     """
     cfg = config or GraspConfig()
     q = robot.check_configuration(q).copy()
@@ -388,16 +398,31 @@ def run_grasp(
     lo = np.r_[q[:2] - 2.0, -0.01] if lower is None else np.asarray(lower, float)
     hi = np.r_[q[:2] + 2.0, 2.0] if upper is None else np.asarray(upper, float)
     run = _GraspRun(robot, safety_filter, q, t, others, recorder, cfg, start_tick)
+    with_target = [*others, target_box] if target_box is not None else others
+    if dock is not None:
+        goal = run.q.copy()
+        goal[run.base] = np.asarray(dock, dtype=float).reshape(3)
+        try:
+            S = grasp_safe_set(robot, [run.q, goal], with_target, lo, hi, base_postures=2)
+        except ValueError as e:
+            return run.end("no_safe_set", f"dock: no convex safe set holds the robot: {e}")
+        ended = run.phase("dock", goal, S, move_base=True)
+        if ended is not None:
+            return ended
+    if look is not None:
+        ended = run.look(look, with_target, lo, hi)
+        if ended is not None:
+            return ended
+        t = run.aim
     ik = GraspIK(robot, cfg)
     a = np.asarray(cfg.approach, dtype=float) / np.linalg.norm(cfg.approach)
-    grasp = ik.solve(t, q, a)
+    grasp = ik.solve(t, run.q, a)
     if not grasp.ok:
         return run.end("unreachable", f"grasp posture: {grasp.reason}")
     pre_point = pregrasp_point(robot, t, a, target_box, cfg)
     pre = ik.solve(pre_point, grasp.q, a)
     if not pre.ok:
         return run.end("unreachable", f"pre-grasp posture: {pre.reason}")
-    with_target = [*others, target_box] if target_box is not None else others
     for name, goal, boxes in (("pregrasp", pre.q, with_target), ("approach", grasp.q, others)):
         try:
             S = grasp_safe_set(robot, [run.q, goal], boxes, lo, hi)
@@ -406,14 +431,14 @@ def run_grasp(
         ended = run.phase(name, goal, S)
         if ended is not None:
             return ended
-    if run.tool_error() > cfg.ik_accept:  # the filter moved the base: re-aim from where it is
+    if run.tool_error(t) > cfg.ik_accept:  # the filter moved the base: re-aim from where it is
         again = ik.solve(t, run.q, a, seeds=1)
         if again.ok:
             ended = run.phase("correction", again.q, S)
             if ended is not None:
                 return ended
     run.close_gripper()
-    err = run.tool_error()
+    err = run.tool_error(t)
     if err > cfg.grasp_tolerance:
         return run.end("missed", f"the tool stopped {err * 1000:.1f} mm from the target "
                        f"(tolerance {cfg.grasp_tolerance * 1000:.1f} mm)")
@@ -439,16 +464,45 @@ class _GraspRun:
         self.collisions = 0
         self.phases: list[tuple[str, int]] = []
         self.closed = False
+        self.aim, self.source, self.look_reason = target, "ground_truth", ""
         self.timing: dict[str, list[float]] = {"filter": [], "check": []}
         self.arm = slice(3, robot.nq) if robot.nq == 9 else np.arange(robot.nq)
         self.base = [robot.index(n) for n in ("base_x", "base_y", "base_yaw")
                      if n in robot.joint_names]
 
-    def tool_error(self) -> float:
-        return float(np.linalg.norm(self.robot.frame_pose("tool", self.q)[:3, 3] - self.target))
+    def tool_error(self, point: np.ndarray | None = None) -> float:
+        p = self.target if point is None else point
+        return float(np.linalg.norm(self.robot.frame_pose("tool", self.q)[:3, 3] - p))
 
-    def phase(self, name: str, goal: np.ndarray, S: PartitionedSafeSet) -> GraspResult | None:
-        """Drive the arm to `goal` inside S; None when it got there, else the ending result."""
+    def look(self, camera: Callable[[np.ndarray], np.ndarray | None], boxes: list[Box],
+             lo: np.ndarray, hi: np.ndarray) -> GraspResult | None:
+        """Turn the camera onto the target through the filter and measure it; falls back to
+        the given target (with the reason) when it cannot look or sees nothing."""
+        q_look = aim_camera(self.robot, self.q, self.target)
+        if q_look is None:
+            self.look_reason = "the camera cannot be turned onto the target (J1, J3)"
+            return None
+        try:
+            S = grasp_safe_set(self.robot, [self.q, q_look], boxes, lo, hi)
+        except ValueError as e:
+            self.look_reason = f"no safe set holds the look posture: {e}"
+            return None
+        ended = self.phase("look", q_look, S)
+        if ended is not None and ended.outcome == "collision":
+            return ended
+        if ended is not None:  # stalled on the way: look from where the arm is
+            self.look_reason = f"the look posture was not reached ({ended.reason})"
+        seen = camera(self.q)
+        if seen is None or not np.all(np.isfinite(seen)):
+            self.look_reason = "the camera did not see the target"
+        else:
+            self.aim, self.source = np.asarray(seen, dtype=float).reshape(3), "perception"
+        return None
+
+    def phase(self, name: str, goal: np.ndarray, S: PartitionedSafeSet,
+              move_base: bool = False) -> GraspResult | None:
+        """Drive the arm (and with `move_base` the base) to `goal` inside S; None when it got
+        there, else the ending result."""
         cfg, robot = self.cfg, self.robot
         if self.recorder is not None:
             self.recorder.log_safe_set(S.sets[-1])
@@ -458,8 +512,9 @@ class _GraspRun:
         start = self.tick
         limit = self.tick + int(cfg.max_time_s / self.dt)
         while True:
-            dq = goal - self.q  # the base's nominal is zero (the filter may still move it)
-            dq[self.base] = 0.0
+            dq = goal - self.q
+            if not move_base:  # the base's nominal is zero (the filter may still move it)
+                dq[self.base] = 0.0
             dist = float(np.abs(dq).max())
             if dist <= POSTURE_TOL:
                 self.phases.append((name, self.tick - start))
@@ -526,7 +581,7 @@ class _GraspRun:
         return GraspResult(
             outcome, reason, self.q.copy(), self.tool_error(), np.array(self.trajectory),
             self.tick - self.tick0, self.clearance, self.collisions, self.phases, self.closed,
-            self.timing,
+            self.source, self.aim, self.look_reason, self.timing,
         )
 
 
