@@ -18,7 +18,9 @@ points by alternating two steps, starting from a small ball at the seeds' mean:
 It stops when the ellipsoid's volume grows by less than `tolerance` (relative), or after
 `max_iterations` rounds, and says which in ``Region.stop_reason``. Every round's polytope holds
 the seeds and misses the obstacles; the largest (exact volume) is returned with its ellipsoid, as
-a round can trade polytope volume for ellipsoid volume.
+a round can trade polytope volume for ellipsoid volume. Its faces are the obstacle planes, then
+the 2n bounds: every obstacle lies entirely beyond one face by ≥ radius (faces that no longer
+touch the region are kept, so that this stays true).
 """
 
 from __future__ import annotations
@@ -136,10 +138,10 @@ def iris(
     best, best_volume = None, -np.inf
     for iteration in range(1, max_iterations + 1):
         A_planes, b_planes = _separating_planes(obs, C, d, S, r)
-        A, b, V = _touching_faces(np.vstack([A_planes, A_bounds]),
-                                  np.concatenate([b_planes, b_bounds]))
-        C_new, d_new = inscribed_ellipsoid(A, b, start=(C, d))
-        volume = _volume(A, b, V)
+        A, b = np.vstack([A_planes, A_bounds]), np.concatenate([b_planes, b_bounds])
+        A_touching, b_touching, V = _touching_faces(A, b)
+        C_new, d_new = inscribed_ellipsoid(A_touching, b_touching, start=(C, d))
+        volume = _volume(A_touching, b_touching, V)
         if volume > best_volume:
             best, best_volume = Region(A, b, C_new, d_new, iteration, ITERATION_LIMIT), volume
         new_log_det = float(np.linalg.slogdet(C_new)[1])

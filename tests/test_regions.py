@@ -264,6 +264,8 @@ def check_region(region: Region, boxes, seeds, lower, upper, radius):
     assert np.all(np.asarray(lower) - 1e-9 <= V) and np.all(np.asarray(upper) + 1e-9 >= V)
     for box in boxes:
         assert hull_distance(V, box) >= radius - 1e-7
+        # the IRIS certificate the planner relies on: one face keeps the whole box out
+        assert np.max(np.min(box.corners() @ region.A.T, axis=0) - region.b) >= radius
     assert_inscribed(region.A, region.b, region.C, region.d)
     assert region.stop_reason in ("converged", "iteration_limit")
     assert region.volume() >= region.ellipsoid_volume() * (1 - 1e-9)
