@@ -1,15 +1,17 @@
 """Read a run's recording back with Rerun's own reader and summarise it for a person or a script.
 
 `inspect_recording(path)` gives a JSON-ready dict: ticks and duration, the outcome and reason
-(``run/summary``), the smallest margin of each edge point with the tick, time and position where
-it happened, every braking event with its conflict (``log``), the filter statuses, per-stage
-timing statistics (``timing/<stage>_ms``) and the count of log entries per level. `format_text`
-renders it for a terminal. Nothing here needs a display.
+(``run/summary``), whether the file is complete (has its footer), the smallest margin of each
+edge point with the tick, time and position where it happened, every braking event with its
+conflict (``log``), the filter statuses, per-stage timing statistics (``timing/<stage>_ms``)
+and the count of log entries per level. `format_text` renders it for a terminal. Nothing here
+needs a display.
 """
 
 from __future__ import annotations
 
 import json
+import warnings
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +46,7 @@ class _Recording:
     static: dict[str, dict[str, Any]] = field(default_factory=dict)
     ticks: set[int] = field(default_factory=set)
     times: list[float] = field(default_factory=list)
+    complete: bool = True  # False: the file has no footer (a run cut short, or a live capture)
 
 
 def read_recording(path: str | Path) -> _Recording:
@@ -56,10 +59,12 @@ def read_recording(path: str | Path) -> _Recording:
     if not p.is_file():
         raise OSError(f"recording {p} is not a file (expected a .rrd file)")
     try:
-        chunks = rr.chunk.RrdReader(str(p)).stream().to_chunks()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            chunks = rr.chunk.RrdReader(str(p)).stream().to_chunks()
     except (RuntimeError, ValueError) as e:
         raise OSError(f"{p} is not a readable Rerun recording: {e}") from None
-    out = _Recording()
+    out = _Recording(complete=not any("footer" in str(w.message) for w in caught))
     for chunk in chunks:
         _add_chunk(out, str(chunk.entity_path), chunk.to_record_batch(), chunk.is_static)
     return out
@@ -110,6 +115,7 @@ def inspect_recording(path: str | Path) -> dict[str, Any]:
     ticks = sorted(rec.ticks)
     return {
         "path": str(path),
+        "complete": rec.complete,
         "ticks": len(ticks),
         "first_tick": ticks[0] if ticks else None,
         "last_tick": ticks[-1] if ticks else None,
@@ -206,7 +212,8 @@ def _timing(rec: _Recording) -> dict[str, dict[str, float]]:
 
 def format_text(report: dict[str, Any]) -> str:
     """The report as lines for a terminal."""
-    lines = [f"recording {report['path']}",
+    lines = [f"recording {report['path']}"
+             + ("" if report["complete"] else " (no footer: cut short or captured live)"),
              f"  ticks {report['ticks']} ({report['first_tick']}..{report['last_tick']}), "
              f"duration {report['duration_s']:.3f} s"]
     outcome = report["outcome"] or "(none recorded)"

@@ -104,6 +104,7 @@ class Recorder:
         self._warned: set[str] = set()
         self._models: set[int] = set()
         self._obstacles: Any = None
+        self._corridor_size = 0
         self._brake: tuple[str, str, int] | None = None  # (status, conflict, first tick)
         self._tick, self._time = 0, 0.0
         self._last_camera = -math.inf
@@ -247,7 +248,8 @@ class Recorder:
             return
         from mobile_arm import rerun_log
 
-        rerun_log.log_corridor(self.stream, regions)
+        rerun_log.log_corridor(self.stream, regions, previous=self._corridor_size)
+        self._corridor_size = len(regions)
 
     def log_obstacles(self, boxes: Sequence[Any], path: str = "world/obstacles") -> None:
         """Oriented boxes; logged only when they differ from the last ones logged."""
@@ -345,6 +347,13 @@ class Recorder:
         level = "INFO" if outcome in ("reached", "grasped", "ok") else "WARN"
         self.log_text(f"outcome: {outcome}: {reason}", level)
         rerun_log.log_summary(self.stream, {**summary, "outcome": outcome, "reason": reason})
+
+    def flush(self) -> None:
+        """Send what is buffered now (the per-tick series go out every ``batch_ticks``)."""
+        if self.stream is None:
+            return
+        self._cols.send()
+        self.stream.flush(timeout_sec=0.0)
 
     def close(self) -> None:
         """Send what is buffered, flush the sinks (at most ``flush_timeout_s``) and close them;

@@ -4,7 +4,7 @@ are given (the runtime's `Recorder` owns the stream; perception logs its own dat
 Entity paths (DESIGN.md "Recording"; a path that changes is a breaking change):
 
 - ``world/robot/edge_points`` Points3D, coloured by margin; ``world/robot/links`` LineStrips3D
-  (radii = link radius, coloured by the smaller margin of their two edge points);
+  (radii = each link's radius, coloured by the smaller margin of its two edge points);
   ``world/robot/tool`` Points3D; ``world/robot/model/<joint>`` Transform3D per tick with the
   URDF collision geometry below it (static, in the joint's frame);
 - ``world/obstacles`` Boxes3D (oriented by quaternions); ``world/target`` Points3D;
@@ -39,7 +39,7 @@ import rerun.blueprint as rrb
 
 from mobile_arm.box import Box
 from mobile_arm.cbf import FilterResult, Status
-from mobile_arm.robot import LINKS, MobileArm
+from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Ellipsoid, Polytope
 
 OBSTACLE_COLOR = (230, 40, 40)
@@ -58,7 +58,6 @@ STATUS_CODES = {s.name: i for i, s in enumerate(Status)}
 MASK_CLASSES = ((0, "background", (0, 0, 0)), (1, "obstacle", OBSTACLE_COLOR),
                 (2, "target", TARGET_COLOR))
 TIMELINES = ("tick", "time")
-_LINK_INDEX = np.array(LINKS)  # (4, 2) edge-point indices of the link segments
 
 
 # -- per-tick columns ---------------------------------------------------------------------------
@@ -89,6 +88,13 @@ class _Rows:
         self.values: dict[str, list] = {}
 
     def add(self, tick: int, time: float, length: int, values: dict[str, Any]) -> None:
+        """Append a row; a second row at the same tick replaces the first (last one wins)."""
+        if self.ticks and self.ticks[-1] == tick:
+            self.ticks.pop()
+            self.times.pop()
+            self.lengths.pop()
+            for v in self.values.values():
+                v.pop()
         self.ticks.append(tick)
         self.times.append(time)
         self.lengths.append(length)
@@ -246,9 +252,7 @@ def _collision_shapes(robot: MobileArm) -> list[tuple[tuple[int, pin.SE3], Any]]
     import coal
 
     out = []
-    geom = _geometry_model(robot)
-    for g in geom.geometryObjects if geom is not None else ():
-        s = g.geometry
+    for joint, placement, s in _geometry(robot):
         if isinstance(s, coal.Box):
             shape = rr.Boxes3D(half_sizes=[s.halfSide], colors=MODEL_COLOR)
         elif isinstance(s, coal.Cylinder):
@@ -258,7 +262,7 @@ def _collision_shapes(robot: MobileArm) -> list[tuple[tuple[int, pin.SE3], Any]]
             shape = rr.Ellipsoids3D(half_sizes=[[s.radius] * 3], colors=MODEL_COLOR)
         else:
             continue
-        out.append(((g.parentJoint, g.placement), shape))
+        out.append(((joint, placement), shape))
     return out
 
 
@@ -268,21 +272,29 @@ def _geometry_joints(robot: MobileArm) -> tuple[int, ...]:
     return tuple(sorted({placement[0] for placement, _ in _collision_shapes(robot)} - {0}))
 
 
-def _geometry_model(robot: MobileArm) -> pin.GeometryModel | None:
-    """The collision geometry of the default URDF (None for a model without it, e.g. the rod)."""
+def _geometry(robot: MobileArm) -> list[tuple[int, pin.SE3, Any]]:
+    """(joint id in `robot.model`, placement in that joint's frame, coal shape) of every
+    collision object of the default URDF; none for a model without a base (e.g. the rod).
+
+    Objects are attached through their link's frame, which a reduced model keeps (on the joint
+    that now carries it), so locked joints' links are placed correctly."""
     from mobile_arm.urdf import mobile_arm_urdf
 
-    if not robot.model.existFrame("base_link"):
-        return None
-    config = robot.config
-    xml = mobile_arm_urdf(config.robot, config.limits)
+    model = robot.model
+    if not model.existFrame("base_link"):
+        return []
+    xml = mobile_arm_urdf(robot.config.robot, robot.config.limits)
     full = pin.buildModelFromXML(xml)
     geom = pin.buildGeomFromUrdfString(full, xml, pin.GeometryType.COLLISION)
-    # Re-attach each object to the joint of the same name in this (possibly reduced) model.
+    out = []
     for g in geom.geometryObjects:
-        name = full.names[g.parentJoint]
-        g.parentJoint = robot.model.getJointId(name) if robot.model.existJointName(name) else 0
-    return geom
+        link = full.frames[g.parentFrame]
+        if not model.existFrame(link.name):
+            continue
+        frame = model.frames[model.getFrameId(link.name)]
+        placement = frame.placement * link.placement.inverse() * g.placement
+        out.append((frame.parentJoint, placement, g.geometry))
+    return out
 
 
 def robot_rows(cols: TickColumns, robot: MobileArm, q: np.ndarray,
@@ -293,21 +305,24 @@ def robot_rows(cols: TickColumns, robot: MobileArm, q: np.ndarray,
     k = len(P)
     colors = margin_colors(margins) if margins is not None else np.full((k, 3), 230, np.uint8)
     cols.row("world/robot/edge_points", {"Points3D:positions": P, "Points3D:colors": colors}, k)
-    worse = [i if margins is None or margins[i] <= margins[j] else j for i, j in LINKS]
-    cols.row("world/robot/links", {
-        "LineStrips3D:strips": P[_LINK_INDEX],
-        "LineStrips3D:radii": np.full(len(LINKS), robot.config.robot.link_radius),
-        "LineStrips3D:colors": colors[worse],
-    }, len(LINKS))
+    links = np.array(robot.links, dtype=int).reshape(-1, 2)
+    if len(links):
+        worse = links[:, 0] if margins is None else np.where(
+            margins[links[:, 0]] <= margins[links[:, 1]], links[:, 0], links[:, 1])
+        cols.row("world/robot/links", {
+            "LineStrips3D:strips": P[links],
+            "LineStrips3D:radii": np.asarray(robot.link_radii, dtype=float),
+            "LineStrips3D:colors": colors[worse],
+        }, len(links))
     model, data = robot.model, robot.data
     if model.existFrame("tool"):
         tool = pin.updateFramePlacement(model, data, model.getFrameId("tool"))
-        cols.row("world/robot/tool", {"Points3D:positions": tool.translation[None, :]})
-    for j in _geometry_joints(robot):
+        cols.row("world/robot/tool", {"Points3D:positions": np.array([tool.translation])})
+    for j in _geometry_joints(robot):  # copies: Pinocchio's placements are views into its data
         M = data.oMi[j]
         cols.row(f"world/robot/model/{model.names[j]}", {
-            "Transform3D:translation": M.translation[None, :],
-            "Transform3D:mat3x3": M.rotation[None, :, :],
+            "Transform3D:translation": np.array([M.translation]),
+            "Transform3D:mat3x3": np.array([M.rotation]),
         })
 
 
@@ -402,11 +417,14 @@ def _log_ellipsoid(stream: rr.RecordingStream, path: str, center: np.ndarray, C:
 
 
 def log_corridor(stream: rr.RecordingStream, regions: Sequence[Any],
-                 prefix: str = "world/safe_set/corridor") -> None:
-    """Each region C_i at ``<prefix>/<i>``; clears the previous corridor first."""
-    stream.log(prefix, rr.Clear(recursive=True))
+                 prefix: str = "world/safe_set/corridor", previous: int = 0) -> None:
+    """Each region C_i at ``<prefix>/<i>``; clears regions `len(regions)`..`previous` - 1 left
+    from the corridor before."""
     for i, region in enumerate(regions):
         log_safe_set(stream, region, f"{prefix}/{i}", CORRIDOR_COLOR)
+    for i in range(len(regions), previous):
+        for path in (f"{prefix}/{i}", f"{prefix}/{i}/ellipsoid"):
+            stream.log(path, rr.Clear(recursive=False))
 
 
 def box_fields(boxes: Sequence[Box]) -> dict[str, np.ndarray]:
