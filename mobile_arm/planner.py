@@ -40,7 +40,7 @@ import numpy as np
 from mobile_arm.box import Box
 from mobile_arm.config import Config, load_section, require
 from mobile_arm.qp import OPTIMAL, solve_qp
-from mobile_arm.regions import iris
+from mobile_arm.regions import Region, iris
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Polytope
 
@@ -182,29 +182,31 @@ def travel_path(
     body = _Body(robot, len(lower))
     q = robot.check_configuration(q)
     center, half, z_lo, z_hi = body.footprint(q)
+    if len(lower) == 3 and not (z_lo >= lower[2] - FLOOR_DEPTH and z_hi + cfg.margin <= upper[2]):
+        return TravelPath(False, f"the robot (z from {z_lo:.3f} to {z_hi:.3f} m with its radii) "
+                          f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]}")
     step = max(cfg.grid_step, float(np.max(upper[:2] - lower[:2])) / GRID_NODES)
     axes = [_axis(q[i], lower[k], upper[k], step) for k, i in enumerate(body.xy)]
     reach = float(np.linalg.norm(np.abs(center) + half))  # farthest point of the box from xy
     sweep = step * math.sqrt(2.0)
-    if body.heading is not None:
+    if body.heading is None:
+        axes.append(np.array([body.yaw(q)]))  # one heading: the base keeps its yaw
+    else:
         j = body.heading
         axes.append(_axis(q[j], max(robot.lower[j], q[j] - math.pi),
                           min(robot.upper[j], q[j] + math.pi), cfg.heading_step))
         sweep += reach * cfg.heading_step
     clearance = body.radius + cfg.margin + sweep / 2  # beyond the box, which holds the radii
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)  # (..., 2 or 3)
-    yaw = grid[..., 2] if body.heading is not None else np.full(grid.shape[:-1], body.yaw(q))
-    if len(lower) == 3 and not (z_lo >= lower[2] - FLOOR_DEPTH and z_hi + cfg.margin <= upper[2]):
-        return TravelPath(False, f"the robot (z from {z_lo:.3f} to {z_hi:.3f} m with its radii) "
-                          f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]}")
-    free = _free_poses(grid[..., :2], yaw, center, half + clearance, (z_lo, z_hi), clearance,
-                       obstacles, lower, upper)
-    start = tuple(int(np.argmin(np.abs(a - q[i]))) for a, i in zip(axes, body.guide, strict=True))
+    free = _free_poses(axes, center, half + clearance, (z_lo, z_hi), clearance, obstacles,
+                       lower, upper)
+    here = [q[i] for i in body.xy] + [body.yaw(q)]
+    start = tuple(int(np.argmin(np.abs(a - x))) for a, x in zip(axes, here, strict=True))
     cramped = "" if free[start] else (
         f" (the start itself is within the planning clearance, {clearance:.3f} m beyond the "
         "robot's bounding box, of an obstacle or the workspace bounds)")
     free[start] = True  # the robot is there; its real clearance is checked by coal
-    in_goal = _in_goal(goal, grid[..., :2], cfg.goal_margin)
+    xy = np.stack(np.meshgrid(axes[0], axes[1], indexing="ij"), axis=-1)
+    in_goal = _in_goal(goal, xy, cfg.goal_margin)[..., None]
     if not in_goal.any():
         return TravelPath(False, f"no base position of the {step:.3g} m grid over the workspace "
                           "lies in the goal region: it is outside the workspace or too small")
@@ -217,9 +219,10 @@ def travel_path(
     if not np.isfinite(dist[start]):
         return TravelPath(False, "no collision-free path for the robot (in its travel posture) "
                           "from the start to the goal region" + cramped)
-    nodes = _descend(dist, start)
+    nodes = np.array(_descend(dist, start))
     Q = np.repeat(q[None], len(nodes), axis=0)
-    Q[:, body.guide] = np.array([grid[n] for n in nodes])
+    for a, i, column in zip(axes, body.guide, nodes.T, strict=False):
+        Q[:, i] = a[column]
     Q[0] = q
     return TravelPath(True, "", Q)
 
@@ -264,24 +267,31 @@ def _footprints(obstacles: Sequence[Box]) -> tuple[np.ndarray, np.ndarray, np.nd
             np.array(rots).reshape(n, 2, 2), np.array(zs).reshape(n, 2))
 
 
-def _free_poses(xy, yaw, center, half, z_range, clearance, obstacles, lower, upper) -> np.ndarray:
-    """Bool grid: the rectangle (`center`, `half` in the body frame at each pose xy (..., 2), yaw
-    (...)) inside the workspace and disjoint from every obstacle footprint it meets in height."""
-    c, s = np.cos(yaw)[..., None, None], np.sin(yaw)[..., None, None]
-    R = np.concatenate([np.concatenate([c, -s], -1), np.concatenate([s, c], -1)], -2)  # (...,2,2)
-    mid = xy + np.einsum("...ij,j->...i", R, center)
-    extent = np.einsum("...ij,j->...i", np.abs(R), half)  # half widths along x, y
-    free = np.all((mid - extent >= lower[:2]) & (mid + extent <= upper[:2]), axis=-1)
+def _free_poses(axes: list[np.ndarray], center: np.ndarray, half: np.ndarray,
+                z_range: tuple[float, float], clearance: float, obstacles: Sequence[Box],
+                lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Bool grid (nx, ny, nh) over axes x (nx,), y (ny,), heading (nh,): the rectangle
+    (`center`, `half` in the body frame) at that pose inside the workspace and disjoint from
+    every obstacle footprint it meets in height (separating axes, exact)."""
+    x, y = axes[0][:, None, None], axes[1][None, :, None]
+    c, s = np.cos(axes[2]), np.sin(axes[2])
+    R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (nh, 2, 2)
+    offset = R @ center  # (nh, 2)
+    extent = np.abs(R) @ half  # (nh, 2) half widths along x, y
+    free = ((x + offset[:, 0] - extent[:, 0] >= lower[0]) & (x + offset[:, 0] + extent[:, 0]
+            <= upper[0]) & (y + offset[:, 1] - extent[:, 1] >= lower[1])
+            & (y + offset[:, 1] + extent[:, 1] <= upper[1]))
     oc, oh, oR, oz = _footprints(obstacles)
     for j in range(len(oc)):
         if oz[j, 0] > z_range[1] + clearance or oz[j, 1] < z_range[0] - clearance:
             continue  # above or below the robot
-        # Separating axes: the robot's two axes and the obstacle's two.
-        axes = np.concatenate([np.moveaxis(R, -1, -2), np.broadcast_to(oR[j].T, R.shape)], -2)
-        d = np.abs(np.einsum("...ki,...i->...k", axes, oc[j] - mid))
-        r_robot = np.abs(np.einsum("...ki,...ij->...kj", axes, R)) @ half
-        r_obst = np.abs(np.einsum("...ki,ij->...kj", axes, oR[j])) @ oh[j]
-        free &= np.any(d > r_robot + r_obst, axis=-1)
+        # Separating axes (nh, 4, 2): the robot's two and the obstacle's two.
+        axis = np.concatenate([np.swapaxes(R, 1, 2), np.broadcast_to(oR[j].T, R.shape)], 1)
+        reach = np.abs(axis @ R) @ half + np.abs(axis @ oR[j]) @ oh[j]  # (nh, 4)
+        base = np.einsum("hki,hi->hk", axis, oc[j] - offset)  # axis · (c_obstacle − offset)
+        gap = np.abs(base[None, None] - x[..., None] * axis[:, :, 0] - y[..., None]
+                     * axis[:, :, 1])  # (nx, ny, nh, 4)
+        free &= np.any(gap > reach, axis=-1)
     return free
 
 
@@ -343,7 +353,7 @@ class CorridorRegion:
     `exit` (index of the path pose shared with the next region, or the last pose) and the
     IRIS time (ms)."""
 
-    region: object
+    region: Region
     safe_set: Polytope
     exit: int
     iris_ms: float
@@ -359,7 +369,7 @@ class Corridor:
     reason: str = ""
 
 
-def safe_set(region, obstacles: Sequence[Box], rho: float, lower: np.ndarray,
+def safe_set(region: Region, obstacles: Sequence[Box], rho: float, lower: np.ndarray,
              upper: np.ndarray) -> Polytope | None:
     """The filter's 3-D safe set from an IRIS region eroded by `rho`: each face that keeps an
     obstacle out is moved back by that obstacle's clearance (≤ rho), then the workspace bounds
