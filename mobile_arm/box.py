@@ -99,8 +99,10 @@ class Box:
         return self.center + local @ self.rotation.T
 
     def distance(self, points: np.ndarray) -> np.ndarray:
-        """(m,) Euclidean distance from points (m, n) to the box (0 inside)."""
-        return np.linalg.norm(np.atleast_2d(points) - self.closest_point(points), axis=1)
+        """(m,) Euclidean distance from points (m, n) to the box (exactly 0 inside), measured in
+        the box frame: the norm of how far each local coordinate exceeds its half size."""
+        excess = np.maximum(np.abs(self.to_local(points)) - self.half_sizes, 0.0)
+        return np.linalg.norm(excess, axis=1)
 
     def inflated(self, margin: float) -> Box:
         """The box grown by `margin` (m) on every face."""
