@@ -81,9 +81,8 @@ def run_grasp_task(
     if nav.outcome != "reached":
         return _finish(out, nav.trajectory, robot, target, "ground_truth", recording)
     q = nav.q_final
-    if recording is not None:
-        ws = Workspace.load(robot, cfg)
-        recording.log_workspace(ws.points_world(q[:3]))
+    if recording is not None:  # W(x) at the pose the arm grasps from
+        recording.log_workspace(Workspace.load(robot, cfg).points_world(dock))
     look = _camera(robot, scene, tbox, others, config) if perceive and tbox is not None else None
     grasp = run_grasp(robot, SafetyFilter(robot, config=config), q, target, others, tbox,
                       recorder=recorder, config=cfg, lower=scene.lower, upper=scene.upper,
