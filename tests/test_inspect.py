@@ -1,0 +1,170 @@
+"""`mobile-arm inspect`: a recording read back with Rerun's reader reports what the run computed.
+
+References: the simulation's own per-tick margins and trajectory (SimResult), the filter results
+of a braking run, numpy statistics of the timings that were logged, and hand-broken files.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobile_arm import MobileArm, Polytope, SafetyFilter
+from mobile_arm.cli import main
+from mobile_arm.inspect import format_text, inspect_recording
+from mobile_arm.recording import Recorder
+from mobile_arm.scene import random_room
+from mobile_arm.sim import simulate
+
+TICKS = 150
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory: pytest.TempPathFactory):
+    path = tmp_path_factory.mktemp("inspect") / "sim.rrd"
+    with Recorder(path) as rec:
+        result = simulate(random_room(1, ["J1", "J2"]), recorder=rec, max_ticks=TICKS)
+    return path, result, inspect_recording(path)
+
+
+def test_inspect_reports_the_simulations_own_margins(sim_run) -> None:
+    _, result, report = sim_run
+    assert report["ticks"] == result.ticks + 1  # tick 0 is the start pose
+    assert report["outcome"] == result.outcome and report["reason"] == result.reason
+    assert report["complete"]
+    assert report["duration_s"] == pytest.approx(result.time_s, abs=1e-9)
+    for j, name in enumerate(result.edge_names):
+        k = int(np.argmin(result.margins[:, j]))
+        got = report["min_margin"][name]
+        assert got["margin_m"] == result.margins[k, j]  # exactly: float64 all the way
+        assert got["tick"] == k + 1 and got["time_s"] == pytest.approx((k + 1) * 0.02)
+    assert report["summary"]["ticks"] == result.ticks
+    assert report["statuses"] and sum(report["statuses"].values()) == result.ticks
+
+
+def test_inspect_positions_are_the_trajectorys_edge_points(sim_run) -> None:
+    """Where the minimum happened: the recorded edge point equals FK of the run's trajectory."""
+    _, result, report = sim_run
+    robot = MobileArm.load()
+    for name in ("J2", "base_corner_0", "camera_corner_3"):
+        e = report["min_margin"][name]
+        P = robot.edge_points(result.trajectory[e["tick"]])
+        np.testing.assert_allclose(e["position"], P[robot.edge_names.index(name)], atol=1e-6)
+
+
+def test_inspect_timing_statistics_are_numpys(sim_run) -> None:
+    _, result, report = sim_run
+    for stage in ("planner", "filter", "check"):
+        ms = result.samples_ms[stage]
+        t = report["timing_ms"][stage]
+        assert t["count"] == len(ms)
+        assert t["median"] == pytest.approx(np.median(ms), rel=1e-12)
+        assert t["p99"] == pytest.approx(np.percentile(ms, 99), rel=1e-12)
+        assert t["max"] == pytest.approx(ms.max(), rel=1e-12)
+
+
+def test_inspect_cli_text_and_json(sim_run, capsys) -> None:
+    path, result, report = sim_run
+    assert main(["inspect", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(report))
+    assert main(["inspect", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert f"ticks {result.ticks + 1}" in text and f"outcome {result.outcome}" in text
+    assert "smallest margin per edge point" in text and "braking events: 0" in text
+    assert "planner" in text and "rerun" not in text.lower().split("recording")[0]
+
+
+def braking_run(path: Path, robot: MobileArm) -> list[tuple[int, str, str]]:
+    """A run whose safe set first excludes the robot (brake), then holds it (release), then
+    shrinks again; returns the braking events as the run saw them: (tick, status, conflict)."""
+    f = SafetyFilter(robot)
+    small = Polytope.from_box([2.0, 2.0, 0.0], [3.0, 3.0, 1.0])  # the robot is outside
+    big = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
+    q, events, braking = robot.neutral(), [], None
+    with Recorder(path) as rec:
+        for k in range(40):
+            box = small if (5 <= k < 12 or k >= 30) else big
+            u_p = 0.5 * robot.velocity_limit * np.sin(0.3 * k + np.arange(robot.nv))
+            res = f.filter(q, u_p, box)
+            rec.set_time(k, 0.02 * k)
+            rec.log_robot(robot, q, res.margins)
+            rec.log_filter(robot, u_p, res, 0.1)
+            state = (res.status.name, str(res.conflict)) if res.braking else None
+            if state is not None and state != braking:
+                events.append((k, *state))
+            braking = state
+            q = q + res.u * f.dt
+        rec.log_outcome("infeasible", "braked", {})
+    return events
+
+
+def test_inspect_reports_every_braking_event_with_its_conflict(tmp_path: Path,
+                                                               robot: MobileArm) -> None:
+    path = tmp_path / "brakes.rrd"
+    events = braking_run(path, robot)
+    report = inspect_recording(path)
+    got = [(e["tick"], e["status"], e["conflict"]) for e in report["braking_events"]]
+    assert got == events and len(events) == 2
+    lasted = [e["ticks"] for e in report["braking_events"]]
+    assert lasted == [7, None]  # released after 7 ticks; the second lasts until the end
+    assert report["statuses"]["BRAKE_OUTSIDE"] == 7 + 10
+    assert report["outcome"] == "infeasible" and report["log_levels"]["WARN"] == 3
+    text = format_text(report)
+    assert "braking events: 2" in text and events[0][2] in text and "until the end" in text
+
+
+def test_inspect_a_check_run(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "check.rrd"
+    assert main(["check", "--steps", "60", "--record", str(path)]) == 0
+    printed = capsys.readouterr().out
+    report = inspect_recording(path)
+    assert report["ticks"] == 60 and report["braking_events"] == []
+    worst = min(e["margin_m"] for e in report["min_margin"].values())
+    assert worst > 0
+    assert f"{worst * 1000:.0f}" in printed or "smallest edge-point margin" in printed
+
+
+# -- bad input ----------------------------------------------------------------------------------
+def test_bad_recordings_are_one_line_errors(tmp_path: Path, capsys, sim_run) -> None:
+    path = sim_run[0]
+    truncated = tmp_path / "cut.rrd"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    empty = tmp_path / "empty.rrd"
+    empty.write_bytes(b"")
+    garbage = tmp_path / "garbage.rrd"
+    garbage.write_bytes(b"RRF2" + bytes(range(256)) * 10)
+    for bad, message in ((tmp_path / "missing.rrd", "does not exist"),
+                         (tmp_path, "not a file"),
+                         (empty, "not a readable Rerun recording"),
+                         (garbage, "not a readable Rerun recording")):
+        assert main(["inspect", str(bad)]) == 1
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("mobile-arm inspect: error:") and message in err, err
+        assert len(err.splitlines()) == 1
+    # a run cut short (no footer) is still read as far as it goes, and says so
+    assert main(["inspect", str(truncated), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert not report["complete"] and 0 < report["ticks"] < TICKS + 1
+    assert report["outcome"] is None  # the summary comes last: it was cut off
+
+
+def test_a_recording_without_ticks(tmp_path: Path) -> None:
+    path = tmp_path / "static.rrd"
+    with Recorder(path) as rec:
+        rec.log_workspace(np.zeros((3, 3)))
+    report = inspect_recording(path)
+    assert report["ticks"] == 0 and report["outcome"] is None and report["min_margin"] == {}
+    assert "ticks 0" in format_text(report)
+
+
+def test_inspect_runs_headless_in_a_fresh_process(sim_run) -> None:
+    done = subprocess.run([sys.executable, "-m", "mobile_arm.cli", "inspect", str(sim_run[0])],
+                          capture_output=True, text=True, timeout=120,
+                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(Path.cwd())})
+    assert done.returncode == 0, done.stderr
+    assert "smallest margin per edge point" in done.stdout
