@@ -206,14 +206,11 @@ class SafetyFilter:
         if lb.max() > self._joint_slack or ub.min() < -self._joint_slack:  # q < lo or q > hi
             return self._brake(Status.BRAKE_OUTSIDE, sets, self._joint_outside(q, lb, ub))
 
-        rows = self._rows(safe_set, P, J, h)
+        rows = self._rows(safe_set, P, J, h, q)
         if isinstance(rows, str):
             return self._brake(Status.BRAKE_INFEASIBLE, sets, rows)
-        flat, C, d = rows
+        flat, C, d = rows  # barrier rows first, then the 8 wheel rows
         n = len(flat)
-        if self._wheels is not None:  # |W M(yaw) u| ≤ w_max as unit rows +W and −W
-            C = np.concatenate((C, self._wheel_rows(q)))
-            d = np.concatenate((d, self._wheel_up))
         if (u_p >= lb).all() and (u_p <= ub).all() and (C.dot(u_p) <= d).all():
             u, status, solver, note = u_p.copy(), Status.NOMINAL, "", ""
         else:
@@ -255,10 +252,11 @@ class SafetyFilter:
 
     # -- constraints ------------------------------------------------------------------------
     def _rows(
-        self, safe_set: SafeSet, P: np.ndarray, J: np.ndarray, h: np.ndarray
+        self, safe_set: SafeSet, P: np.ndarray, J: np.ndarray, h: np.ndarray, q: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
-        """Barrier rows n·J_k u ≤ γ h that can bind, as (flat (edge point, face) indices, unit
-        rows C (n, nv), bounds d (n,)), or the message of a row that cannot hold.
+        """Barrier rows n·J_k u ≤ γ h that can bind, as (flat (edge point, face) indices (n,),
+        unit rows C, bounds d) with the wheel rows after the n barrier rows, or the message of
+        a row that cannot hold.
 
         A row's normal speed is at most the point's speed bound V_k (‖n‖ ≤ 1), so only rows
         with γ h < V_k are built (by the safe set, from Pinocchio's joint Jacobian), masked by
@@ -285,10 +283,16 @@ class SafetyFilter:
         keep = np.flatnonzero(reach > np.maximum(d, ROW_NOISE))
         if len(keep) < len(flat):
             flat, C, d = flat.take(keep), C.take(keep, axis=0), d.take(keep)
+        n, n_wheel = len(flat), len(self._wheel_up)
+        C_all, d_all = np.empty((n + n_wheel, C.shape[1])), np.empty(n + n_wheel)
         norm = np.sqrt(np.einsum("ij,ij->i", C, C))
-        C /= norm[:, None]
-        d /= norm
-        return flat, C, d
+        np.divide(C, norm[:, None], out=C_all[:n])
+        np.divide(d, norm, out=d_all[:n])
+        if self._wheels is not None:  # |W M(yaw) u| ≤ w_max as unit rows +W and −W
+            yaw = self.robot.base_yaw(q)
+            np.dot(self._wheels, np.array((math.cos(yaw), math.sin(yaw), 1.0)), out=C_all[n:])
+            d_all[n:] = self._wheel_up
+        return flat, C_all, d_all
 
     def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Velocity bounds ∩ joint-limit barriers: −γ_j (q − lo) ≤ u ≤ γ_j (hi − q)."""
@@ -301,11 +305,6 @@ class SafetyFilter:
             f"joint {self.robot.joint_names[i]} at {q[i]:.6g} is outside its limits "
             f"[{self.q_lo[i]:.6g}, {self.q_hi[i]:.6g}]"
         )
-
-    def _wheel_rows(self, q: np.ndarray) -> np.ndarray:
-        """(8, nv) unit rows ±W M(yaw) u ≤ w_max of the rim speeds."""
-        yaw = self.robot.base_yaw(q)
-        return self._wheels.dot(np.array((math.cos(yaw), math.sin(yaw), 1.0)))
 
     # -- reporting ---------------------------------------------------------------------------
     def _brake(self, status, sets, conflict, solver: str = "", note: str = "") -> FilterResult:

@@ -138,13 +138,13 @@ class Polytope:
         return h
 
     def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
-        """Every (point, face) row from two matmuls, P Z[:3m] + Z[3m:] with Z = K J; then the
-        chosen ones."""
+        """Rows from two matmuls, Z = K J and P Z[:3m] (every point and face), of which the
+        chosen ones get their linear part Z[3m + j]."""
         m, nv = len(self.b), J.shape[1]
         Z = self._K.dot(J)
-        rows = P.dot(Z[: 3 * m].reshape(3, m * nv))
-        rows += Z[3 * m :].reshape(-1)
-        return rows.reshape(-1, nv).take(flat, axis=0)
+        rows = P.dot(Z[: 3 * m].reshape(3, m * nv)).reshape(-1, nv).take(flat, axis=0)
+        rows += Z[3 * m :].take(flat % m, axis=0)
+        return rows
 
     def vertices(self) -> np.ndarray:
         """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""
