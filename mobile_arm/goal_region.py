@@ -106,7 +106,8 @@ class _Checker:
         self.pregrasp = pregrasp_point(robot, target, self.approach, target_box, config)
         self.base = [robot.index(n) for n in ("base_x", "base_y", "base_yaw")]
         self.base_body = robot.body_names().index("base") if "base" in robot.body_names() else -1
-        self.stats = {"in_workspace": 0, "ik": 0, "free": 0}
+        self.stats = {"grasp_ik": 0, "pregrasp_ik": 0, "blocked": 0}
+        self.nearest_miss = (-math.inf, "")  # (clearance, what) of the best blocked sample
 
     def in_workspace(self, xy: np.ndarray, yaw: float) -> np.ndarray:
         """(n,) bool: target ∈ W(x) for base positions xy (n, 2) at `yaw`."""
@@ -119,7 +120,8 @@ class _Checker:
         return self.ws.contains(local)
 
     def check(self, pose: np.ndarray, seed: np.ndarray | None) -> tuple[np.ndarray, float] | None:
-        """(grasp posture, clearance) when pose (x, y, yaw) is in X_goal, else None."""
+        """(grasp posture, clearance) when pose (x, y, yaw) is in X_goal, else None (the cause
+        counted in `stats`)."""
         if not self.in_workspace(pose[None, :2], float(pose[2]))[0]:
             return None
         q = self.robot.neutral() if seed is None else seed.copy()
@@ -127,33 +129,51 @@ class _Checker:
         warm = {} if seed is None else {"seeds": 1, "iterations": WARM_ITERATIONS}
         grasp = self.ik.solve(self.target, q, self.approach, **warm)
         if not grasp.ok:
+            self.stats["grasp_ik"] += 1
             return None
         pre = self.ik.solve(
             self.pregrasp, grasp.q, self.approach, seeds=1, iterations=WARM_ITERATIONS
         )
         if not pre.ok:
+            self.stats["pregrasp_ik"] += 1
             return None
-        clearance = self.clearance(grasp.q, pre.q)
-        return (grasp.q, clearance) if clearance >= CLEARANCE else None
+        clearance, what = self.clearance(grasp.q, pre.q)
+        if clearance >= CLEARANCE:
+            return grasp.q, clearance
+        self.stats["blocked"] += 1
+        if clearance > self.nearest_miss[0]:
+            self.nearest_miss = (clearance, what)
+        return None
 
-    def clearance(self, q_grasp: np.ndarray, q_pre: np.ndarray) -> float:
+    def clearance(self, q_grasp: np.ndarray, q_pre: np.ndarray) -> tuple[float, str]:
         """Smallest coal distance of both postures to the obstacles (and of the base and the
-        pre-grasp posture to the target box); −inf when an edge point leaves the bounds."""
+        pre-grasp posture to the target box), and which body and box it is; −inf when an edge
+        point leaves the bounds."""
         robot = self.robot
-        for q in (q_grasp, q_pre):
+        for name, q in (("grasp", q_grasp), ("pre-grasp", q_pre)):
             P = robot.edge_points(q)
             r = robot.edge_radii[:, None]
             if np.any(P - r < self.lower - BOUNDS_TOL) or np.any(P + r > self.upper + BOUNDS_TOL):
-                return -math.inf
-        d = math.inf
-        if self.obstacles:
-            d = min(d, float(robot.distances(q_grasp, self.obstacles).min()),
-                    float(robot.distances(q_pre, self.obstacles).min()))
+                return -math.inf, f"the {name} posture leaves the workspace bounds"
+        checks = [("grasp", q_grasp, self.obstacles, None), ("pre-grasp", q_pre, self.obstacles,
+                                                              None)]
         if self.target_box is not None:
-            d = min(d, float(robot.distances(q_pre, [self.target_box]).min()))
-            if self.base_body >= 0:
-                d = min(d, float(robot.distances(q_grasp, [self.target_box])[self.base_body, 0]))
-        return d
+            checks += [("pre-grasp", q_pre, [self.target_box], None),
+                       ("grasp", q_grasp, [self.target_box], self.base_body)]
+        best, what = math.inf, ""
+        bodies = robot.body_names()
+        for name, q, boxes, only in checks:
+            if not boxes or (only is not None and only < 0):
+                continue
+            D = robot.distances(q, boxes)
+            if only is not None:
+                D = D[only : only + 1]
+            i, j = np.unravel_index(int(np.argmin(D)), D.shape)
+            if D[i, j] < best:
+                body = bodies[only if only is not None else i]
+                box = "the target's box" if boxes is not self.obstacles else f"obstacle {j}"
+                best, what = float(D[i, j]), f"{body} of the {name} posture to {box}"
+        return best, what
 
 
 def goal_region(
@@ -205,7 +225,9 @@ def _sample(checker: _Checker, yaw: float, spacing: float) -> GoalRegion:
     gx, gy = np.meshgrid(t[0] + axis, t[1] + axis, indexing="ij")
     xy = np.column_stack([gx.ravel(), gy.ravel()])
     inside = checker.in_workspace(xy, yaw)
-    counts = {"samples": len(xy), "in_workspace": int(inside.sum()), "ik": 0, "free": 0}
+    counts = {"samples": len(xy), "in_workspace": int(inside.sum()), "free": 0}
+    checker.stats = dict.fromkeys(checker.stats, 0)
+    checker.nearest_miss = (-math.inf, "")
     if not inside.any():
         return GoalRegion(t, yaw, False,
                           f"the target {t.round(3).tolist()} is out of the arm's reach from every "
@@ -232,13 +254,19 @@ def _sample(checker: _Checker, yaw: float, spacing: float) -> GoalRegion:
                 ok[i], q_all[i] = True, found[0]
                 solved.append(i)
     counts["free"] = int(ok.sum())
+    counts.update(checker.stats)
     if not ok.any():
-        return GoalRegion(t, yaw, False,
-                          f"the target {t.round(3).tolist()} is in the workspace from "
-                          f"{counts['in_workspace']} base positions at yaw {yaw:.2f}, but from "
-                          "none can the arm reach it with the approach and both postures clear "
-                          "of the obstacles and bounds (walled in, or not graspable from the "
-                          "approach direction)", counts=counts)
+        st = checker.stats
+        why = (f"the target {t.round(3).tolist()} is in the workspace from "
+               f"{counts['in_workspace']} base positions at yaw {yaw:.2f}, but from none can the "
+               "arm reach it with the approach and both postures clear of the obstacles and "
+               f"bounds (walled in, or not graspable from the approach direction); of "
+               f"{sum(st.values())} tried, IK failed at {st['grasp_ik']} (grasp) and "
+               f"{st['pregrasp_ik']} (pre-grasp), {st['blocked']} were blocked")
+        if st["blocked"]:
+            d, what = checker.nearest_miss
+            why += f"; the nearest miss: {what} at {d:.3f} m (needs ≥ {CLEARANCE} m)"
+        return GoalRegion(t, yaw, False, why, counts=counts)
     grid = ok.reshape(gx.shape)
     (i0, j0), (i1, j1) = _largest_rectangle(grid)
     lo = np.array([gx[i0, 0], gy[0, j0]])
