@@ -128,8 +128,9 @@ def iris(
     `tolerance`: stop when the inscribed ellipsoid's volume grows by less than this fraction.
     Raises ValueError for bad input or when no convex region can hold all the seeds.
     """
-    lo, hi, S, r = _check_input(obstacles, seeds, lower, upper, radius, max_iterations, tolerance)
-    obs = _Obstacles.of(obstacles, lo, hi, r)
+    boxes = tuple(obstacles)  # read twice: a generator must not be used up by the checks
+    lo, hi, S, r = _check_input(boxes, seeds, lower, upper, radius, max_iterations, tolerance)
+    obs = _Obstacles.of(boxes, lo, hi, r)
     n = len(lo)
     A_bounds = np.vstack([np.eye(n), -np.eye(n)])
     b_bounds = np.concatenate([hi, -lo])
@@ -275,7 +276,7 @@ def _face_patterns(n: int) -> tuple[np.ndarray, np.ndarray]:
     return signs, signs == 0
 
 
-def closest_points(obs: _Obstacles, C: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _closest_points(obs: _Obstacles, C: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact closest points x* (N, n) of the boxes to d in the metric ‖C⁻¹(x − d)‖, and those
     distances (N,).
 
@@ -312,7 +313,7 @@ def _separating_planes(
     n = len(d)
     if len(obs.index) == 0:
         return np.zeros((0, n)), np.zeros(0)
-    x_star, dist = closest_points(obs, C, d)
+    x_star, dist = _closest_points(obs, C, d)
     metric = np.linalg.inv(C @ C.T)
     excluded = np.zeros(len(dist), dtype=bool)
     rows, offsets = [], []
@@ -546,7 +547,6 @@ __all__ = [
     "CONVERGED",
     "ITERATION_LIMIT",
     "Region",
-    "closest_points",
     "inscribed_ellipsoid",
     "iris",
     "polytope_vertices",

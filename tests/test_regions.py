@@ -16,7 +16,6 @@ from hypothesis import strategies as st
 from mobile_arm.box import Box
 from mobile_arm.regions import (
     Region,
-    closest_points,
     inscribed_ellipsoid,
     iris,
     polytope_vertices,
@@ -235,7 +234,7 @@ def test_mvie_without_interior_is_an_error():
 
 @pytest.mark.parametrize("n", [2, 3])
 def test_closest_points_match_quadprog(n):
-    from mobile_arm.regions import _Obstacles
+    from mobile_arm.regions import _closest_points, _Obstacles
 
     rng = np.random.default_rng(20 + n)
     for _ in range(30):
@@ -243,7 +242,7 @@ def test_closest_points_match_quadprog(n):
         L = rng.normal(size=(n, n))
         C = L @ L.T + 0.1 * np.eye(n)
         obs = _Obstacles.of(boxes, np.full(n, -10.0), np.full(n, 10.0), 0.0)
-        x_star, dist = closest_points(obs, C, point)
+        x_star, dist = _closest_points(obs, C, point)
         for box, x, r in zip(boxes, x_star, dist, strict=True):
             ref = metric_closest_point(box, C, point)
             assert np.allclose(x, ref, atol=1e-7)
@@ -522,3 +521,11 @@ def test_many_obstacles_stay_fast_and_exact():
     elapsed = time.perf_counter() - t0
     check_region(region, boxes, point, np.zeros(3), np.full(3, 8.0), 0.0)
     assert elapsed < 0.5  # generous: a few ms in practice; guards against a per-box slow path
+
+
+def test_obstacles_given_as_a_generator_are_all_used():
+    boxes, point = random_scene(5, 2)
+    from_list = iris(boxes, point, [0, 0], [4, 4])
+    from_generator = iris((box for box in boxes), point, [0, 0], [4, 4])
+    assert np.array_equal(from_list.A, from_generator.A)
+    check_region(from_generator, boxes, point, [0, 0], [4, 4], 0.0)
