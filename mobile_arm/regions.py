@@ -413,6 +413,8 @@ def inscribed_ellipsoid(
     C = (V * np.sqrt(w)) @ V.T
     slack = 1.0 - A_s @ dx
     C *= min(1.0, float(np.min(slack / np.linalg.norm(A_s @ C, axis=1))))
+    if not (np.all(np.isfinite(C)) and np.all(np.isfinite(dx)) and np.all(w > 0)):
+        raise RuntimeError("the inscribed-ellipsoid Newton method diverged")
     return C, d0 + dx
 
 
