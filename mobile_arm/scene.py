@@ -284,16 +284,20 @@ ROOM_KEEP_OUT = 0.35  # m: no obstacle closer than this to the robot at the star
 MAX_DRAWS = 100
 
 
-def random_room(seed: int, joints: str | tuple[str, ...] = "full",
+def random_room(seed: int, joints: int | str | tuple[str, ...] = "full",
                 config: Config | None = None) -> Scene:
-    """A seeded box room for the mobile arm (same room for a seed whatever `joints`): 5-8
+    """A seeded box room for the mobile arm (same room for a seed whatever `joints`, a case of
+    `JOINT_CASES` — 1, 2, 3, 4, "full" — or a tuple of arm joints): 5-8
     boxes standing on the floor (some rotated), sometimes a shelf hanging over the path. Boxes
     are drawn until the robot in its travel posture (the start posture) has a collision-free
     path from the start to the goal region, found on a grid and checked with coal distances of
     every link capsule and the base box at every pose of the path."""
+    joints = str(joints) if isinstance(joints, int) else joints
     if isinstance(joints, str) and joints not in JOINT_CASES:
         raise ValueError(f"joints must be one of {list(JOINT_CASES)}, got {joints!r}")
-    free = JOINT_CASES[joints] if isinstance(joints, str) else tuple(joints)
+    free = JOINT_CASES[joints] if isinstance(joints, str) else _joints(list(joints), rod=False)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed must be an integer ≥ 0, got {seed!r}")
     rng = np.random.default_rng(seed)
     robot = MobileArm.load(config=config)
     start_q = robot.neutral()

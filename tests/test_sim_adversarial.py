@@ -126,3 +126,12 @@ def test_cli_errors_are_one_line(capsys, argv: list[str], message: str) -> None:
     rc = main(argv)
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1 and len(err) == 1 and message in err[0]
+
+
+def test_random_room_arguments() -> None:
+    assert random_room(0, 4).joints == ("J1", "J2", "J3", "J5")
+    assert random_room(0, ("J3", "J1")).joints == ("J1", "J3")
+    for seed, joints, message in ((-1, "full", "seed"), (1.5, "full", "seed"),
+                                  (0, ("J9",), "robot.joints"), (0, "7", "joints must be")):
+        with pytest.raises(ValueError, match=message):
+            random_room(seed, joints)
