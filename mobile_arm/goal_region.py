@@ -10,11 +10,17 @@ the target's box, and the pre-grasp posture too). IK is warm-started from a neig
 
 `convex_piece()` is the largest axis-aligned rectangle of samples in X_goal (corner to corner
 sample centres): the base (x, y) region the reach-avoid planner drives into (`planner.Goal`).
+
+Regions are cached (in memory and beside W on disk) by a hash of everything they depend on: W,
+the robot's frames and radii, the target, its box, the obstacles, the bounds and the config.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -23,12 +29,15 @@ import numpy as np
 from mobile_arm.box import Box
 from mobile_arm.grasp import GraspConfig, GraspIK, pregrasp_point
 from mobile_arm.robot import MobileArm
-from mobile_arm.workspace import Workspace
+from mobile_arm.workspace import Workspace, cache_dir
 
 GRID = 0.02  # m: spacing of the base-position samples
 CLEARANCE = 0.005  # m: clearance of the robot from obstacles in the goal postures
 BOUNDS_TOL = 1e-9
 WARM_ITERATIONS = 15  # LM iterations from a neighbouring sample's posture
+FORMAT = 1  # bump when the construction changes: cached regions are then ignored
+MEMO_SIZE = 32  # goal regions kept in memory
+_MEMO: dict[str, dict[str, np.ndarray]] = {}
 MAX_COLD = 24  # cold IK solves (every seed) looking for a first grasp posture
 
 
@@ -206,13 +215,75 @@ def goal_region(
     ws = Workspace.load(robot, config)
     checker = _Checker(robot, ws, t, obstacles, target_box, lo, hi, config)
     yaws = [float(yaw)] if yaw is not None else [0.0, math.pi / 2, math.pi, -math.pi / 2]
-    best: GoalRegion | None = None
+    key = _key(robot, ws, t, obstacles, target_box, lo, hi, config, yaws, spacing)
+    best = _load(key, checker)
+    if best is not None:
+        return best
     for psi in yaws:
         region = _sample(checker, psi, spacing)
         if best is None or len(region.samples) > len(best.samples):
             best = region
     assert best is not None
+    _store(key, best)
     return best
+
+
+def _key(robot: MobileArm, ws: Workspace, *parts: object) -> str:
+    """Hash of everything X_goal depends on: W, the robot's frames and radii, the inputs."""
+    h = hashlib.sha256(f"goal v{FORMAT} {ws.key} clearance={CLEARANCE}".encode())
+    model = robot.model
+    for f in model.frames:
+        h.update(f.name.encode() + f.placement.homogeneous.tobytes())
+    h.update(np.asarray(robot.edge_radii, float).tobytes())
+    h.update(repr(robot.body_names()).encode() + repr(robot.config.robot).encode())
+    for part in parts:
+        items = part if isinstance(part, list) else [part]
+        for x in items:
+            if isinstance(x, Box):
+                h.update(x.center.tobytes() + x.half_sizes.tobytes() + x.rotation.tobytes())
+            elif isinstance(x, np.ndarray):
+                h.update(x.tobytes())
+            else:
+                h.update(repr(x).encode())
+    return h.hexdigest()[:24]
+
+
+def _load(key: str, checker: _Checker) -> GoalRegion | None:
+    """The cached region (memory, then disk), bound to this call's checker."""
+    data = _MEMO.get(key)
+    if data is None:
+        try:
+            with np.load(cache_dir() / f"goal-{key}.npz") as f:
+                data = {k: f[k] for k in f.files}
+        except (OSError, ValueError, KeyError):
+            return None
+        _remember(key, data)
+    counts = json.loads(str(data["counts"]))
+    return GoalRegion(data["target"].copy(), float(data["yaw"]), bool(data["reachable"]),
+                      str(data["reason"]), data["samples"].copy(), data["q_grasp"].copy(),
+                      float(data["spacing"]), data["A"].copy(), data["b"].copy(), counts,
+                      checker if bool(data["reachable"]) else None)
+
+
+def _store(key: str, g: GoalRegion) -> None:
+    data = {"target": g.target, "yaw": g.yaw, "reachable": g.reachable, "reason": g.reason,
+            "samples": g.samples, "q_grasp": g.q_grasp, "spacing": g.spacing, "A": g.A,
+            "b": g.b, "counts": json.dumps(g.counts)}
+    _remember(key, {k: np.asarray(v) for k, v in data.items()})
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f"goal-{key}.{os.getpid()}.tmp.npz"
+        np.savez(tmp, **data)
+        tmp.replace(folder / f"goal-{key}.npz")
+    except OSError:
+        pass  # an unwritable cache only costs the rebuild next time
+
+
+def _remember(key: str, data: dict[str, np.ndarray]) -> None:
+    _MEMO[key] = data
+    while len(_MEMO) > MEMO_SIZE:
+        _MEMO.pop(next(iter(_MEMO)))
 
 
 def _sample(checker: _Checker, yaw: float, spacing: float) -> GoalRegion:

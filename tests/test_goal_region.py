@@ -102,3 +102,24 @@ def test_best_yaw_and_bad_input(arm):
         goal_region(arm, [1, 0, 0.1], [], UPPER, LOWER)
     with pytest.raises(ValueError, match="base pose"):
         g.contains([0.0, 0.0])
+
+
+def test_regions_are_cached_by_their_inputs(arm, tmp_path, monkeypatch):
+    from mobile_arm import goal_region as module
+    from mobile_arm.workspace import CACHE_ENV
+
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    module._MEMO.clear()
+    args = (arm, TARGET_BOX.center, [WALL], LOWER, UPPER)
+    first = goal_region(*args, yaw=0.0, target_box=TARGET_BOX)
+    assert len(list(tmp_path.glob("goal-*.npz"))) == 1
+    module._MEMO.clear()  # a new process: read from disk
+    again = goal_region(*args, yaw=0.0, target_box=TARGET_BOX)
+    np.testing.assert_array_equal(again.samples, first.samples)
+    np.testing.assert_array_equal(again.convex_piece()[1], first.convex_piece()[1])
+    assert again.contains(again.nearest([0, 0, 0]))
+    moved = Box.from_yaw([1.0, 0.75, 0.25], [0.2, 0.05, 0.25], 0.0)
+    other = goal_region(arm, TARGET_BOX.center, [moved], LOWER, UPPER, yaw=0.0,
+                        target_box=TARGET_BOX)
+    assert len(list(tmp_path.glob("goal-*.npz"))) == 2
+    assert not np.array_equal(other.samples, first.samples)
