@@ -1,22 +1,28 @@
 """Benchmark: safety-filter (QP2) step time for the full 9-DOF mobile arm, optionally against pink.
 
-    python tools/bench_filter.py [--steps 10000] [--seed 0] [--compare pink]
+    python tools/bench_filter.py [--steps 10000] [--seed 0] [--compare pink] [--paced N]
 
-Scene: 13 edge points (J1, J2, J3, J5, J6 with link radius, eight base corners) in a 20-face
-polytope (6 box faces + 14 random planes 0.05–0.4 m from the edge points), joint-limit barriers,
-velocity and Mecanum wheel-speed limits. A smooth nominal command u_p(t) (sinusoids of 1–2× the
-velocity limits plus a drift toward faces) is filtered closed loop, q ← q + u* dt, and every
-``SafetyFilter.filter`` call (kinematics, QP and the exact next-step check included) is timed
-with ``time.perf_counter_ns`` after a warm-up.
+Scene: the whole robot's edge points (J1, J2, J3, J5, J6 with their link radii, the corners of
+the base, camera and gripper boxes) in a 20-face polytope (6 box faces + 14 random planes
+0.05–0.4 m from the edge points), joint-limit barriers, velocity and Mecanum wheel-speed limits.
+A smooth nominal command u_p(t) (sinusoids of 1–2× the velocity limits plus a drift toward
+faces) is filtered closed loop, q ← q + u* dt, and every ``SafetyFilter.filter`` call
+(kinematics, QP and the exact next-step check included) is timed with ``time.perf_counter_ns``
+after a warm-up, back to back.
+
+``--paced N`` then runs N more calls one every filter.dt (20 ms, as in the 50 Hz loop),
+sleeping in between, and reports them separately: caches go cold between calls.
 
 ``--compare pink`` runs pink's barrier IK (pin-pink, a benchmark-only dependency: the ``bench``
-extra) with the same barriers, gains, limits, dt and u_p sequence in the same process, and checks
-that ours is ≥ 5× faster in median and never violates a (edge point, face) barrier at a step
-where pink's next configuration keeps it.
+extra, ``pip install 'mobile-arm[bench]'``) with the same barriers, margins, gains, limits, dt
+and u_p sequence in the same process, and checks that ours is ≥ 20× faster in median and never
+violates a (edge point, face) barrier at a step where pink's next configuration keeps it.
 
-Exit code 0 when our run is safe (every visited configuration inside the polytope and the joint
-limits) and, with --compare, ≥ 5× faster with no such violation; 1 otherwise. --check-targets
-also fails on missing the time targets (median ≤ 60 µs, p99 ≤ 200 µs).
+Targets (each missed one prints MISSED; exit code 1): our run safe (every visited
+configuration inside the polytope and the joint limits), median ≤ 35 µs and p99 ≤ 100 µs back
+to back, and with --compare pink ≥ 20× faster than pink with no such violation. Times are wall
+clock: on a shared machine other load inflates them (the load average is printed); the ratio
+against pink, measured in the same process, is the robust figure.
 """
 
 from __future__ import annotations
@@ -36,9 +42,9 @@ import pinocchio as pin
 
 from mobile_arm import MobileArm, Polytope, SafetyFilter
 
-TARGET_MEDIAN_US = 60.0
-TARGET_P99_US = 200.0
-MIN_SPEEDUP = 5.0
+TARGET_MEDIAN_US = 35.0
+TARGET_P99_US = 100.0
+MIN_SPEEDUP = 20.0
 PAPER_MS = (22.0, 29.0)  # CVXGEN, per step, as reported in the paper
 PROGRESS_EVERY = 2000
 
@@ -217,14 +223,14 @@ def run_pink(
     from pink.limits import ConfigurationLimit, Limit, VelocityLimit
     from pink.tasks import Task
 
-    f = SafetyFilter(robot)  # for the same dt, gains, margin and Mecanum limit
-    dt, gamma, delta = f.dt, f.gamma, f.margin
+    f = SafetyFilter(robot)  # for the same dt, gains, margins and Mecanum limit
+    dt, gamma = f.dt, f.gamma
 
     class PolytopeFrameBarrier(Barrier):
         """h(q) = b − r − δ − A p_frame(q) ≥ 0 (m,): the frame's r-ball inside {A p ≤ b},
-        with the filter's margin δ so that pink's rows equal ours."""
+        with the filter's margin δ for that edge point so that pink's rows equal ours."""
 
-        def __init__(self, frame_id: int, radius: float) -> None:
+        def __init__(self, frame_id: int, radius: float, delta: float) -> None:
             super().__init__(dim=poly.n_faces, gain=gamma, safe_displacement_gain=0.0)
             self.frame_id = frame_id
             self.offset = poly.b - radius - delta
@@ -272,8 +278,10 @@ def run_pink(
     config = pink.Configuration(model, model.createData(), q0)
     task = VelocityTrackingTask()
     barriers = [
-        PolytopeFrameBarrier(fid, float(r))
-        for fid, r in zip(robot.edge_frame_ids, robot.edge_radii, strict=True)
+        PolytopeFrameBarrier(fid, float(r), float(delta))
+        for fid, r, delta in zip(
+            robot.edge_frame_ids, robot.edge_radii, f.margins_for(poly), strict=True
+        )
     ]
     limits = [
         ConfigurationLimit(model, config_limit_gain=f.joint_gamma * dt),
@@ -321,7 +329,7 @@ def run_pink(
     finally:
         logging.disable(logging.NOTSET)
     differences = [
-        f"solver {solver} via qpsolvers (default settings); ours: daqp, warm-started",
+        f"solver {solver} via qpsolvers (default settings); ours: {f.solver.backend}, cold",
         "decision variable Δq = u dt (objective ½‖Δq − u_p dt‖² + 1e-12‖Δq‖² damping), "
         "same optimum as ours up to the 1e-12 damping",
         f"all {len(barriers)}×{poly.n_faces} barrier rows; ours drops the rows the velocity "
@@ -334,6 +342,29 @@ def run_pink(
         "barrier values/Jacobians cached while np.allclose(q, q_cached) (pink's own cache)",
     ]
     return Run(f"pink/{solver}", times, Q, U, outcomes), differences
+
+
+def run_paced(
+    robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom: np.ndarray, spin: bool = False
+) -> np.ndarray:
+    """(n,) ns per `SafetyFilter.filter` call, one call every dt: sleeping until the next tick,
+    or busy-waiting for it (`spin`)."""
+    f = SafetyFilter(robot)
+    times = np.empty(len(U_nom), dtype=np.int64)
+    clock, q = time.perf_counter_ns, q0.copy()
+    tick = clock()
+    for i, u_p in enumerate(U_nom):
+        tick += round(f.dt * 1e9)
+        if spin:
+            while clock() < tick:
+                pass
+        else:
+            time.sleep(max(0.0, (tick - clock()) / 1e9))
+        t0 = clock()
+        res = f.filter(q, u_p, poly)
+        times[i] = clock() - t0
+        q = q + res.u * f.dt
+    return times
 
 
 def time_call(fn: Callable[[np.ndarray], object], Q: np.ndarray) -> np.ndarray:
@@ -389,13 +420,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--cpu", type=int, help="pin the process to this CPU (default: no pin)")
     parser.add_argument(
-        "--check-targets",
-        action="store_true",
-        help=f"also exit 1 if median > {TARGET_MEDIAN_US:g} µs or p99 > {TARGET_P99_US:g} µs",
+        "--paced", type=int, default=0, metavar="N",
+        help="then N calls one every dt (20 ms), sleeping in between (default 0: skip)",
     )
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.warmup < 0:
-        parser.error("--steps must be ≥ 1 and --warmup ≥ 0")
+    if args.steps < 1 or args.warmup < 0 or args.paced < 0:
+        parser.error("--steps must be ≥ 1, --warmup and --paced ≥ 0")
+    if args.compare == "pink":
+        try:
+            import pink  # noqa: F401
+        except ImportError:
+            parser.error("--compare pink needs pin-pink: pip install 'mobile-arm[bench]'")
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
 
@@ -410,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ours = run_ours(robot, poly, q0, U_nom)
     H_ours = checker.barriers(ours.Q)  # (n + 1, k, m), visited configurations
-    kin = time_call(robot.kinematics, ours.Q[w:n])
+    kin = time_call(robot.motion, ours.Q[w:n])
     fk = time_call(robot.positions, ours.Q[w:n])
 
     f = SafetyFilter(robot)
@@ -418,7 +453,8 @@ def main(argv: list[str] | None = None) -> int:
         f"bench_filter: {robot.nv}-DOF mobile arm, {len(robot.edge_names)} edge points "
         f"({sum(robot.edge_radii > 0)} with link radius {robot.edge_radii.max():g} m), "
         f"{poly.n_faces}-face polytope, joint limits, wheel-speed limit; dt {dt:g} s, "
-        f"γ {f.gamma:g}, margin {f.margin * 1e3:g} mm; seed {args.seed}"
+        f"γ {f.gamma:g}, margins {f.edge_margins.min() * 1e3:.2g}–"
+        f"{f.edge_margins.max() * 1e3:.2g} mm, QP2 by {f.solver.backend}; seed {args.seed}"
     )
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(
@@ -428,7 +464,7 @@ def main(argv: list[str] | None = None) -> int:
     print_table(
         [
             ("ours: SafetyFilter.filter", ours.times_ns[w:]),
-            ("  of which robot.kinematics(q)", kin),
+            ("  of which robot.motion(q)", kin),
             ("  of which robot.positions(q)", fk),
         ]
     )
@@ -446,21 +482,32 @@ def main(argv: list[str] | None = None) -> int:
     )
     s = stats_us(ours.times_ns[w:])
     paper = PAPER_MS[0] * 1e3 / s["median"]
-    print(
-        f"  targets: median {s['median']:.1f} ≤ {TARGET_MEDIAN_US:g} µs "
-        f"{'ok' if s['median'] <= TARGET_MEDIAN_US else 'MISSED'}, "
-        f"p99 {s['p99']:.1f} ≤ {TARGET_P99_US:g} µs "
-        f"{'ok' if s['p99'] <= TARGET_P99_US else 'MISSED'}; "
-        f"paper (CVXGEN) {PAPER_MS[0]:g}–{PAPER_MS[1]:g} ms per step: ours ≥ {paper:.0f}× faster"
-    )
+    print(f"  paper (CVXGEN) {PAPER_MS[0]:g}–{PAPER_MS[1]:g} ms per step: ours ≥ {paper:.0f}× "
+          "faster")
 
     failures: list[str] = []
     if min_margin < 0:
         failures.append(f"our run left the safe set (min margin {min_margin:.3g} m)")
     if checker.joint_violations(ours.Q):
         failures.append("our run left the joint limits")
-    if args.check_targets and (s["median"] > TARGET_MEDIAN_US or s["p99"] > TARGET_P99_US):
-        failures.append("time target missed")
+    if s["median"] > TARGET_MEDIAN_US:
+        failures.append(f"median {s['median']:.1f} µs > {TARGET_MEDIAN_US:g} µs")
+    if s["p99"] > TARGET_P99_US:
+        failures.append(f"p99 {s['p99']:.1f} µs > {TARGET_P99_US:g} µs")
+    if args.paced:
+        paced = run_paced(robot, poly, ours.Q[n], U_nom[: args.paced])
+        spun = run_paced(robot, poly, ours.Q[n], U_nom[: args.paced], spin=True)
+        print(f"\npaced: {args.paced} calls, one every {dt * 1e3:g} ms, from the end of the "
+              "closed loop")
+        print_table([
+            ("ours, paced (sleep between)", paced),
+            ("ours, paced (busy-wait between)", spun),
+            ("ours, back to back", ours.times_ns[w:]),
+        ])
+        print("  between paced calls other work runs on the core (other processes, or none and "
+              "a clocked-down core), so each call starts with cold caches and predictors; a "
+              "busy-wait keeps the core on the loop only if nothing else is scheduled on it "
+              "(a dedicated core: --cpu N on an otherwise idle CPU)")
 
     if args.compare == "pink":
         pink_run, differences = run_pink(robot, poly, q0, U_nom, args.pink_solver)
@@ -506,6 +553,8 @@ def main(argv: list[str] | None = None) -> int:
         print("  pink's formulation vs ours:")
         for d in differences:
             print(f"    - {d}")
+        print(f"  target: ≥ {MIN_SPEEDUP:g}× pink in median "
+              f"{'ok' if ratio >= MIN_SPEEDUP else 'MISSED'}")
         if ratio < MIN_SPEEDUP:
             failures.append(f"only {ratio:.1f}× faster than pink in median (need {MIN_SPEEDUP:g}×)")
         if n_bad or n_bad_joint:
@@ -514,11 +563,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"kept the barrier"
             )
 
-    if failures:
-        print("\nFAIL: " + "; ".join(failures))
-        return 1
-    print("\nOK")
-    return 0
+    print()
+    for failure in failures:
+        print(f"MISSED: {failure}")
+    print("FAIL" if failures else "OK")
+    return 1 if failures else 0
 
 
 def _pink_version() -> str:
