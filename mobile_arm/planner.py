@@ -39,7 +39,7 @@ import numpy as np
 
 from mobile_arm.box import Box
 from mobile_arm.config import Config, load_section, require
-from mobile_arm.qp import OPTIMAL, solve_qp
+from mobile_arm.qp import NO_BOUND, OPTIMAL, solve_qp
 from mobile_arm.regions import Region, iris
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Polytope
@@ -419,6 +419,7 @@ class ReachAvoidPlanner:
         self.cfg = planner or (PlannerConfig.load(config.source) if config and config.source
                                else PlannerConfig())
         self.dt = (config or robot.config).filter.dt
+        self.filter_margin = (config or robot.config).filter.margin
         self.rho = self.body.radius + self.cfg.margin
         self.obstacles: tuple[Box, ...] = ()
         self.corridor: Corridor | None = None
@@ -481,7 +482,7 @@ class ReachAvoidPlanner:
             later = points[k:, :, :dim]
             inside = region.contains(later.reshape(-1, dim)).reshape(later.shape[:2]).all(axis=1)
             j = k + (int(np.argmin(inside)) - 1 if not inside.all() else T - k - 1)
-            if not regions and not self._holds(S, current, self.robot.config.filter.margin):
+            if not regions and not self._holds(S, current, self.filter_margin):
                 return Corridor([], path.configurations, points,
                                 "the robot is not inside the first region (too close to an "
                                 "obstacle or to the workspace bounds)")
@@ -575,7 +576,8 @@ class ReachAvoidPlanner:
 
     def _qp1(self) -> np.ndarray:
         """(k, 3) waypoints: each edge point's target (at the path pose `lookahead` beyond the
-        exit pose) projected into C_i ∩ C_{i+1}, eroded by its radius + waypoint_margin."""
+        exit pose) projected into C_i ∩ C_{i+1}, eroded by its radius + waypoint_margin; the
+        point at the exit pose (inside both, `margin` deep) if that QP has no solution."""
         c = self.corridor
         i = self.index
         last = i + 1 >= len(c.regions)
@@ -591,7 +593,7 @@ class ReachAvoidPlanner:
         W = c.points[exit_pose].copy()
         for k, (target, r) in enumerate(zip(targets, self.robot.edge_radii, strict=True)):
             ub = b - r - self.cfg.waypoint_margin
-            x, flag = solve_qp(np.eye(3), -target, A, ub, np.full(len(ub), -1e30))
+            x, flag = solve_qp(np.eye(3), -target, A, ub, np.full(len(ub), -NO_BOUND))
             if flag == OPTIMAL:
                 W[k] = x
         return W
