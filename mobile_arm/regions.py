@@ -260,9 +260,9 @@ class _Obstacles:
         )
 
     def support(self, a: np.ndarray) -> np.ndarray:
-        """(N,) min over each box of a·x, for a direction a (n,)."""
-        return self.centers @ a - np.sum(self.half * np.abs(np.einsum("nik,i->nk", self.R, a)),
-                                         axis=1)
+        """(p, N) min over each box of a_j·x, for directions a (p, n)."""
+        return a @ self.centers.T - np.einsum(
+            "nk,pnk->pn", self.half, np.abs(np.einsum("nik,pi->pnk", self.R, a)))
 
 
 # -- separating hyperplanes -------------------------------------------------------------------
@@ -309,29 +309,37 @@ def _separating_planes(
     obs: _Obstacles, C: np.ndarray, d: np.ndarray, seeds: np.ndarray, r: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Faces (A (p, n) unit rows, b (p,)) keeping every obstacle out by ≥ r, nearest obstacle
-    (in the ellipsoid's metric) first, skipping the ones an earlier face already keeps out."""
+    (in the ellipsoid's metric) first, skipping the ones an earlier face already keeps out.
+
+    Every obstacle's tangent plane and every box's offset along it are computed at once; the
+    greedy pass then only reads them (and builds a seed plane where a tangent one would cut a
+    seed off)."""
     n = len(d)
     if len(obs.index) == 0:
         return np.zeros((0, n)), np.zeros(0)
     x_star, dist = _closest_points(obs, C, d)
-    metric = np.linalg.inv(C @ C.T)
+    normals = (x_star - d) @ np.linalg.inv(C @ C.T)  # (N, n), C⁻ᵀC⁻¹(x* − d) per obstacle
+    norms = np.linalg.norm(normals, axis=1)
+    tangent = (dist > 1e-12) & (norms > 0)
+    normals[tangent] /= norms[tangent, None]
+    offsets = _offset(obs.support(normals), r)  # (N, N): box k's offset along plane j
+    own = np.diagonal(offsets).copy()
+    cuts_seed = ~tangent | np.any(seeds @ normals.T > own, axis=0)
     excluded = np.zeros(len(dist), dtype=bool)
-    rows, offsets = [], []
+    rows, faces = [], []
     for j in np.argsort(dist, kind="stable"):
         if excluded[j]:
             continue
-        a = metric @ (x_star[j] - d)
-        norm = float(np.linalg.norm(a))
-        if dist[j] > 1e-12 and norm > 0:
-            a /= norm
-            b = float(_offset(obs.support(a)[j], r))
-        if dist[j] <= 1e-12 or norm == 0 or np.max(seeds @ a) > b:
+        if cuts_seed[j]:
             a, b = _seed_plane(seeds, obs, j, r)
+            excluded |= _offset(obs.support(a[None]), r)[0] >= b
+        else:
+            a, b = normals[j], own[j]
+            excluded |= offsets[j] >= b  # kept out as far as by a face of its own
         rows.append(a)
-        offsets.append(b)
-        excluded |= _offset(obs.support(a), r) >= b  # kept out as far as by a face of its own
+        faces.append(b)
         excluded[j] = True
-    return np.array(rows), np.array(offsets)
+    return np.array(rows), np.array(faces, dtype=float)
 
 
 def _seed_plane(seeds: np.ndarray, obs: _Obstacles, j: int, r: float) -> tuple[np.ndarray, float]:
