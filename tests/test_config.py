@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mobile_arm import Config, ConfigError, MobileArm, SafetyFilter
@@ -44,11 +45,30 @@ def test_defaults_and_overrides(tmp_path: Path) -> None:
         ("[limits]\njoint_velocity = [0.5]\n", "limits.joint_velocity.*6 values"),
         ("[limits]\njoint_velocity = [1, 1, 1, 1, 1, -1]\n", "limits.joint_velocity"),
         ("[mecanum]\nhalf_track = 0\n", "mecanum.half_track"),
+        ("[robot]\nlink_radii = [0.03, 0.03]\n", r"robot.link_radii.*4 radii"),
+        ("[robot]\nlink_radii = [0.03, 0.03, -0.01, 0.03]\n", r"robot.link_radii"),
+        ("[robot]\nprotect = 'camera'\n", r"robot.protect = 'camera'.*whole_robot"),
+        ("[robot]\ncamera_size = [0.09, 0, 0.025]\n", r"robot.camera_size"),
+        ("[robot]\ntool_size = [0.05, 0.03]\n", r"robot.tool_size"),
+        ("[filter]\nsolver = 'osqp'\n", r"filter.solver = 'osqp'.*daqp.*proxqp"),
     ],
 )
 def test_bad_entries_name_the_key(tmp_path: Path, text: str, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         Config.load(write(tmp_path, text))
+
+
+def test_whole_robot_entries_reach_the_model(tmp_path: Path) -> None:
+    text = (
+        "[robot]\nlink_radii = [0.02, 0.05, 0.03, 0.01]\ntool_size = [0.04, 0.04, 0.1]\n"
+        "[filter]\nsolver = 'proxqp'\n"
+    )
+    cfg = Config.load(write(tmp_path, text))
+    robot = MobileArm.load(config=cfg)
+    assert robot.link_radii.tolist() == [0.02, 0.05, 0.03, 0.01]
+    tool = robot.edge_points(robot.neutral())[robot.boxes["tool"]]
+    assert np.ptp(tool[:, 2]) == pytest.approx(0.1)  # the gripper hangs 0.1 m below J6
+    assert SafetyFilter(robot, config=cfg).solver.backend == "proxqp"
 
 
 def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
