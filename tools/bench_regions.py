@@ -1,6 +1,6 @@
 """Benchmark: IRIS regions (mobile_arm.regions.iris) against Drake's Iris, same process and scenes.
 
-    python tools/bench_regions.py [--scenes 50] [--repeat 3] [--seed 0] [--json]
+    python tools/bench_regions.py [--scenes 100] [--repeat 3] [--seed 0] [--json]
 
 Scenes (generated here, seeded): a 2-D maze, 5 m × 5 m of 1 m cells with 10 interior walls
 (0.1 m thick boxes 1–2 cells long on the grid lines, some rotated by up to 10°), and a 3-D box
@@ -257,7 +257,7 @@ def print_table(kind: str, stats: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", type=int, default=50, help="scenes per kind")
+    parser.add_argument("--scenes", type=int, default=100, help="scenes per kind")
     parser.add_argument("--repeat", type=int, default=3, help="timed builds per region and side")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tolerance", type=float, default=2e-2,
