@@ -529,3 +529,41 @@ def test_obstacles_given_as_a_generator_are_all_used():
     from_generator = iris((box for box in boxes), point, [0, 0], [4, 4])
     assert np.array_equal(from_list.A, from_generator.A)
     check_region(from_generator, boxes, point, [0, 0], [4, 4], 0.0)
+
+
+# -- the benchmark against Drake ---------------------------------------------------------------
+
+
+def load_bench():
+    import runpy
+    from pathlib import Path
+
+    return runpy.run_path(str(Path(__file__).parents[1] / "tools" / "bench_regions.py"))
+
+
+def test_bench_checker_finds_a_region_that_meets_a_box():
+    bench = load_bench()
+    square = Region(np.vstack([np.eye(2), -np.eye(2)]), np.ones(4), np.eye(2), np.zeros(2), 1,
+                    "converged")
+    V = square.vertices()
+    assert bench["separated"](square.A, square.b, V, Box([2.0, 0.0], [1.0, 1.0]))  # touching
+    assert not bench["separated"](square.A, square.b, V, Box([1.9, 0.0], [1.0, 1.0]))
+    diamond = Box.from_yaw([2.2, 2.2], [0.5, 0.5], np.pi / 4)  # beyond no face of either alone
+    rotated = Region(np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]]) / np.sqrt(2),
+                     np.full(4, np.sqrt(2)), np.eye(2), np.zeros(2), 1, "converged")
+    assert bench["coal_distance"](rotated.vertices(), diamond) > 0
+    assert bench["separated"](rotated.A, rotated.b, rotated.vertices(), diamond)
+
+
+def test_bench_runs_against_drake(capsys):
+    """Two scenes per kind: every region holds its seed, meets no box and has Drake's volume
+    (time is the full benchmark's business)."""
+    import json
+
+    pytest.importorskip("pydrake")
+    load_bench()["main"](["--scenes", "2", "--repeat", "1", "--json"])
+    report = json.loads(capsys.readouterr().out)
+    for kind in ("maze2d", "room3d"):
+        stats = report[kind]
+        assert stats["contains_seed"] == stats["disjoint"] == stats["regions"] == 2
+        assert stats["volume_ratio"]["min"] >= 0.95
