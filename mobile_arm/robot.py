@@ -17,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import math
 import re
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
@@ -92,7 +93,10 @@ class MobileArm:
     ) -> None:
         self.model = model
         self.locked_yaw = locked_yaw  # base yaw (rad) when base_yaw is not a joint of the model
-        self.data = model.createData()
+        self._data = model.createData()
+        # frame_pose has its own data and lock: other threads (perception) may ask for the
+        # camera pose while the control thread runs the filter on `data`.
+        self._frame_data, self._frame_lock = model.createData(), threading.Lock()
         self.config = config or Config()
         if edge_frames is None:
             edge_frames, edge_radii, links, link_radii = default_edge_points(
@@ -112,7 +116,7 @@ class MobileArm:
         self.boxes = _corner_boxes(self.edge_names)
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
         self._parent_joints = [model.frames[i].parentJoint for i in self.edge_frame_ids]
-        self._placements = _placement_view(model, self.data)  # (njoints, 4, 3), zero copy
+        self._placements = _placement_view(model, self._data)  # (njoints, 4, 3), zero copy
         # Edge points = L @ placements: row k holds the point's homogeneous coordinates in its
         # parent joint's frame, in that joint's 4 columns.
         L = np.zeros((len(self.edge_names), model.njoints, 4))
@@ -140,6 +144,13 @@ class MobileArm:
                 f"{ends.tolist()}: the safe set would not hold those capsules"
             )
         return radii
+
+    @property
+    def data(self) -> pin.Data:
+        """Pinocchio data of `kinematics`, `motion`, `positions` and `edge_points` (one thread
+        at a time; `frame_pose` is safe from any thread). Read-only: the edge points are read
+        through a view of its joint placements."""
+        return self._data
 
     @classmethod
     def load(cls, urdf: str | Path | None = None, config: Config | None = None) -> MobileArm:
@@ -212,11 +223,11 @@ class MobileArm:
         point p moved by joint v is ``J_lin[:, v] + J_ang[:, v] × p`` where v supports p's joint.
         The returned Jacobian is a buffer reused by the next call.
         """
-        pin.computeJointJacobians(self.model, self.data, q)
+        pin.computeJointJacobians(self.model, self._data, q)
         P = self._points()
         J = self._jac
         # J_lin + J_ang × p = J_lin − [p]× J_ang, for every point at once.
-        J6 = self.data.J
+        J6 = self._data.J
         np.matmul(P[:, _SKEW_INDEX] * _SKEW_SIGN, J6[3:], out=J)
         J += J6[:3]
         J *= self.support
@@ -226,8 +237,8 @@ class MobileArm:
         """Edge points (k, 3) and the world-frame joint Jacobian (6, nv) (linear rows, then
         angular) of one FK pass: edge point k moves at ``(J[:3] + J[3:] × p_k) * support[k]``.
         Both are Pinocchio's or reused buffers, valid until the next call (q is not checked)."""
-        pin.computeJointJacobians(self.model, self.data, q)
-        return self._points(), self.data.J
+        pin.computeJointJacobians(self.model, self._data, q)
+        return self._points(), self._data.J
 
     def motion_bounds(self, v_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds, over every configuration and every |u| ≤ v_max (nv,), on each edge point's
@@ -258,7 +269,7 @@ class MobileArm:
 
     def positions(self, q: np.ndarray) -> np.ndarray:
         """(k, 3) edge points from FK alone (no Jacobians; q is not checked)."""
-        pin.forwardKinematics(self.model, self.data, q)
+        pin.forwardKinematics(self.model, self._data, q)
         return self._points()
 
     def _points(self) -> np.ndarray:
@@ -277,8 +288,10 @@ class MobileArm:
         """(4, 4) world pose of a named frame (e.g. "camera", "tool", "J3")."""
         if not self.model.existFrame(name):
             raise KeyError(f"no frame {name!r} in the model")
-        pin.framesForwardKinematics(self.model, self.data, self.check_configuration(q))
-        return self.data.oMf[self.model.getFrameId(name)].homogeneous.copy()
+        q = self.check_configuration(q)
+        with self._frame_lock:
+            pin.framesForwardKinematics(self.model, self._frame_data, q)
+            return self._frame_data.oMf[self.model.getFrameId(name)].homogeneous.copy()
 
     def reduced(self, joints: Sequence[str], q_ref: np.ndarray | None = None) -> MobileArm:
         """Model with only base x, y and `joints` (e.g. ["J1", "J2"]) free; the rest locked at

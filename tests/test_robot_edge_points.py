@@ -125,3 +125,39 @@ def test_camera_and_tool_distances_against_coal_boxes_from_the_frames(robot: Mob
                 req, res,
             )
             assert d[robot.body_names().index(name)] == pytest.approx(ref, abs=1e-9)
+
+
+def test_frame_pose_from_another_thread_does_not_disturb_the_filter(robot: MobileArm) -> None:
+    """The perception thread asks for camera poses while the control thread filters: the
+    filter's answers are those of a quiet run."""
+    import threading
+
+    S = Polytope.from_box([-1, -1, -0.05], [1.2, 1, 0.8])
+    rng = np.random.default_rng(8)
+    U = rng.normal(size=(300, 9)) * robot.velocity_limit
+
+    def run() -> np.ndarray:
+        f, q, out = SafetyFilter(robot), robot.neutral(), []
+        for u in U:
+            q = q + f.filter(q, u, S).u * f.dt
+            out.append(q)
+        return np.array(out)
+
+    quiet = run()
+    stop = threading.Event()
+
+    def perceive() -> None:
+        q = robot.random_configuration(np.random.default_rng(1))
+        while not stop.is_set():
+            robot.frame_pose("camera", q)
+
+    t = threading.Thread(target=perceive)
+    t.start()
+    try:
+        busy = run()
+    finally:
+        stop.set()
+        t.join()
+    np.testing.assert_array_equal(busy, quiet)
+    with pytest.raises(AttributeError):
+        robot.data = robot.model.createData()  # the edge points are a view of this data
