@@ -266,6 +266,10 @@ def check_region(region: Region, boxes, seeds, lower, upper, radius):
         # the IRIS certificate the planner relies on: one face keeps the whole box out
         assert np.max(np.min(box.corners() @ region.A.T, axis=0) - region.b) >= radius
     assert_inscribed(region.A, region.b, region.C, region.d)
+    assert np.allclose(region.C, region.C.T) and np.all(np.linalg.eigvalsh(region.C) > 0)
+    C, d = inscribed_ellipsoid(region.A, region.b)  # the region's own MVIE
+    assert log_det(region.C) == pytest.approx(log_det(C), abs=1e-6)
+    assert np.allclose(region.d, d, atol=1e-6 * (1 + np.abs(d).max()))
     assert region.stop_reason in ("converged", "iteration_limit")
     assert region.volume() >= region.ellipsoid_volume() * (1 - 1e-9)
 
