@@ -19,10 +19,11 @@ and u_p sequence in the same process, and checks that ours is ≥ 20× faster in
 violates a (edge point, face) barrier at a step where pink's next configuration keeps it.
 
 Targets (each missed one prints MISSED; exit code 1): our run safe (every visited
-configuration inside the polytope and the joint limits), median ≤ 35 µs and p99 ≤ 100 µs back
-to back, and with --compare pink ≥ 20× faster than pink with no such violation. Times are wall
-clock: on a shared machine other load inflates them (the load average is printed); the ratio
-against pink, measured in the same process, is the robust figure.
+configuration inside the polytope and the joint limits) with no BRAKE_SOLVER tick, median
+≤ 35 µs and p99 ≤ 100 µs back to back, and with --compare pink ≥ 20× faster than pink with
+no such violation. Times are wall clock: on a shared machine other load inflates them (the
+load average is printed); the ratio against pink, measured in the same process, is the robust
+figure.
 """
 
 from __future__ import annotations
@@ -145,6 +146,10 @@ class Checker:
             P = np.array([self.data.oMf[f].translation for f in self.ids])
             out[i] = self.poly.barrier_values(P, self.radii)
         return out
+
+    def min_margin(self, Q: np.ndarray, chunk: int = 10_000) -> float:
+        """Smallest barrier value over the configurations of Q, in chunks (long runs)."""
+        return min(float(self.barriers(Q[i : i + chunk]).min()) for i in range(0, len(Q), chunk))
 
     def joint_excess(self, Q: np.ndarray) -> np.ndarray:
         """(n, nq) how far each coordinate of Q is outside its joint limits (0 inside)."""
@@ -444,7 +449,6 @@ def main(argv: list[str] | None = None) -> int:
     checker = Checker(robot, poly)
 
     ours = run_ours(robot, poly, q0, U_nom)
-    H_ours = checker.barriers(ours.Q)  # (n + 1, k, m), visited configurations
     kin = time_call(robot.motion, ours.Q[w:n])
     fk = time_call(robot.positions, ours.Q[w:n])
 
@@ -469,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
         ]
     )
     print_outcomes(ours, n)
-    min_margin = float(H_ours.min())
+    min_margin = checker.min_margin(ours.Q)  # independent FK at every visited configuration
     print(
         f"  barrier rows kept per step: mean {ours.n_rows.mean():.1f}, max {ours.n_rows.max()} "
         f"of {len(robot.edge_names) * poly.n_faces}; steps with a barrier row at its bound "
@@ -490,6 +494,8 @@ def main(argv: list[str] | None = None) -> int:
         failures.append(f"our run left the safe set (min margin {min_margin:.3g} m)")
     if checker.joint_violations(ours.Q):
         failures.append("our run left the joint limits")
+    if ours.outcomes["BRAKE_SOLVER"]:
+        failures.append(f"{ours.outcomes['BRAKE_SOLVER']} BRAKE_SOLVER ticks")
     if s["median"] > TARGET_MEDIAN_US:
         failures.append(f"median {s['median']:.1f} µs > {TARGET_MEDIAN_US:g} µs")
     if s["p99"] > TARGET_P99_US:
@@ -512,6 +518,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.compare == "pink":
         pink_run, differences = run_pink(robot, poly, q0, U_nom, args.pink_solver)
         H_pink = checker.barriers(pink_run.Q)
+        H_ours = checker.barriers(ours.Q)  # (n + 1, k, m), visited configurations
         print(f"\ncompare: pink {_pink_version()} barrier IK on the same u_p sequence")
         print_table(
             [
