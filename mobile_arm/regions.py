@@ -58,9 +58,7 @@ class Region:
 
     def __post_init__(self) -> None:
         for name in ("A", "b", "C", "d"):
-            value = np.array(getattr(self, name), dtype=float)
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, _frozen(np.array(getattr(self, name), dtype=float)))
 
     @property
     def dim(self) -> int:
@@ -126,7 +124,9 @@ def iris(
     obstacles: boxes of dimension n = len(lower); seeds (m, n) (or one (n,)), each strictly
     inside the bounds and farther than `radius` from every obstacle; lower, upper (n,).
     `tolerance`: stop when the inscribed ellipsoid's volume grows by less than this fraction.
-    Raises ValueError for bad input or when no convex region can hold all the seeds.
+    The bounds are faces as given (not eroded). Boxes are used as given: inflate them first for
+    their `uncertainty`. Raises ValueError for bad input or when no convex region can hold all
+    the seeds.
     """
     boxes = tuple(obstacles)  # read twice: a generator must not be used up by the checks
     lo, hi, S, r = _check_input(boxes, seeds, lower, upper, radius, max_iterations, tolerance)
@@ -273,7 +273,12 @@ def _face_patterns(n: int) -> tuple[np.ndarray, np.ndarray]:
     """The 3ⁿ faces of an n-box (of every dimension): signs (3ⁿ, n) in {−1, 0, +1}, 0 = free
     coordinate, and the free mask (3ⁿ, n)."""
     signs = np.array(list(product((-1.0, 0.0, 1.0), repeat=n)))
-    return signs, signs == 0
+    return _frozen(signs), _frozen(signs == 0)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def _closest_points(obs: _Obstacles, C: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -499,7 +504,7 @@ def _primal_dual(A: np.ndarray, tol: float = 1e-10, max_steps: int = 100):
 @functools.cache
 def _subsets(m: int, n: int) -> np.ndarray:
     """(C(m, n), n) every n-subset of range(m)."""
-    return np.array(list(combinations(range(m), n)), dtype=int).reshape(-1, n)
+    return _frozen(np.array(list(combinations(range(m), n)), dtype=int).reshape(-1, n))
 
 
 def polytope_vertices(A: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> np.ndarray:
