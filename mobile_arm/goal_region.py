@@ -200,6 +200,8 @@ def goal_region(
         raise ValueError(f"target must be a finite (3,) point, got {t.tolist()}")
     if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
         raise ValueError(f"bounds need lower < upper, both (3,), got {lo.tolist()}, {hi.tolist()}")
+    if yaw is not None and not math.isfinite(yaw):
+        raise ValueError(f"yaw must be a finite angle in rad, got {yaw!r}")
     if not (spacing > 0 and math.isfinite(spacing)):
         raise ValueError(f"spacing must be a positive number of metres, got {spacing!r}")
     obstacles = [b.to_3d(lo[2], hi[2]) if b.dim == 2 else b for b in obstacles]

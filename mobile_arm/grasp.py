@@ -104,7 +104,11 @@ class GraspIK:
         self.model = robot.model
         self.data = self.model.createData()
         self.tool = self.model.getFrameId("tool")
-        idx = [robot.index(j) for j in ARM]
+        try:
+            idx = [robot.index(j) for j in ARM]
+        except KeyError:
+            raise ValueError(f"grasp IK needs the six arm joints; the model has "
+                             f"{list(robot.joint_names)}") from None
         contiguous = idx == list(range(idx[0], idx[0] + len(idx)))
         self.arm = slice(idx[0], idx[-1] + 1) if contiguous else np.array(idx)
         self._eye = np.eye(len(idx))
@@ -361,7 +365,8 @@ def grasp_safe_set(
                         for n in robot.edge_names])
     r = robot.edge_radii
     sets = []
-    for members in (on_base, ~on_base):
+    groups = [m for m in (on_base, ~on_base) if m.any()]
+    for members in groups:
         seeds = []
         for q in postures[:base_postures] if members is on_base else postures:
             P = robot.edge_points(q)[members]
@@ -369,7 +374,8 @@ def grasp_safe_set(
             seeds += [P, (P[rk > 0, None, :] + rk[rk > 0, None, None] * _BALL).reshape(-1, 3)]
         region = iris(list(obstacles), np.vstack(seeds), lower, upper, 0.0)
         sets.append(Polytope(region.A, region.b))
-    return PartitionedSafeSet(sets, (~on_base).astype(int))
+    return PartitionedSafeSet(sets, (~on_base).astype(int) if len(groups) == 2 else
+                              np.zeros(len(on_base), dtype=int))
 
 
 def run_grasp(
@@ -466,7 +472,6 @@ class _GraspRun:
         self.closed = False
         self.aim, self.source, self.look_reason = target, "ground_truth", ""
         self.timing: dict[str, list[float]] = {"filter": [], "check": []}
-        self.arm = slice(3, robot.nq) if robot.nq == 9 else np.arange(robot.nq)
         self.base = [robot.index(n) for n in ("base_x", "base_y", "base_yaw")
                      if n in robot.joint_names]
 

@@ -168,7 +168,8 @@ class Workspace:
         `cache` is the cache directory (default `cache_dir()`); a cache that cannot be written
         is skipped.
         """
-        h = float(resolution or getattr(config, "workspace_resolution", 0.01))
+        h = float(getattr(config, "workspace_resolution", 0.01) if resolution is None
+                  else resolution)
         if not (math.isfinite(h) and 1e-3 <= h <= 0.1):
             raise ValueError(f"workspace resolution {h!r} m: expected 0.001 … 0.1 m")
         chain = _Chain.of(robot)

@@ -102,6 +102,8 @@ def test_best_yaw_and_bad_input(arm):
         goal_region(arm, [1, 0, 0.1], [], UPPER, LOWER)
     with pytest.raises(ValueError, match="base pose"):
         g.contains([0.0, 0.0])
+    with pytest.raises(ValueError, match="yaw"):
+        goal_region(arm, TARGET_BOX.center, [], LOWER, UPPER, yaw=float("nan"))
 
 
 def test_regions_are_cached_by_their_inputs(arm, tmp_path, monkeypatch):

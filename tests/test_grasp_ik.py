@@ -105,3 +105,9 @@ def test_grasp_config(tmp_path):
         path.write_text(f"[grasp]\n{text}\n")
         with pytest.raises(ConfigError, match=f"grasp.{key}"):
             GraspConfig.load(path)
+
+
+def test_reduced_model_is_refused(robot):
+    red = robot.reduced(["J1", "J2"])
+    with pytest.raises(ValueError, match="six arm joints"):
+        solve_ik(red, [0.3, 0.0, 0.3], red.neutral())

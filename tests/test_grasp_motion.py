@@ -115,3 +115,17 @@ def test_grasp_config_drives_the_tolerance(arm, start):
     res = run_grasp(arm, f, start, TARGET_BOX.center, [WALL], TARGET_BOX, lower=LOWER,
                     upper=UPPER, config=cfg)
     assert res.outcome in ("missed", "unreachable", "stalled")
+
+
+def test_arm_without_a_base_grasps():
+    """The arm alone (urdf/mirobot.urdf): no base set, one safe set for the arm."""
+    from pathlib import Path
+
+    arm = MobileArm.load(Path(__file__).resolve().parent.parent / "urdf" / "mirobot.urdf")
+    q = arm.neutral()
+    target = arm.frame_pose("tool", q)[:3, 3] + np.array([0.02, 0.03, -0.08])
+    post = Box([0.3, 0.3, 0.1], [0.05, 0.05, 0.1])
+    res = run_grasp(arm, SafetyFilter(arm), q, target, [post], None, lower=[-1, -1, -0.5],
+                    upper=[1, 1, 1])
+    assert res.outcome == "grasped" and res.tool_error_m < 1e-3
+    assert min(arm.distances(q, [post]).min() for q in res.trajectory) > 0

@@ -137,7 +137,8 @@ def test_bad_input(robot, ws):
     with pytest.raises(ValueError, match="shape"):
         ws.contains(np.zeros((4, 2)))
     assert not ws.contains(np.array([[np.nan, 0.0, 0.2]]))[0]
-    with pytest.raises(ValueError, match="resolution"):
-        Workspace.load(robot, resolution=1.0)
+    for h in (1.0, 0.0, float("nan")):
+        with pytest.raises(ValueError, match="resolution"):
+            Workspace.load(robot, resolution=h)
     with pytest.raises(ValueError, match="base pose"):
         ws.world_T_arm([0.0, 0.0])
