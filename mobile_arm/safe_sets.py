@@ -237,7 +237,9 @@ class Ellipsoid:
         return (-2.0 * (_points(P) - self.center) @ self._inv2)[:, None, :]
 
     def margin(self, P: np.ndarray) -> np.ndarray:
-        return self.h(P)[:, 0]
+        """(n,) σ_min (1 − ‖S⁻¹(p − c)‖) (m): a lower bound on the distance to the boundary
+        inside (exact for a sphere), negative outside; metres, as for a polytope."""
+        return self.barrier_values(P, np.zeros(len(_points(P))))[:, 0]
 
     def contains(self, P: np.ndarray, tol: float = 0.0) -> np.ndarray:
         return self.margin(P) >= -tol

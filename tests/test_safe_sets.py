@@ -171,3 +171,20 @@ def test_bad_ellipsoids_are_rejected(center: np.ndarray, shape: np.ndarray, matc
 def test_ellipsoid_erosion_past_its_size_is_an_error() -> None:
     with pytest.raises(ValueError, match="empties"):
         Ellipsoid(np.zeros(3), 0.1 * np.eye(3)).eroded(0.2)
+
+
+def test_ellipsoid_margin_is_in_metres_and_a_distance_bound() -> None:
+    """For a sphere the margin is the distance to the sphere; for an ellipsoid it never
+    exceeds the distance to the boundary (found by sampling the surface)."""
+    sphere = Ellipsoid(np.array([1.0, 2.0, 3.0]), 0.5 * np.eye(3))
+    np.testing.assert_allclose(sphere.margin(np.array([[1.0, 2.0, 3.2], [1.0, 2.9, 3.0]])),
+                               [0.3, -0.4], atol=1e-15)
+    rng = np.random.default_rng(3)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    E = Ellipsoid(np.zeros(3), Q @ np.diag([0.3, 0.7, 1.5]) @ Q.T)
+    w = rng.normal(size=(20000, 3))
+    surface = (w / np.linalg.norm(w, axis=1, keepdims=True)) @ E.shape.T
+    X = rng.uniform(-0.4, 0.4, size=(200, 3))
+    X = X[E.contains(X)]
+    dist = np.min(np.linalg.norm(X[:, None] - surface[None], axis=2), axis=1)
+    assert np.all(E.margin(X) <= dist + 1e-3) and len(X) > 50
