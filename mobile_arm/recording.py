@@ -16,7 +16,10 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import socket
 import sys
+import time
+import urllib.parse
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +35,7 @@ _log = logging.getLogger(__name__)
 SPAWN = "spawn"
 SERVE = "serve"
 DEFAULT_PORT = 9876
+CONNECT_WAIT_S = 1.0  # a viewer must answer within this (rr's spawn already waited for it)
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
 
@@ -127,36 +131,58 @@ class Recorder:
         from mobile_arm import rerun_log
 
         stream = rr.RecordingStream(application_id)
-        live = self._live_sink(rr, *mode) if mode is not None else None
-        sinks = [] if live is None else [live]
-        if self.path is not None:
-            error = _set_sinks(stream, [rr.FileSink(str(self.path)), *sinks])
-            if error:
-                self._warn("file", f"cannot write the recording to {self.path}: {error}; "
-                                   "the run goes on without it")
-                self.path = None
-        if self.path is None:
-            error = _set_sinks(stream, sinks) if sinks else "no sink left"
-            if error:
-                if sinks:
-                    self._warn("live", f"cannot stream the recording live: {error}")
-                return
+        live = self._live_sink(rr, stream, *mode) if mode is not None else None
+        file = None if self.path is None else rr.FileSink(str(self.path))
+        if not self._attach(stream, file, live):
+            return
+        if mode is not None and mode[0] == SERVE and self.live_uri is not None:
+            print(f"recording served at {self.live_uri} (view: rerun --connect "
+                  f"{self.live_uri})", file=sys.stderr)
         self.stream = stream
         self._cols = rerun_log.TickColumns(stream, self.config.batch_ticks)
         rerun_log.log_mask_classes(stream)
 
-    def _live_sink(self, rr: Any, kind: str, where: Any) -> Any:
+    def _attach(self, stream: Any, file: Any, live: Any) -> bool:
+        """Attach the file and live sinks; a sink that fails is dropped with a warning naming
+        it. False when none is left."""
+        error = _set_sinks(stream, [s for s in (file, live) if s is not None])
+        if error is None:
+            return True
+        if file is not None and live is not None:  # which one failed?
+            file_error = _set_sinks(stream, [file])
+            if file_error is None:
+                self._drop_live(error)
+                return True
+            error = file_error
+        if file is not None:
+            self._warn("file", f"cannot write the recording to {self.path}: {error}; "
+                               "the run goes on without it")
+            self.path = None
+        if live is None:
+            return False
+        error = _set_sinks(stream, [live]) if file is not None else error
+        if error is not None:
+            self._drop_live(error)
+        return error is None
+
+    def _drop_live(self, error: str) -> None:
+        self._warn("live", f"cannot stream the recording live to {self.live_uri}: {error}; "
+                           "the run goes on without it")
+        self.live_uri = None
+
+    def _live_sink(self, rr: Any, stream: Any, kind: str, where: Any) -> Any:
         """The gRPC sink of a live mode (spawning the viewer first), or None if it fails."""
         try:
             if kind == SERVE:
                 sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=where)
                 self.live_uri = sink.uri
-                print(f"recording served at {sink.uri} (view: rerun --connect {sink.uri})",
-                      file=sys.stderr)
                 return sink
             if kind == SPAWN:
-                rr.spawn(port=where, connect=False)
+                stream.spawn(port=where, connect=False)
                 where = f"rerun+http://127.0.0.1:{where}/proxy"
+            if not _listening(where, CONNECT_WAIT_S):
+                raise OSError("no viewer is listening there (started without a display? "
+                              "start one first, or use --live serve)")
             self.live_uri = where
             return rr.GrpcSink(where)
         except (RuntimeError, OSError, ValueError) as e:
@@ -369,6 +395,25 @@ class Recorder:
             self._warn("flush", f"the recording to {where} failed on the way ({e}); "
                                 "what was written is incomplete")
         stream.disconnect()
+
+
+def _listening(url: str, wait_s: float) -> bool:
+    """True once something accepts TCP connections at the viewer URL's host and port (within
+    `wait_s` seconds): a sink to nobody would only fill memory and stall `close`."""
+    parts = urllib.parse.urlsplit(url.replace("rerun+", "", 1))
+    try:
+        port = parts.port or (80 if parts.scheme == "http" else 443)
+    except ValueError:
+        return False
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            socket.create_connection((parts.hostname or "127.0.0.1", port), timeout=0.5).close()
+            return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.1)
 
 
 def _set_sinks(stream: Any, sinks: list[Any]) -> str | None:

@@ -10,13 +10,14 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shutil
 import signal
 import socket
 import subprocess
 import sys
 import time
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import rerun as rr
+import rerun_cli
 
 from mobile_arm import MobileArm, Polytope, SafetyFilter
 from mobile_arm.box import Box
@@ -42,7 +44,7 @@ from mobile_arm.rerun_log import (
 )
 from mobile_arm.safe_sets import Ellipsoid
 
-RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+RERUN = str(Path(rerun_cli.__file__).with_name("rerun"))  # the binary (not its wrapper script)
 
 
 def read(path: Path) -> dict[str, list]:
@@ -73,6 +75,23 @@ def verify(path: Path) -> None:
     done = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+@contextmanager
+def viewer(args: list[str]) -> Iterator[subprocess.Popen]:
+    """A Rerun process (server or viewer client) on loopback, always ended afterwards."""
+    proc = subprocess.Popen([RERUN, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.5)  # let it bind its port
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)  # a saving process writes its file and exits
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=20)
 
 
 def free_port() -> int:
@@ -539,27 +558,24 @@ def res(robot: MobileArm) -> FilterResult:
 def test_live_to_a_viewer_in_another_process(tmp_path: Path, robot: MobileArm, res) -> None:
     """A second process (rerun's gRPC server on loopback) receives the stream; file + live."""
     port, out = free_port(), tmp_path / "received.rrd"
-    server = subprocess.Popen([RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port",
-                               str(port), "--save", str(out)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(1.5)
-        file = tmp_path / "file.rrd"
+    file = tmp_path / "file.rrd"
+    with viewer(["--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save",
+                 str(out)]):
         with Recorder(file, live=f"rerun+http://127.0.0.1:{port}/proxy") as rec:
             for k in range(40):
                 _tick(rec, robot, res, k)
             rec.log_outcome("ok", "live", {})
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and not (out.exists() and "/run/summary" in
-                                                   _safe_read(out)):
-            time.sleep(0.3)
-    finally:
-        server.terminate()
-        server.wait(timeout=20)
+        wait_for(out, "/run/summary")
     received, written = read(out), read(file)
     assert len(column(received["/control/u_safe"], "Scalars:scalars")) == 40
     assert (by_tick(received["/world/robot/edge_points"], "Points3D:positions")
             == by_tick(written["/world/robot/edge_points"], "Points3D:positions"))
+
+
+def wait_for(path: Path, entity: str, seconds: float = 20.0) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and entity not in _safe_read(path):
+        time.sleep(0.3)
 
 
 def _safe_read(path: Path) -> dict:
@@ -574,23 +590,15 @@ def test_serve_for_a_viewer_that_connects(tmp_path: Path, robot: MobileArm, res)
     port, out = free_port(), tmp_path / "client.rrd"
     rec = Recorder(live=f"serve:{port}")
     assert rec.live_uri == f"rerun+http://127.0.0.1:{port}/proxy"
-    with socket.create_connection(("127.0.0.1", port), timeout=5):
-        pass  # listening on loopback
-    client = subprocess.Popen([RERUN, rec.live_uri, "--bind", "127.0.0.1", "--port",
-                               str(free_port()), "--save", str(out)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
+    socket.create_connection(("127.0.0.1", port), timeout=5).close()  # listening on loopback
+    with viewer([rec.live_uri, "--bind", "127.0.0.1", "--port", str(free_port()), "--save",
+                 str(out)]):
         for k in range(30):
             _tick(rec, robot, res, k)
         rec.log_outcome("ok", "served", {})
         rec.flush()
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and "/control/u_safe" not in _safe_read(out):
-            time.sleep(0.3)
+        wait_for(out, "/control/u_safe")
         rec.close()
-    finally:
-        client.send_signal(signal.SIGINT)  # the client saves what it received and exits
-        client.wait(timeout=20)
     assert len(column(read(out)["/control/u_safe"], "Scalars:scalars")) == 30
 
 
@@ -644,24 +652,29 @@ def test_a_full_disk_mid_run_warns_and_the_outcome_is_unchanged(tmp_path: Path) 
     assert keep and all(ln in full.stdout for ln in keep)
 
 
-def test_a_viewer_that_disappears_does_not_slow_the_loop(tmp_path: Path, robot, res) -> None:
+def test_a_viewer_that_disappears_does_not_slow_the_loop(tmp_path: Path, caplog, robot,
+                                                        res) -> None:
+    """Live + file; the viewer process is killed mid-run: ticks stay fast, the file keeps
+    everything, close() returns within its flush timeout plus Rerun's own shutdown wait."""
     port = free_port()
-    server = subprocess.Popen([RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port",
-                               str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(1.5)
-    rec = Recorder(tmp_path / "both.rrd", live=f"rerun+http://127.0.0.1:{port}/proxy",
-                   config=RecordingConfig(flush_timeout_s=1.0))
-    before = [_tick(rec, robot, res, k) for k in range(100)]
-    server.kill()
-    server.wait(timeout=20)
+    with viewer(["--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)]) as server:
+        rec = Recorder(tmp_path / "both.rrd", live=f"rerun+http://127.0.0.1:{port}/proxy",
+                       config=RecordingConfig(flush_timeout_s=1.0))
+        before = [_tick(rec, robot, res, k) for k in range(100)]
+        server.kill()
+        server.wait(timeout=20)
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=2).close()  # it is gone
     after = [_tick(rec, robot, res, k) for k in range(100, 400)]
     t0 = time.perf_counter()
-    rec.close()
-    assert time.perf_counter() - t0 < 5.0
+    with caplog.at_level(logging.WARNING, logger="mobile_arm.recording"):
+        rec.close()
+    assert time.perf_counter() - t0 < 10.0
     assert np.median(after) < max(3 * np.median(before), 2e-3)
     assert max(after) < 0.1
     data = read(tmp_path / "both.rrd")  # the file sink kept everything
     assert len(column(data["/control/u_safe"], "Scalars:scalars")) == 400
+    assert len([r for r in caplog.records if r.levelno == logging.WARNING]) <= 1
 
 
 def test_robot_rows_without_margins_and_without_a_tool(tmp_path: Path, robot) -> None:
@@ -679,3 +692,27 @@ def test_robot_rows_without_margins_and_without_a_tool(tmp_path: Path, robot) ->
     assert column(data["/world/robot"], "edge_names")[0] == list(robot.edge_names)
     with pytest.raises(ValueError, match="shape"):
         robot_rows(cols, robot, np.zeros(3))
+
+
+def test_no_viewer_at_the_url_or_a_busy_port_warns_and_records_the_file(
+        tmp_path: Path, caplog, robot, res) -> None:
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    try:
+        for live in (f"rerun+http://127.0.0.1:{free_port()}/proxy",
+                     f"serve:{busy.getsockname()[1]}"):
+            caplog.clear()
+            path = tmp_path / "file.rrd"
+            t0 = time.perf_counter()
+            with (caplog.at_level(logging.WARNING, logger="mobile_arm.recording"),
+                  Recorder(path, live=live) as rec):
+                for k in range(10):
+                    _tick(rec, robot, res, k)
+            assert time.perf_counter() - t0 < 5.0
+            assert rec.path == path and rec.live_uri is None
+            messages = [r.getMessage() for r in caplog.records]
+            assert len(messages) == 1 and "live" in messages[0], messages
+            assert len(column(read(path)["/control/u_safe"], "Scalars:scalars")) == 10
+    finally:
+        busy.close()
