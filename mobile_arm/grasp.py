@@ -282,6 +282,7 @@ def solve_ik(
 #: Outcomes of `run_grasp`.
 OUTCOMES = ("grasped", "unreachable", "no_safe_set", "stalled", "collision", "timeout", "missed")
 STALL_S = 1.0  # no progress toward the phase's posture for this long: stalled (s)
+MAX_SHIFT = 0.05  # m: a measured target farther than this from the expected one is not used
 POSTURE_TOL = 1e-3  # rad: a phase ends when every arm joint is this close to its posture
 _BALL = np.vstack([np.eye(3), -np.eye(3), np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
                    / math.sqrt(3.0)])  # (14, 3) directions sampling a ball's surface
@@ -500,6 +501,9 @@ class _GraspRun:
         seen = camera(self.q)
         if seen is None or not np.all(np.isfinite(seen)):
             self.look_reason = "the camera did not see the target"
+        elif np.linalg.norm(np.asarray(seen, float).reshape(3) - self.target) > MAX_SHIFT:
+            self.look_reason = (f"the camera saw the target {np.round(seen, 3).tolist()}, more "
+                                f"than {MAX_SHIFT} m from where it was expected: not used")
         else:
             self.aim, self.source = np.asarray(seen, dtype=float).reshape(3), "perception"
         return None

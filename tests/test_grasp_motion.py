@@ -129,3 +129,17 @@ def test_arm_without_a_base_grasps():
                     upper=[1, 1, 1])
     assert res.outcome == "grasped" and res.tool_error_m < 1e-3
     assert min(arm.distances(q, [post]).min() for q in res.trajectory) > 0
+
+
+def test_camera_measurements_far_from_the_expected_target_are_not_used(arm, start):
+    f = SafetyFilter(arm)
+    seen = []
+
+    def camera(q):
+        seen.append(q.copy())
+        return TARGET_BOX.center + np.array([0.2, 0.0, 0.0])
+
+    res = run_grasp(arm, f, start, TARGET_BOX.center, [WALL], TARGET_BOX, lower=LOWER,
+                    upper=UPPER, look=camera)
+    assert seen and res.target_source == "ground_truth" and "not used" in res.look_reason
+    assert res.outcome == "grasped", res.reason

@@ -142,3 +142,23 @@ def test_bad_input(robot, ws):
             Workspace.load(robot, resolution=h)
     with pytest.raises(ValueError, match="base pose"):
         ws.world_T_arm([0.0, 0.0])
+
+
+@pytest.mark.parametrize(("resolution", "tool_offset"), [(0.02, 0.0), (0.01, 0.05)])
+def test_containment_at_other_resolutions_and_tools(tmp_path, resolution, tool_offset):
+    arm = MobileArm.load(config=Config(robot=RobotConfig(tool_offset=tool_offset)))
+    ws = Workspace.load(arm, resolution=resolution, cache=tmp_path)
+    rng = np.random.default_rng(4)
+    thetas = random_arm(arm, rng, 3000)
+    P = np.array([dh_tool(th, tool_offset) for th in thetas])
+    q = arm.neutral()
+    for th, p in zip(thetas[:20], P[:20], strict=True):
+        q[3:] = th
+        tool = robot_tool_in_arm_frame(arm, q)
+        np.testing.assert_allclose(tool, p, atol=1e-12)
+    assert ws.contains(P).all()
+
+
+def robot_tool_in_arm_frame(arm: MobileArm, q: np.ndarray) -> np.ndarray:
+    T = arm.frame_pose("arm_base", q)
+    return np.linalg.solve(T, [*arm.frame_pose("tool", q)[:3, 3], 1.0])[:3]
