@@ -546,7 +546,8 @@ def _volume(A: np.ndarray, b: np.ndarray, V: np.ndarray) -> float:
         P = P[np.argsort(np.arctan2(P[:, 1], P[:, 0]))]
         return 0.5 * abs(float(P[:, 0] @ np.roll(P[:, 1], -1) - P[:, 1] @ np.roll(P[:, 0], -1)))
     on = np.abs(V @ A.T - b) <= 1e-9 * (1 + np.abs(b))  # (v, m): vertex lies on face
-    on = np.unique(on.T, axis=0).T  # a face repeated counts once
+    first = {bytes(key): i for i, key in reversed(list(enumerate(np.packbits(on, axis=0).T)))}
+    on = on[:, sorted(first.values())]  # a face repeated (same vertices) counts once
     on = on[:, on.sum(axis=0) >= 3]
     g = (on.T @ P) / on.sum(axis=0)[:, None]  # (f, 3) face centroids
     i, j = np.nonzero(np.triu(on.astype(int) @ on.T.astype(int) >= 2, 1))  # edges

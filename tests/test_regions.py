@@ -390,6 +390,8 @@ def test_volume_and_vertices_match_brute_force(n):
             if np.all(A @ x <= b + 1e-9):
                 ref.append(x)
     assert len(np.unique(np.round(ref, 9), axis=0)) == len(V)
+    assert polytope_volume(np.vstack([A, A[:3]]), np.r_[b, b[:3]]) == pytest.approx(
+        polytope_volume(A, b), rel=1e-12)  # repeated faces count once
     X = rng.uniform(-3.0, 3.0, (200_000, n))  # Monte Carlo over the bounding box [-3, 3]ⁿ
     inside = np.mean(np.all(b >= X @ A.T, axis=1)) * 6.0**n
     assert polytope_volume(A, b) == pytest.approx(inside, rel=0.03)
