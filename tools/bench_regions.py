@@ -1,6 +1,7 @@
 """Benchmark: IRIS regions (mobile_arm.regions.iris) against Drake's Iris, same process and scenes.
 
-    python tools/bench_regions.py [--scenes 100] [--repeat 3] [--seed 0] [--json]
+    python tools/bench_regions.py [--scenes 100] [--repeat 3] [--seed 0] [--tolerance 0.02]
+        [--drake-defaults] [--json]
 
 Scenes (generated here, seeded): a 2-D maze, 5 m × 5 m of 1 m cells with 10 interior walls
 (0.1 m thick boxes 1–2 cells long on the grid lines, some rotated by up to 10°), and a 3-D box
@@ -11,7 +12,10 @@ Both sides solve the same problem: the same obstacles (Drake gets each box as an
 workspace box as the domain, the seed, the same stopping rule (relative gain of the inscribed
 ellipsoid's volume below --tolerance, Drake's absolute threshold disabled) and the seed kept inside
 (Drake's require_sample_point_is_contained). Each region is built --repeat times per side, the
-median time kept (time.perf_counter, after one warm-up scene).
+median time kept (time.perf_counter, after one warm-up scene). --drake-defaults runs Drake with
+its own default IrisOptions instead (absolute 0.02 and relative 1e-3 volume thresholds, the seed
+not required inside): its region then sometimes leaves the seed behind and grows elsewhere, which
+is a different problem; the volume target is reported all the same.
 
 Targets, per region: ours contains the seed; ours meets no obstacle, checked exactly (a separating
 axis among the region's faces and the box's faces, exact dot products on the box corners and the
@@ -153,17 +157,21 @@ def coal_distance(vertices: np.ndarray, box: Box) -> float:
 # -- the two sides ----------------------------------------------------------------------------
 
 
-def drake_side(tolerance: float) -> Callable[[Scene], tuple[np.ndarray, np.ndarray]]:
-    """A function building Drake's region (A, b) for a scene; SystemExit(2) without pydrake."""
+def drake_side(tolerance: float,
+               defaults: bool = False) -> Callable[[Scene], tuple[np.ndarray, np.ndarray]]:
+    """A function building Drake's region (A, b) for a scene, with the same stopping rule and
+    seed containment as ours or (`defaults`) Drake's own default options; SystemExit(2) without
+    pydrake."""
     try:
         from pydrake.geometry.optimization import HPolyhedron, Iris, IrisOptions
     except ImportError:
         print("bench_regions needs Drake (pip install 'mobile-arm[bench]')", file=sys.stderr)
         raise SystemExit(2) from None
     options = IrisOptions()
-    options.require_sample_point_is_contained = True
-    options.termination_threshold = -1.0  # disabled: the relative rule alone, as ours
-    options.relative_termination_threshold = tolerance
+    if not defaults:
+        options.require_sample_point_is_contained = True
+        options.termination_threshold = -1.0  # disabled: the relative rule alone, as ours
+        options.relative_termination_threshold = tolerance
 
     def build(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
         n = len(scene.lower)
@@ -262,11 +270,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tolerance", type=float, default=2e-2,
                         help="relative volume gain at which both sides stop")
+    parser.add_argument("--drake-defaults", action="store_true",
+                        help="Drake with its default IrisOptions (absolute 0.02 and relative "
+                             "1e-3 volume thresholds, seed containment not required)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     if args.scenes < 1 or args.repeat < 1:
         parser.error("--scenes and --repeat must be ≥ 1")
-    drake = drake_side(args.tolerance)
+    drake = drake_side(args.tolerance, args.drake_defaults)
     rng = np.random.default_rng(args.seed)
     report, missed = {}, []
     for kind, make in (("maze2d", maze_scene), ("room3d", room_scene)):
