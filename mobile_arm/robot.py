@@ -32,7 +32,6 @@ from mobile_arm.urdf import BASE_JOINTS, mobile_arm_urdf
 
 #: The mobile arm's links as pairs of edge-point indices: J1-J2, J2-J3, J3-J5, J5-J6.
 ARM_LINKS = ((0, 1), (1, 2), (2, 3), (3, 4))
-LINKS = ARM_LINKS  # the former name
 
 #: Boxes whose corners are edge points by default; "paper" keeps only the base.
 CARRIED_BOXES = {"whole_robot": ("base", "camera", "tool"), "paper": ("base",)}
@@ -339,10 +338,6 @@ class MobileArm:
         names = [f"{self.edge_names[i]}-{self.edge_names[j]}" for i, j in self.links]
         return [*names, *self.boxes]
 
-    @property
-    def has_base(self) -> bool:
-        return self.model.existFrame("base_link")
-
     def distances(self, q: np.ndarray, boxes: Sequence[BoxLike]) -> np.ndarray:
         """(n_bodies, n_boxes) exact distances (m, negative = penetration depth) from each link
         capsule and each box of corner edge points to each oriented box, by coal. Obstacles are
@@ -441,4 +436,4 @@ def _obstacle(b: BoxLike) -> tuple[coal.Box, coal.Transform3s]:
     return coal.Box(*(2.0 * half)), coal.Transform3s(R, center)
 
 
-__all__ = ["ARM_LINKS", "LINKS", "BoxLike", "MobileArm", "default_edge_points"]
+__all__ = ["ARM_LINKS", "BoxLike", "MobileArm", "default_edge_points"]
