@@ -7,6 +7,9 @@ entity paths are listed in `mobile_arm.rerun_log`. Per-tick series are buffered 
 columns every ``[recording] batch_ticks`` ticks, so a tick costs little; a default blueprint
 (3-D view, camera, margins, timing, log) goes with the recording.
 
+The per-tick methods (`set_time`, `log_robot`, `log_filter`, `log_timing`) belong to the control
+loop's thread; the others may be called from any thread and land on the loop's current tick.
+
 A sink that fails (a bad path, a full disk, a viewer that goes away) never stops the run: the
 recorder warns once (logger ``mobile_arm.recording``) and goes on without it.
 """
@@ -190,6 +193,14 @@ class Recorder:
                                "the run goes on without it")
             return None
 
+    def _timed(self) -> Any:
+        """The stream, with the calling thread's timelines at the run's current tick (Rerun keeps
+        time per thread: entries logged from another thread still land on the right tick)."""
+        stream = self.stream
+        stream.set_time("tick", sequence=self._tick)
+        stream.set_time("time", duration=self._time)
+        return stream
+
     def _warn(self, key: str, message: str) -> None:
         """Warn once per `key`."""
         if key not in self._warned:
@@ -266,7 +277,7 @@ class Recorder:
             return
         from mobile_arm import rerun_log
 
-        rerun_log.log_safe_set(self.stream, safe_set, path)
+        rerun_log.log_safe_set(self._timed(), safe_set, path)
 
     def log_corridor(self, regions: Sequence[Any]) -> None:
         """The corridor C_0..C_N at ``world/safe_set/corridor/<i>`` (replacing the last one)."""
@@ -274,7 +285,7 @@ class Recorder:
             return
         from mobile_arm import rerun_log
 
-        rerun_log.log_corridor(self.stream, regions, previous=self._corridor_size)
+        rerun_log.log_corridor(self._timed(), regions, previous=self._corridor_size)
         self._corridor_size = len(regions)
 
     def log_obstacles(self, boxes: Sequence[Any], path: str = "world/obstacles") -> None:
@@ -288,21 +299,29 @@ class Recorder:
         if key == self._obstacles:
             return
         self._obstacles = key
-        rerun_log.log_boxes(self.stream, list(boxes), path)
+        rerun_log.log_boxes(self._timed(), list(boxes), path)
 
     def log_goal_region(self, goal: Any, poses: np.ndarray | None = None) -> None:
         """The base (x, y) goal region (static): an object with ``convex_piece()`` or ``A``,
-        ``b`` (2-D), or an (A, b) pair; `poses` (k, 2|3) optional sampled goal base poses."""
+        ``b`` (2-D), or an (A, b) pair; `poses` (k, 2|3) sampled goal base poses (default: the
+        goal's ``samples``, if it has them). An empty region is a WARN entry with its reason."""
         if self.stream is None:
             return
         from mobile_arm import rerun_log
 
-        if hasattr(goal, "convex_piece"):
+        if getattr(goal, "reachable", True) is False:
+            A, b = np.zeros((0, 2)), np.zeros(0)
+        elif hasattr(goal, "convex_piece"):
             A, b = goal.convex_piece()
         elif hasattr(goal, "A"):
             A, b = goal.A, goal.b
         else:
             A, b = goal
+        if poses is None:
+            poses = getattr(goal, "samples", None)
+        if len(np.reshape(b, -1)) == 0:
+            self.log_text(f"goal region is empty: {getattr(goal, 'reason', '')}".strip(), "WARN")
+            return
         rerun_log.log_goal_region(self.stream, A, b, poses=poses)
 
     def log_target(self, point: np.ndarray) -> None:
@@ -311,7 +330,7 @@ class Recorder:
             return
         from mobile_arm import rerun_log
 
-        rerun_log.log_points(self.stream, "world/target", np.reshape(point, (1, 3)),
+        rerun_log.log_points(self._timed(), "world/target", np.reshape(point, (1, 3)),
                              rerun_log.TARGET_COLOR, 0.015)
 
     def log_workspace(self, points: np.ndarray) -> None:
@@ -344,9 +363,9 @@ class Recorder:
         k = intrinsics
         if not isinstance(k, Sequence):
             k = (k.fx, k.fy, k.ppx, k.ppy, k.width, k.height)
-        rerun_log.log_camera_pose(self.stream, world_T_camera, k)
+        rerun_log.log_camera_pose(self._timed(), world_T_camera, k)
         if self.config.images:
-            rerun_log.log_camera_images(self.stream, color_bgr, depth_m, mask,
+            rerun_log.log_camera_images(self._timed(), color_bgr, depth_m, mask,
                                         self.config.depth_decimation, self.config.jpeg_quality)
 
     # -- text and outcome -------------------------------------------------------------------
@@ -362,7 +381,7 @@ class Recorder:
     def _text(self, message: str, level: str, **fields: str) -> None:
         from mobile_arm import rerun_log
 
-        rerun_log.log_text(self.stream, message, level, **fields)
+        rerun_log.log_text(self._timed(), message, level, **fields)
 
     def log_outcome(self, outcome: str, reason: str, summary: dict[str, Any]) -> None:
         """The run's outcome as a ``log`` entry and its JSON `summary` at ``run/summary``."""

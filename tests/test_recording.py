@@ -716,3 +716,67 @@ def test_no_viewer_at_the_url_or_a_busy_port_warns_and_records_the_file(
             assert len(column(read(path)["/control/u_safe"], "Scalars:scalars")) == 10
     finally:
         busy.close()
+
+
+def test_the_default_blueprint_goes_with_the_recording(run) -> None:
+    path = run[0]
+    reader = rr.chunk.RrdReader(str(path))
+    (blueprint,) = reader.blueprints()
+    views = {}
+    for chunk in reader.stream(store=blueprint).to_chunks():
+        b = chunk.to_record_batch()
+        if "ViewBlueprint:class_identifier" in b.schema.names:
+            kind = b.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
+            views[b.column("ViewBlueprint:display_name").to_pylist()[0][0]] = kind
+    assert views == {"world": "3D", "camera": "2D", "margins (m)": "TimeSeries",
+                     "timing (ms)": "TimeSeries", "log": "TextLog"}
+
+
+def test_entries_from_another_thread_land_on_the_current_tick(tmp_path: Path, robot, res) -> None:
+    import threading
+
+    path = tmp_path / "threads.rrd"
+    with Recorder(path) as rec:
+        for k in range(5):
+            _tick(rec, robot, res, k)
+        worker = threading.Thread(target=lambda: rec.log_text("from the watchdog", "ERROR"))
+        worker.start()
+        worker.join()
+    log = read(path)["/log"]
+    assert by_tick(log, "TextLog:text") == {4: ["from the watchdog"]}
+    assert by_tick(log, "time")[4].total_seconds() == pytest.approx(0.08)
+
+
+def test_planning_objects_of_the_other_layers(tmp_path: Path, robot) -> None:
+    """IRIS regions (n = 3 and the rod's n = 2), 2-D boxes, a goal region with its samples and an
+    empty one, as the planner and goal-region modules make them."""
+    from mobile_arm.goal_region import GoalRegion
+    from mobile_arm.regions import iris
+
+    box3 = Box.from_yaw([1.0, 0.0, 0.3], [0.2, 0.2, 0.3], 0.3)
+    box2 = Box.from_yaw([1.0, 0.0], [0.2, 0.2], 0.3)
+    r3 = iris([box3], np.array([[0.0, 0.0, 0.3]]), np.array([-1.0, -1, 0]), np.array([2.0, 2, 1]))
+    r2 = iris([box2], np.array([[0.0, 0.0]]), np.array([-1.0, -1]), np.array([2.0, 2]))
+    A = np.vstack([np.eye(2), -np.eye(2)])
+    goal = GoalRegion(np.zeros(3), 0.0, True, "ok", samples=np.array([[0.5, 0.5], [0.6, 0.4]]),
+                      A=A, b=np.array([1.0, 1.0, 0.0, 0.0]))
+    empty = GoalRegion(np.zeros(3), 0.0, False, "the target is out of reach")
+    path = tmp_path / "planning.rrd"
+    with Recorder(path) as rec:
+        rec.set_time(0, 0.0)
+        rec.log_corridor([r3, r2])
+        rec.log_obstacles([box2])
+        rec.log_goal_region(goal)
+        rec.log_goal_region(empty)
+    data = read(path)
+    for i, r in enumerate((r3, r2)):
+        V = np.array(column(data[f"/world/safe_set/corridor/{i}"], "Mesh3D:vertex_positions")[0])
+        n = r.A.shape[1]
+        assert np.all(V[:, :n] @ r.A.T <= r.b + 1e-6)  # every mesh vertex is in the region
+        assert f"/world/safe_set/corridor/{i}/ellipsoid" in data
+    centers = column(data["/world/obstacles"], "Boxes3D:centers")[0]
+    np.testing.assert_allclose(centers[0][:2], box2.center, atol=1e-6)
+    assert column(data["/world/goal_region/poses"], "Points3D:positions")[0] == [
+        [0.5, 0.5, 0.0], [pytest.approx(0.6), pytest.approx(0.4), 0.0]]
+    texts = [t[0] for t in column(data["/log"], "TextLog:text")]
+    assert texts == ["goal region is empty: the target is out of reach"]
