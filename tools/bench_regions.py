@@ -69,6 +69,7 @@ class Row:
     ours_faces: int
     drake_faces: int
     contains_seed: bool
+    drake_contains_seed: bool
     disjoint: bool
     min_distance_m: float
 
@@ -207,7 +208,8 @@ def run_scene(kind: str, index: int, scene: Scene, drake: Callable, tolerance: f
     distance = min((coal_distance(V, box) for box in scene.boxes), default=np.inf)
     return Row(kind, index, ours_ms, drake_ms, region.volume(), polytope_volume(A_d, b_d),
                region.iterations, len(region.b), len(b_d),
-               bool(region.contains(scene.seed_point)[0]), disjoint and distance >= -1e-9,
+               bool(region.contains(scene.seed_point)[0]),
+               bool(np.all(A_d @ scene.seed_point <= b_d)), disjoint and distance >= -1e-9,
                float(distance))
 
 
@@ -228,6 +230,7 @@ def summary(rows: list[Row]) -> dict:
         "volume_ratio": {"min": float(vol.min()), "median": float(np.median(vol))},
         "ours_iterations_median": float(np.median([r.ours_iterations for r in rows])),
         "contains_seed": int(sum(r.contains_seed for r in rows)),
+        "drake_contains_seed": int(sum(r.drake_contains_seed for r in rows)),
         "disjoint": int(sum(r.disjoint for r in rows)),
     }
 
@@ -251,8 +254,9 @@ def misses(kind: str, rows: list[Row], stats: dict) -> list[str]:
 def print_table(kind: str, stats: dict) -> None:
     lo, hi = DRAKE_REFERENCE_MS[kind]
     o, d, t, v = stats["ours_ms"], stats["drake_ms"], stats["time_ratio"], stats["volume_ratio"]
-    print(f"{kind}: {stats['regions']} regions, seed inside {stats['contains_seed']}, "
-          f"disjoint from every obstacle {stats['disjoint']}")
+    print(f"{kind}: {stats['regions']} regions, seed inside {stats['contains_seed']} "
+          f"(Drake's {stats['drake_contains_seed']}), disjoint from every obstacle "
+          f"{stats['disjoint']}")
     print(f"  ours   {o['median']:7.2f} ms median  {o['p90']:7.2f} ms p90  "
           f"({stats['ours_iterations_median']:.0f} iterations median)")
     print(f"  Drake  {d['median']:7.2f} ms median  {d['p90']:7.2f} ms p90  "
