@@ -29,14 +29,14 @@ from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import Config
 from mobile_arm.goal_region import GoalRegion, goal_region
 from mobile_arm.grasp import ARM, GraspConfig, GraspResult, run_grasp
-from mobile_arm.planner import Goal
+from mobile_arm.planner import Goal, PlannerConfig, travel_path
 from mobile_arm.robot import MobileArm
 from mobile_arm.scene import Scene
 from mobile_arm.sim import simulate
 from mobile_arm.workspace import Workspace
 
 PERCEPTION_SEED = 0  # noise seed of the synthetic camera
-STAGING_BACK = 0.35  # m: the navigation's goal lies this far behind the dock pose ...
+STAGING_BACK = (0.35, 0.5)  # m: the navigation's goal lies this far behind the dock pose ...
 STAGING_HALF = 0.15  # m: ... as a square of this half side
 
 
@@ -72,8 +72,8 @@ def run_grasp_task(
     dock = _dock_pose(region)
     start = scene.start_q.copy()
     start[robot.index("base_yaw")] = region.yaw
-    nav = simulate(replace(scene, start_q=start), config=config, recorder=recorder,
-                   goal=_staging(region, dock, scene))
+    staging = _staging(robot, region, dock, replace(scene, start_q=start), config)
+    nav = simulate(replace(scene, start_q=start), config=config, recorder=recorder, goal=staging)
     out = nav.to_json()
     out.update(task="grasp", goal_region=_region_json(region),
                navigation={"outcome": nav.outcome, "reason": nav.reason, "ticks": nav.ticks},
@@ -108,17 +108,34 @@ def _dock_pose(region: GoalRegion) -> np.ndarray:
     return nearest
 
 
-def _staging(region: GoalRegion, dock: np.ndarray, scene: Scene) -> Goal:
-    """The navigation's goal: a square of side 2 STAGING_HALF backed off STAGING_BACK from the
-    dock pose, away from the target. X_goal hugs the obstacle the target stands on, closer than
-    the corridor planner's clearances; the base covers the last stretch straight, filtered."""
+def _staging(robot: MobileArm, region: GoalRegion, dock: np.ndarray, scene: Scene,
+             config: Config) -> Goal:
+    """The navigation's goal: a square of half side STAGING_HALF backed off from the dock pose.
+
+    X_goal hugs the obstacle the target stands on, closer than the corridor planner's
+    clearances; the base covers the last stretch into it straight, filtered. The first square
+    (straight back from the target, then turned by ±30°, ±60°, farther back) that the planner
+    finds a travel path into is taken; the first one when none is.
+    """
     away = dock[:2] - region.target[:2]
     n = float(np.linalg.norm(away))
-    away = away / n if n > 1e-9 else np.array([-math.cos(dock[2]), -math.sin(dock[2])])
-    centre = dock[:2] + STAGING_BACK * away
-    lo = np.maximum(centre - STAGING_HALF, scene.lower[:2])
-    hi = np.minimum(centre + STAGING_HALF, scene.upper[:2])
-    return Goal.from_box(lo, hi)
+    heading = math.atan2(away[1], away[0]) if n > 1e-9 else dock[2] + math.pi
+    planner = PlannerConfig.load(config.source)
+    goals = []
+    for back in STAGING_BACK:
+        for turn in (0.0, 0.5, -0.5, 1.0, -1.0):
+            u = np.array([math.cos(heading + turn), math.sin(heading + turn)])
+            centre = dock[:2] + back * u
+            lo = np.maximum(centre - STAGING_HALF, scene.lower[:2])
+            hi = np.minimum(centre + STAGING_HALF, scene.upper[:2])
+            if np.all(hi - lo > STAGING_HALF):
+                goals.append(Goal.from_box(lo, hi))
+    for goal in goals:
+        path = travel_path(robot, scene.start_q, goal, scene.obstacles, scene.lower,
+                           scene.upper, planner)
+        if path.ok:
+            return goal
+    return goals[0]
 
 
 def _same(a: Box, b: Box) -> bool:

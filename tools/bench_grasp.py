@@ -1,6 +1,6 @@
 """Benchmark: grasp IK on random targets, and the grasp task on seeded grasp rooms.
 
-    python tools/bench_grasp.py [--ik 1000] [--scenes 100] [--tool-offset 0.05]
+    python tools/bench_grasp.py [--ik 1000] [--scenes 100] [--tool-offset 0.05] [--jitter]
 
 IK: tool points of random in-limit configurations as targets (position only, then with the
 configuration's own tool axis as the approach), started from the arm at zero; success = within
@@ -9,7 +9,8 @@ reported unreachable. Targets: ≥ 99 % success, median ≤ 5 ms.
 
 Grasp task: `scene.grasp_room(seed)` for seeds 0 … N−1, each run end to end (goal region,
 navigation, dock, camera, grasp); every run's trajectory is re-checked by coal (every link
-capsule and box body against every obstacle but the target, every tick). Targets: ≥ 95 %
+capsule and box body against every obstacle but the target, every tick); `--jitter` runs them
+again with the pedestal and cube moved, raised or lowered and turned. Targets: ≥ 95 %
 grasped within 5 mm, zero collisions, every failure classified. `--tool-offset` sets
 ``[robot] tool_offset`` (the tool point between the gripper's fingers, beyond J6). Prints
 MISSED and exits 1 when a target is missed.
@@ -61,7 +62,27 @@ def bench_ik(robot, n: int) -> list[str]:
     return missed
 
 
-def bench_task(config, n: int) -> list[str]:
+def jittered(scene, seed: int):
+    """The grasp room with its pedestal and cube moved (±0.45 m around the goal area's centre),
+    the pedestal 0.1-0.22 m high and both turned at random."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from mobile_arm.box import Box
+
+    rng = np.random.default_rng(10_000 + seed)
+    height = rng.uniform(0.1, 0.22)
+    xy = np.array([2.9 + rng.uniform(-0.45, 0.5), 1.9 + rng.uniform(-0.45, 0.45)])
+    pedestal = Box.from_yaw(np.r_[xy, height / 2], np.array([0.08, 0.08, height / 2]),
+                            rng.uniform(-np.pi, np.pi))
+    cube = Box.from_yaw(np.r_[xy, height + 0.02], np.full(3, 0.02), rng.uniform(-np.pi, np.pi))
+    kept = scene.obstacles[:-2]  # grasp_room appends the pedestal, then the cube
+    return replace(scene, obstacles=(*kept, pedestal, cube), target_box=cube,
+                   goal_target=cube.center.copy(), name=f"{scene.name}-jittered")
+
+
+def bench_task(config, n: int, jitter: bool) -> list[str]:
     import numpy as np
 
     from mobile_arm.grasp_task import run_grasp_task
@@ -69,11 +90,14 @@ def bench_task(config, n: int) -> list[str]:
     from mobile_arm.scene import grasp_room
 
     robot = MobileArm.load(config=config)
+    label = "grasp task, jittered targets" if jitter else "grasp task"
     outcomes: collections.Counter[str] = collections.Counter()
     failures: list[tuple[int, str, str]] = []
     errors, times, sources, worst, collisions = [], [], collections.Counter(), np.inf, 0
     for seed in range(n):
         scene = grasp_room(seed, config)
+        if jitter:
+            scene = jittered(scene, seed)
         t0 = time.perf_counter()
         out = run_grasp_task(scene, config=config)
         times.append(time.perf_counter() - t0)
@@ -93,7 +117,7 @@ def bench_task(config, n: int) -> list[str]:
               f"  {out['target_source']:<12} clearance {d * 1000:6.1f} mm  {times[-1]:5.1f} s",
               flush=True)
     grasped = outcomes["grasped"]
-    print(f"grasp task: {grasped}/{n} grasped within 5 mm ({grasped / n * 100:.1f} %); "
+    print(f"{label}: {grasped}/{n} grasped within 5 mm ({grasped / n * 100:.1f} %); "
           f"outcomes {dict(outcomes)}; target from {dict(sources)}")
     if errors:
         print(f"tool error of the grasps: median {statistics.median(errors) * 1000:.2f} mm, max "
@@ -104,7 +128,7 @@ def bench_task(config, n: int) -> list[str]:
         print(f"  failure seed {seed}: {outcome}: {reason}")
     missed = []
     if grasped < 0.95 * n:
-        missed.append("grasp task success < 95 %")
+        missed.append(f"{label}: success < 95 %")
     if collisions:
         missed.append("a collision")
     return missed
@@ -117,6 +141,8 @@ def main() -> int:
     parser.add_argument("--scenes", type=int, default=100, help="grasp rooms (default 100)")
     parser.add_argument("--tool-offset", type=float, default=0.05,
                         help="[robot] tool_offset in m (default 0.05)")
+    parser.add_argument("--jitter", action="store_true",
+                        help="also run the rooms with the pedestal and cube moved and turned")
     args = parser.parse_args()
     from mobile_arm import Config
     from mobile_arm.config import RobotConfig
@@ -125,7 +151,9 @@ def main() -> int:
     config = Config(robot=RobotConfig(tool_offset=args.tool_offset))
     missed = bench_ik(MobileArm.load(config=config), args.ik) if args.ik else []
     if args.scenes:
-        missed += bench_task(config, args.scenes)
+        missed += bench_task(config, args.scenes, jitter=False)
+        if args.jitter:
+            missed += bench_task(config, args.scenes, jitter=True)
     for m in missed:
         print(f"MISSED: {m}")
     return 1 if missed else 0
