@@ -183,10 +183,16 @@ class MirobotDriver(SerialLink):
             return self._latest
 
     def _no_status_message(self) -> str:
+        """Why no status came, for `status()` (caller holds the lock)."""
         garbage = self.stats["garbage"]
-        hint = (f"it sent {garbage} unreadable line(s) instead: is this the Mirobot's port "
-                "(not the base's), at the right baud?" if garbage else
-                "check power, cable and baud")
+        answered = self._latest is not None
+        if not garbage:
+            hint = "check power, cable and baud"
+        elif answered:
+            hint = f"{garbage} unreadable line(s) so far: line noise or a failing cable?"
+        else:
+            hint = (f"it sent {garbage} unreadable line(s) instead: is this the Mirobot's port "
+                    "(not the base's), at the right baud?")
         return f"Mirobot on {self.port} sent no status within {self.cfg.reply_timeout} s; {hint}"
 
     def home(self, progress: Progress | None = None) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drivers.errors import DriverTimeout
 from drivers.mecanum import MecanumDriver
 from drivers.mirobot import MirobotDriver
 from drivers.sim.mecanum import MecanumSim
@@ -91,3 +92,13 @@ def test_link_removed_on_stop_only_while_it_is_ours(tmp_path: Path) -> None:
         link.unlink()
         link.write_text("replaced by the user")
     assert link.read_text() == "replaced by the user"
+
+
+def test_no_status_after_noise_blames_the_line_not_the_port(arm_sim: MirobotSim,
+                                                            arm: MirobotDriver) -> None:
+    """Regression: once the Mirobot has answered, unreadable lines are noise, not a wrong port
+    (and building that message must not deadlock on the status lock)."""
+    arm_sim.corrupt_rate = 0.05  # a status line (~170 bytes) practically never survives
+    with pytest.raises(DriverTimeout, match="line noise or a failing cable") as e:
+        arm.status()
+    assert "not the base's" not in str(e.value)
