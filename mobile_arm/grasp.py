@@ -401,7 +401,7 @@ def run_grasp(
     t = np.asarray(target, dtype=float).reshape(-1)
     if t.shape != (3,) or not np.all(np.isfinite(t)):
         raise ValueError(f"target must be a finite (3,) point, got {t.tolist()}")
-    others = [b for b in obstacles if target_box is None or not _same(b, target_box)]
+    others = [b for b in obstacles if target_box is None or not same_box(b, target_box)]
     lo = np.r_[q[:2] - 2.0, -0.01] if lower is None else np.asarray(lower, float)
     hi = np.r_[q[:2] + 2.0, 2.0] if upper is None else np.asarray(upper, float)
     run = _GraspRun(robot, safety_filter, q, t, others, recorder, cfg, start_tick)
@@ -452,7 +452,8 @@ def run_grasp(
     return run.end("grasped", f"tool {err * 1000:.2f} mm from the target, gripper closed")
 
 
-def _same(a: Box, b: Box) -> bool:
+def same_box(a: Box, b: Box) -> bool:
+    """Whether two boxes are the same box (centre, half sizes and rotation equal)."""
     return bool(np.array_equal(a.center, b.center) and np.array_equal(a.half_sizes, b.half_sizes)
                 and np.array_equal(a.rotation, b.rotation))
 
@@ -597,5 +598,5 @@ class _GraspRun:
 __all__ = [
     "OUTCOMES", "GraspConfig", "GraspIK", "GraspResult", "IKResult", "PartitionedSafeSet",
     "grasp_safe_set",
-    "pregrasp_point", "run_grasp", "solve_ik",
+    "pregrasp_point", "run_grasp", "same_box", "solve_ik",
 ]

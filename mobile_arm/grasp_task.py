@@ -28,7 +28,7 @@ from mobile_arm.box import Box
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import Config
 from mobile_arm.goal_region import GoalRegion, goal_region
-from mobile_arm.grasp import ARM, GraspConfig, GraspResult, run_grasp
+from mobile_arm.grasp import ARM, GraspConfig, GraspResult, run_grasp, same_box
 from mobile_arm.planner import Goal, PlannerConfig, travel_path
 from mobile_arm.robot import MobileArm
 from mobile_arm.scene import Scene
@@ -54,7 +54,7 @@ def run_grasp_task(
     robot = scene.robot(config)
     target = np.asarray(scene.goal_target, dtype=float)
     tbox = scene.target_box
-    others = [b for b in scene.obstacles if tbox is None or not _same(b, tbox)]
+    others = [b for b in scene.obstacles if tbox is None or not same_box(b, tbox)]
     recording = recorder if recorder is not None and recorder.enabled else None
     if recording is not None:
         recording.set_time(0, 0.0)
@@ -136,11 +136,6 @@ def _staging(robot: MobileArm, region: GoalRegion, dock: np.ndarray, scene: Scen
         if path.ok:
             return goal
     return goals[0]
-
-
-def _same(a: Box, b: Box) -> bool:
-    return bool(np.array_equal(a.center, b.center) and np.array_equal(a.half_sizes, b.half_sizes)
-                and np.array_equal(a.rotation, b.rotation))
 
 
 def _camera(robot: MobileArm, scene: Scene, target_box: Box, others: list[Box],
