@@ -491,7 +491,7 @@ def _primal_dual(A: np.ndarray, tol: float = 1e-10, max_steps: int = 100):
         v, dv = np.concatenate([slack, y, z]), np.concatenate([-A @ dx, dy, dz])
         shrink = dv < 0
         bound = float(np.min(-v[shrink] / dv[shrink])) if shrink.any() else np.inf
-        alpha = min(1.0, max(0.75, 1.0 - residual) * bound)
+        alpha = min(1.0, max(0.95, 1.0 - residual) * bound)
         x += alpha * dx
         y += alpha * dy
         z += alpha * dz
