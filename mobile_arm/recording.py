@@ -96,7 +96,8 @@ def parse_live(live: str) -> tuple[str, Any]:
 class Recorder:
     """One run's recording; off when `path` and `live` are both None (every call returns at once).
 
-    `path`: ``.rrd`` file to write; `live`: a ``--live`` value (see `add_arguments`).
+    `path`: ``.rrd`` file to write; `live`: a ``--live`` value (see `add_arguments`); an empty
+    string is the same as None.
     ``stream`` is the `rerun.RecordingStream` (None when off) that packages log into with their
     own functions (e.g. ``perception.recording.log_frame(rec.stream, ...)``).
     """
@@ -104,6 +105,7 @@ class Recorder:
     def __init__(self, path: str | Path | None = None, live: str | None = None,
                  application_id: str = "mobile_arm", config: RecordingConfig | None = None
                  ) -> None:
+        path, live = path or None, live or None  # "" (an unset config entry) is off
         self.path = None if path is None else Path(path)
         self.config = config or RecordingConfig()
         self.live_uri: str | None = None
@@ -223,6 +225,8 @@ class Recorder:
         """Set the timelines ``tick`` and ``time`` (s) for everything logged next."""
         if self.stream is None:
             return
+        if not math.isfinite(seconds):
+            raise ValueError(f"recording time must be a finite number of seconds, got {seconds}")
         self._tick, self._time = int(tick), float(seconds)
         self.stream.set_time("tick", sequence=self._tick)
         self.stream.set_time("time", duration=self._time)

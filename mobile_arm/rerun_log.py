@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -539,15 +540,23 @@ def log_text(stream: rr.RecordingStream, message: str, level: str = "INFO",
 
 def log_summary(stream: rr.RecordingStream, summary: dict[str, Any]) -> None:
     """The run's JSON summary at ``run/summary`` (static: one per recording)."""
-    text = json.dumps(summary, default=_jsonable, sort_keys=True)
+    text = json.dumps(jsonable(summary), sort_keys=True, allow_nan=False)
     stream.log("run/summary", rr.TextDocument(text, media_type="text/plain"), static=True)
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
+def jsonable(value: Any) -> Any:
+    """`value` as strict JSON data: numpy arrays and scalars as lists and numbers, non-finite
+    floats as None, other objects as their text."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [jsonable(v) for v in value]
     if isinstance(value, np.generic):
-        return value.item()
+        value = value.item()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, bool | int | str):
+        return value
     return str(value)
 
 

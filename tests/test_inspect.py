@@ -168,3 +168,34 @@ def test_inspect_runs_headless_in_a_fresh_process(sim_run) -> None:
                           env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(Path.cwd())})
     assert done.returncode == 0, done.stderr
     assert "smallest margin per edge point" in done.stdout
+
+
+def test_the_simulations_commands_and_obstacles_read_back(sim_run) -> None:
+    """u_safe is what moved the trajectory (Δq / dt on the model's joints), the obstacle boxes
+    are the scene's, and ``rerun rrd verify`` accepts the file."""
+    import rerun as rr
+    import rerun_cli
+
+    path, result, _ = sim_run
+    scene = result.scene
+    idx = scene.model_indices(scene.robot())
+    u_safe: dict[int, list] = {}
+    boxes = []
+    for chunk in rr.chunk.RrdReader(str(path)).stream().to_chunks():
+        b = chunk.to_record_batch()
+        if str(chunk.entity_path) == "/control/u_safe":
+            u_safe.update(zip(b.column("tick").to_pylist(),
+                              b.column("Scalars:scalars").to_pylist(), strict=True))
+        if str(chunk.entity_path) == "/world/obstacles" and "Boxes3D:centers" in b.schema.names:
+            boxes.append(b)
+    dq = np.diff(result.trajectory[:, idx], axis=0) / 0.02
+    assert sorted(u_safe) == list(range(1, result.ticks + 1))
+    np.testing.assert_allclose([u_safe[k + 1] for k in range(result.ticks)], dq, atol=1e-9)
+    centers = boxes[0].column("Boxes3D:centers").to_pylist()[0]
+    half = boxes[0].column("Boxes3D:half_sizes").to_pylist()[0]
+    np.testing.assert_allclose(centers, [o.center for o in scene.obstacles], atol=1e-6)
+    np.testing.assert_allclose(half, [o.half_sizes for o in scene.obstacles], atol=1e-6)
+    rerun = str(Path(rerun_cli.__file__).with_name("rerun"))
+    done = subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]

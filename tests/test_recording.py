@@ -780,3 +780,24 @@ def test_planning_objects_of_the_other_layers(tmp_path: Path, robot) -> None:
         [0.5, 0.5, 0.0], [pytest.approx(0.6), pytest.approx(0.4), 0.0]]
     texts = [t[0] for t in column(data["/log"], "TextLog:text")]
     assert texts == ["goal region is empty: the target is out of reach"]
+
+
+def test_empty_settings_are_off_and_bad_times_are_refused(tmp_path: Path) -> None:
+    assert not Recorder("", "").enabled  # an unset config entry
+    with Recorder(tmp_path / "t.rrd") as rec:
+        for bad in (float("nan"), float("inf")):
+            with pytest.raises(ValueError, match="finite"):
+                rec.set_time(1, bad)
+
+
+def test_the_summary_is_strict_json(tmp_path: Path) -> None:
+    path = tmp_path / "summary.rrd"
+    with Recorder(path) as rec:
+        rec.log_outcome("timeout", "slow", {"min_clearance_m": float("inf"), "x": np.nan,
+                                            "q": np.arange(3.0), "n": np.int64(4),
+                                            "where": tmp_path, "nested": {"t": (1.5, None)}})
+    text = column(read(path)["/run/summary"], "TextDocument:text")[0][0]
+    assert json.loads(text, parse_constant=lambda c: pytest.fail(c)) == {
+        "min_clearance_m": None, "x": None, "q": [0.0, 1.0, 2.0], "n": 4,
+        "where": str(tmp_path), "nested": {"t": [1.5, None]}, "outcome": "timeout",
+        "reason": "slow"}

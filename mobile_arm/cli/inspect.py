@@ -23,7 +23,11 @@ def run(args: argparse.Namespace) -> int:
     import json
 
     from mobile_arm.inspect import format_text, inspect_recording
+    from mobile_arm.rerun_log import jsonable
 
     report = inspect_recording(args.recording)
-    print(json.dumps(report, indent=2) if args.json else format_text(report))
+    if args.json:
+        print(json.dumps(jsonable(report), indent=2, allow_nan=False))
+    else:
+        print(format_text(report))
     return 0
