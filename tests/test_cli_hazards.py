@@ -48,6 +48,17 @@ def test_sim_hw_refuses_to_replace_a_regular_file(tmp_path: Path, flag: str) -> 
     assert victim.read_text() == "the user's data" and not victim.is_symlink()
 
 
+@pytest.mark.parametrize("module", ["drivers.sim.mirobot", "drivers.sim.mecanum"])
+def test_standalone_simulators_refuse_too(tmp_path: Path, module: str) -> None:
+    victim = tmp_path / "ttyUSB0"
+    victim.write_text("data")
+    proc = subprocess.run([sys.executable, "-m", module, "--link", str(victim)],
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1
+    assert "was not created by this simulator" in proc.stderr
+    assert victim.read_text() == "data"
+
+
 def test_sim_hw_removes_the_arm_link_when_the_base_link_is_refused(tmp_path: Path) -> None:
     arm, victim = tmp_path / "arm", tmp_path / "taken"
     victim.write_text("x")

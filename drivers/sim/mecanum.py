@@ -169,7 +169,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="seconds after power-on during which commands are ignored")
     p.add_argument("--link", help="also expose the device under this symlink path")
     args = p.parse_args(argv)
-    return serve_until_killed(MecanumSim(startup_delay=args.startup_delay, link=args.link))
+    try:
+        sim = MecanumSim(startup_delay=args.startup_delay, link=args.link)
+    except OSError as e:
+        p.exit(1, f"{p.prog}: error: {e}\n")
+    return serve_until_killed(sim)
 
 
 if __name__ == "__main__":

@@ -454,8 +454,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="reboot (Alarm, banner) whenever a client opens the port")
     p.add_argument("--link", help="also expose the device under this symlink path")
     args = p.parse_args(argv)
-    sim = MirobotSim(homing_time=args.homing_time, reset_on_connect=args.reset_on_connect,
-                     link=args.link)
+    try:
+        sim = MirobotSim(homing_time=args.homing_time, reset_on_connect=args.reset_on_connect,
+                         link=args.link)
+    except OSError as e:
+        p.exit(1, f"{p.prog}: error: {e}\n")
     return serve_until_killed(sim)
 
 
