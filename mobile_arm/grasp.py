@@ -282,6 +282,9 @@ def solve_ik(
 #: Outcomes of `run_grasp`.
 OUTCOMES = ("grasped", "unreachable", "no_safe_set", "stalled", "collision", "timeout", "missed")
 STALL_S = 1.0  # no progress toward the phase's posture for this long: stalled (s)
+#: A phase that stalls this close (m or rad, largest joint) to its posture has arrived: the dock
+#: and pre-grasp need not be exact, and the final approach is judged by the tool's error.
+NEAR = {"dock": 0.01, "pregrasp": 0.01, "approach": 0.05, "correction": 0.05}
 MAX_SHIFT = 0.05  # m: a measured target farther than this from the expected one is not used
 POSTURE_TOL = 1e-3  # rad: a phase ends when every arm joint is this close to its posture
 _BALL = np.vstack([np.eye(3), -np.eye(3), np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
@@ -512,7 +515,8 @@ class _GraspRun:
     def phase(self, name: str, goal: np.ndarray, S: PartitionedSafeSet,
               move_base: bool = False) -> GraspResult | None:
         """Drive the arm (and with `move_base` the base) to `goal` inside S; None when it got
-        there, else the ending result."""
+        there (or stalled within `NEAR[name]` of it: the filter holds it off a face by its
+        margin), else the ending result."""
         cfg, robot = self.cfg, self.robot
         if self.recorder is not None:
             self.recorder.log_safe_set(S.sets[-1])
@@ -532,6 +536,9 @@ class _GraspRun:
             if dist < best - 1e-6:
                 best, best_tick = dist, self.tick
             elif (self.tick - best_tick) * self.dt > STALL_S:
+                if dist <= NEAR.get(name, POSTURE_TOL):
+                    self.phases.append((name, self.tick - start))
+                    return None
                 return self.end("stalled", f"{name}: no progress for {STALL_S:g} s, "
                                 f"{dist:.4f} rad from the posture ({self.last_status})")
             if self.tick >= limit:
