@@ -97,7 +97,7 @@ def seed_hull_distance(seeds: np.ndarray, box: Box) -> float:
 def barrier_mvie(A: np.ndarray, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reference MVIE by a plain log-det barrier method (a different algorithm from the
     library's primal-dual one): symmetric B, Newton on −t log det B − Σ log((b − a·d)² − ‖B a‖²)
-    with backtracking, t ×10 up to a log-det gap of 1e-10. Returns (B, d)."""
+    with backtracking, t ×30 up to a log-det gap of 1e-9. Returns (B, d)."""
     m, n = A.shape
     idx = [(i, j) for i in range(n) for j in range(i, n)]
     S = np.zeros((len(idx), n, n))
@@ -120,7 +120,7 @@ def barrier_mvie(A: np.ndarray, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarr
         return -t * np.linalg.slogdet(B)[1] - np.sum(np.log(w))
 
     t = 1.0
-    while 2 * m / t > 1e-10:
+    while 2 * m / t > 1e-9:
         for _ in range(200):
             B, X, s, w = parts(theta)
             Bi = np.linalg.inv(B)
@@ -143,7 +143,7 @@ def barrier_mvie(A: np.ndarray, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarr
             while value(theta + alpha * step, t) > f0 + 0.25 * alpha * grad @ step:
                 alpha *= 0.5
             theta = theta + alpha * step
-        t *= 10
+        t *= 30
     return np.tensordot(theta[:p], S, 1), theta[p:]
 
 
