@@ -262,7 +262,7 @@ class Recorder:
             self._brake = None
         if state is not None and self._brake is None:
             self._brake = (*state, self._tick)
-            self._text(f"braking: {res.status.value} ({res.conflict})", "WARN", event="brake",
+            self._text(f"{res.status.value}: {res.conflict}", "WARN", event="brake",
                        status=state[0], conflict=state[1])
 
     def log_timing(self, timing_ms: dict[str, float]) -> None:
@@ -402,22 +402,28 @@ class Recorder:
         if self.stream is None:
             return
         self._cols.send()
-        self.stream.flush(timeout_sec=0.0)
+        self._flush(self.stream, 0.0)
 
     def close(self) -> None:
         """Send what is buffered, flush the sinks (at most ``flush_timeout_s``) and close them;
-        warns if a sink failed on the way (the file is then incomplete)."""
+        warns if a sink failed on the way (the file is then incomplete). Idempotent."""
         if self.stream is None:
             return
         stream, self.stream = self.stream, None
         self._cols.send()
+        self._flush(stream, self.config.flush_timeout_s)
         try:
-            stream.flush(timeout_sec=self.config.flush_timeout_s)
+            stream.disconnect()
+        except RuntimeError as e:
+            self._warn("flush", f"closing the recording failed: {e}")
+
+    def _flush(self, stream: Any, timeout_s: float) -> None:
+        try:
+            stream.flush(timeout_sec=timeout_s)
         except RuntimeError as e:
             where = self.path if self.path is not None else self.live_uri
             self._warn("flush", f"the recording to {where} failed on the way ({e}); "
                                 "what was written is incomplete")
-        stream.disconnect()
 
 
 def _listening(url: str, wait_s: float) -> bool:
