@@ -237,10 +237,13 @@ def test_closest_points_match_quadprog(n):
     from mobile_arm.regions import _closest_points, _Obstacles
 
     rng = np.random.default_rng(20 + n)
-    for _ in range(30):
+    for trial in range(40):
         boxes, point = random_scene(int(rng.integers(1 << 30)), n, count=8)
         L = rng.normal(size=(n, n))
         C = L @ L.T + 0.1 * np.eye(n)
+        if trial % 4 == 0:  # a thin ellipsoid: axes 1e-3 to 3 m (a region in a slot)
+            R = random_rotation(rng, n)
+            C = R @ np.diag(np.geomspace(1e-3, 3.0, n)) @ R.T
         obs = _Obstacles.of(boxes, np.full(n, -10.0), np.full(n, 10.0), 0.0)
         x_star, dist = _closest_points(obs, C, point)
         for box, x, r in zip(boxes, x_star, dist, strict=True):
