@@ -84,10 +84,15 @@ def run_grasp_task(
     if recording is not None:  # W(x) at the pose the arm grasps from
         recording.log_workspace(Workspace.load(robot, cfg).points_world(dock))
     look = _camera(robot, scene, tbox, others, config) if perceive and tbox is not None else None
-    grasp = run_grasp(robot, SafetyFilter(robot, config=config), q, target, others, tbox,
-                      recorder=recorder, config=cfg, lower=scene.lower, upper=scene.upper,
-                      start_tick=nav.ticks, look=look, dock=dock)
-    out.update(_grasp_json(grasp, nav.time_s, SafetyFilter(robot, config=config).dt))
+    safety = SafetyFilter(robot, config=config)
+    grasp = run_grasp(robot, safety, q, target, others, tbox, recorder=recorder, config=cfg,
+                      lower=scene.lower, upper=scene.upper, start_tick=nav.ticks, look=look,
+                      dock=dock)
+    out.update(_grasp_json(grasp, nav.time_s, safety.dt))
+    for stage, ms in grasp.timing_ms.items():
+        if ms:
+            out["timing_ms"][f"grasp_{stage}"] = {"median": float(np.median(ms)),
+                                                  "p99": float(np.percentile(ms, 99))}
     out["collisions"] = nav.collisions + grasp.collisions
     out["min_clearance_m"] = min(nav.min_clearance_m, grasp.min_clearance_m)
     if not perceive or tbox is None:
@@ -190,6 +195,7 @@ def _finish(out: dict[str, Any], trajectory: np.ndarray, robot: MobileArm, targe
             source: str, recording: Any) -> dict[str, Any]:
     q = trajectory[-1]
     out["ticks"] = len(trajectory) - 1
+    out["q_final"] = q.tolist()
     out["tool_error_m"] = float(np.linalg.norm(robot.frame_pose("tool", q)[:3, 3] - target))
     out["target_source"] = source
     out["trajectory"] = trajectory

@@ -45,6 +45,9 @@ def test_grasps_the_perceived_target(run):
     robot = MobileArm.load(config=CONFIG)
     T = out["trajectory"]
     assert T.shape == (out["ticks"] + 1, 9)
+    np.testing.assert_array_equal(out["q_final"], T[-1])
+    assert set(out["grasp"]["phases"]) >= {"dock", "look", "pregrasp", "approach",
+                                           "close_gripper"}
     tool = robot.frame_pose("tool", T[-1])[:3, 3]
     assert np.linalg.norm(tool - scene.goal_target) == pytest.approx(out["tool_error_m"])
     # Coal over the whole run, every link capsule and box body against every obstacle but the
