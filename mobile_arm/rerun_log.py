@@ -19,8 +19,8 @@ Entity paths (DESIGN.md "Recording"; a path that changes is a breaking change):
   constraints as "point:face" text), ``timing/<stage>_ms`` Scalars; ``log`` TextLog;
   ``run/summary`` TextDocument (the run's JSON summary, static).
 
-Per-tick series go through `TickColumns`, which sends them in columns (one ``send_columns`` per
-entity per batch) so recording costs little per tick. Timelines: ``tick`` (sequence) and ``time``
+Per-tick series go through `TickColumns`, which buffers them and sends them as Arrow record
+batches, so recording costs little per tick. Timelines: ``tick`` (sequence) and ``time``
 (duration, s).
 """
 
@@ -50,7 +50,6 @@ CORRIDOR_COLOR = (80, 140, 230, 35)
 GOAL_COLOR = (240, 200, 40, 90)
 WORKSPACE_COLOR = (150, 150, 150)
 MODEL_COLOR = (170, 170, 190)
-EDGE_RADIUS = 0.008  # m, drawn size of an edge point
 MARGIN_FULL = 0.05  # m: a margin at or above this is drawn green, 0 and below red
 FLAT_HEIGHT = 0.05  # m: height at which 2-D boxes and regions (the rod maze) are drawn
 #: ``control/status`` values: the index of each filter status.
@@ -66,7 +65,6 @@ TIMELINES = ("tick", "time")
 COMPONENTS: dict[str, tuple[str | None, str | None, str]] = {
     "Points3D:positions": ("Points3D", "Position3D", "vec3"),
     "Points3D:colors": ("Points3D", "Color", "color"),
-    "Points3D:radii": ("Points3D", "Radius", "f32"),
     "LineStrips3D:strips": ("LineStrips3D", "LineStrip3D", "strips"),
     "LineStrips3D:colors": ("LineStrips3D", "Color", "color"),
     "LineStrips3D:radii": ("LineStrips3D", "Radius", "f32"),
