@@ -296,7 +296,7 @@ def test_a_second_row_at_the_same_tick_replaces_the_first(tmp_path: Path) -> Non
 def test_polytope_mesh_is_the_convex_hull() -> None:
     """Area and volume (divergence theorem over the outward-wound triangles) equal scipy's
     convex hull of the vertices, on random polytopes."""
-    ConvexHull = pytest.importorskip("scipy.spatial").ConvexHull  # noqa: N806
+    ConvexHull = pytest.importorskip("scipy.spatial").ConvexHull
 
     rng = np.random.default_rng(11)
     for _ in range(20):
