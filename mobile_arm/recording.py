@@ -111,7 +111,7 @@ class Recorder:
         self.live_uri: str | None = None
         self.stream: Any = None
         self._warned: set[str] = set()
-        self._models: set[int] = set()
+        self._models: dict[int, Any] = {}  # robots whose model is logged (kept: ids stay unique)
         self._obstacles: Any = None
         self._corridor_size = 0
         self._brake: tuple[str, str, int] | None = None  # (status, conflict, first tick)
@@ -240,7 +240,7 @@ class Recorder:
         from mobile_arm import rerun_log
 
         if id(robot) not in self._models:
-            self._models.add(id(robot))
+            self._models[id(robot)] = robot
             rerun_log.log_robot_model(self.stream, robot)
         rerun_log.robot_rows(self._cols, robot, q, margins)
 
