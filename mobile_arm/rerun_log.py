@@ -75,6 +75,7 @@ COMPONENTS: dict[str, tuple[str | None, str | None, str]] = {
     "active": (None, None, "str"),
 }
 _INDEX_TYPES = {"tick": pa.int64(), "time": pa.duration("ns")}
+GROUP = 8  # scalar entities sent together in one turn
 
 
 class _Rows:
@@ -138,8 +139,11 @@ class TickColumns:
         self._add(path, length, values)
 
     def scalars(self, paths: tuple[str, ...], values: np.ndarray) -> None:
-        """One Scalars row at each of `paths` (k,), the values (k,) of this tick."""
-        self._add(paths, 1, {"Scalars:scalars": np.asarray(values, dtype=float)})
+        """One Scalars row at each of `paths` (k,), the values (k,) of this tick (kept in groups
+        of `GROUP` entities, each sent in its own turn)."""
+        values = np.asarray(values, dtype=float)
+        for i in range(0, len(paths), GROUP):
+            self._add(paths[i : i + GROUP], 1, {"Scalars:scalars": values[i : i + GROUP]})
 
     def send(self) -> None:
         """Send every buffered row."""
