@@ -3,9 +3,12 @@
 One process runs the same 50 Hz loop (safety filter, robot, commands, margins, timing, the
 obstacles) three times: recorder off (the baseline), recorder on with images off, and recorder
 on with the synthetic D435 camera's colour, depth and mask at ``[recording] image_rate_hz``.
-It reports the per-tick time of each (median, p99), the overhead over the baseline, and the
-size of each ``.rrd`` scaled to one minute. The loop is paced at 50 Hz (``--unpaced`` runs it
-flat out, for a quick look). Run: ``python tools/bench_recording.py [--seconds 60]``.
+It reports per tick the wall time and the loop thread's CPU time (median, p99; CPU time is
+what the loop itself spends, undisturbed by other processes on a shared machine) and the
+process CPU time of all threads (Rerun encodes and writes in its own), the overhead of each
+over the baseline, and the size of each ``.rrd`` scaled to one minute. The loop is paced at
+50 Hz (``--unpaced`` runs it flat out, for a quick look).
+Run: ``python tools/bench_recording.py [--seconds 60]``.
 """
 
 from __future__ import annotations
@@ -33,22 +36,23 @@ def camera_frames(n: int) -> list:
     return [f for f in (source.read() for _ in range(n)) if f is not None]
 
 
-def run(rec: Recorder, ticks: int, paced: bool, frames: list) -> np.ndarray:
-    """Per-tick time (ms) of filter + recording over `ticks` ticks."""
+def run(rec: Recorder, ticks: int, paced: bool, frames: list) -> dict[str, np.ndarray | float]:
+    """Per-tick wall and loop-thread CPU time (ms) of filter + recording over `ticks` ticks,
+    and the process CPU time per tick (ms, every thread: Rerun's encoder and writer too)."""
     robot = MobileArm.load()
     f = SafetyFilter(robot, dt=1.0 / RATE_HZ)
     box = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
     obstacles = [Box.from_yaw([1.2, 0.3, 0.2], [0.1, 0.2, 0.2], 0.4)]
     phase = np.linspace(0.0, np.pi, robot.nv)
-    q, out = robot.neutral(), np.empty(ticks)
+    q, wall, cpu = robot.neutral(), np.empty(ticks), np.empty(ticks)
     rec.set_time(0, 0.0)
     rec.log_safe_set(box)
-    start = time.perf_counter()
+    start, process0 = time.perf_counter(), time.process_time()
     for k in range(ticks):
         t = k / RATE_HZ
         if paced:
             time.sleep(max(0.0, start + t - time.perf_counter()))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         u_p = 1.5 * robot.velocity_limit * np.sin(0.7 * t + phase)
         res = f.filter(q, u_p, box)
         step_ms = (time.perf_counter() - t0) * 1e3
@@ -60,16 +64,22 @@ def run(rec: Recorder, ticks: int, paced: bool, frames: list) -> np.ndarray:
         if frames and rec.camera_due():
             fr = frames[k % len(frames)]
             rec.log_camera(robot.frame_pose("camera", q), fr.intrinsics, fr.color_bgr, fr.depth_m)
-        out[k] = (time.perf_counter() - t0) * 1e3
+        wall[k] = (time.perf_counter() - t0) * 1e3
+        cpu[k] = (time.thread_time() - c0) * 1e3
         q = q + res.u * f.dt
     rec.close()
+    return {"wall": wall, "cpu": cpu, "process": (time.process_time() - process0) * 1e3 / ticks}
+
+
+def stats(times: dict[str, np.ndarray | float]) -> dict[str, float]:
+    """Median and p99 of the wall and CPU times per tick (the first 5 % skipped: warm-up)."""
+    out = {}
+    for name in ("wall", "cpu"):
+        ms = np.asarray(times[name])[len(times[name]) // 20 :]
+        out[f"{name}_median_ms"] = round(float(np.median(ms)), 4)
+        out[f"{name}_p99_ms"] = round(float(np.percentile(ms, 99)), 4)
+    out["process_cpu_ms_per_tick"] = round(float(times["process"]), 4)
     return out
-
-
-def stats(ms: np.ndarray) -> dict[str, float]:
-    warm = ms[len(ms) // 20 :]  # skip the first 5 % (imports, first chunk)
-    return {"median_ms": round(float(np.median(warm)), 4),
-            "p99_ms": round(float(np.percentile(warm, 99)), 4)}
 
 
 def main() -> None:
@@ -94,7 +104,8 @@ def main() -> None:
                 mb = rec.path.stat().st_size / 1e6
                 report[name]["file_MB_per_minute"] = round(mb * 60.0 / args.seconds, 2)
     for name in ("on_images_off", "on_images_5hz"):
-        for key in ("median_ms", "p99_ms"):
+        for key in ("wall_median_ms", "wall_p99_ms", "cpu_median_ms", "cpu_p99_ms",
+                    "process_cpu_ms_per_tick"):
             report[name][f"overhead_{key}"] = round(report[name][key] - report["off"][key], 4)
     print(json.dumps({"ticks": ticks, "rate_hz": RATE_HZ, "paced": not args.unpaced,
                       "batch_ticks": args.batch_ticks, **report}, indent=2))
