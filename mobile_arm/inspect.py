@@ -11,6 +11,7 @@ needs a display.
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from collections import Counter
 from dataclasses import dataclass, field
@@ -25,16 +26,27 @@ TIMING_PREFIX = "/timing/"
 
 @dataclass
 class _Series:
-    """Rows of one per-tick entity: ticks, times (s) and one value list per row."""
+    """Rows of one per-tick entity, chunk by chunk: ticks, times (s) and the values (a float per
+    row for Scalars, the Arrow column otherwise)."""
 
-    ticks: list[int] = field(default_factory=list)
-    times: list[float] = field(default_factory=list)
+    ticks: list[np.ndarray] = field(default_factory=list)
+    times: list[np.ndarray] = field(default_factory=list)
     values: list[Any] = field(default_factory=list)
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, list[Any]]:
-        order = np.argsort(self.ticks, kind="stable")
-        return (np.asarray(self.ticks)[order], np.asarray(self.times)[order],
-                [self.values[i] for i in order])
+    def scalars(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """ticks, times, values, in tick order."""
+        ticks, times = np.concatenate(self.ticks), np.concatenate(self.times)
+        values = np.concatenate(self.values)
+        order = np.argsort(ticks, kind="stable")
+        return ticks[order], times[order], values[order]
+
+    def row(self, tick: int) -> Any:
+        """The value logged at `tick` (None if none)."""
+        for ticks, column in zip(self.ticks, self.values, strict=True):
+            hit = np.flatnonzero(ticks == tick)
+            if len(hit):
+                return column[int(hit[-1])].as_py()
+        return None
 
 
 @dataclass
@@ -44,8 +56,8 @@ class _Recording:
     series: dict[str, _Series] = field(default_factory=dict)
     log: list[dict[str, Any]] = field(default_factory=list)
     static: dict[str, dict[str, Any]] = field(default_factory=dict)
-    ticks: set[int] = field(default_factory=set)
-    times: list[float] = field(default_factory=list)
+    ticks: list[np.ndarray] = field(default_factory=list)
+    time_range: tuple[float, float] = (math.inf, -math.inf)
     complete: bool = True  # False: the file has no footer (a run cut short, or a live capture)
 
 
@@ -78,25 +90,38 @@ def _add_chunk(out: _Recording, entity: str, batch: Any, static: bool) -> None:
         return
     if "tick" not in names:
         return
-    ticks = batch.column("tick").to_pylist()
+    ticks = batch.column("tick").to_numpy(zero_copy_only=False)
     times = (batch.column("time").cast("int64").to_numpy(zero_copy_only=False) / 1e9
              if "time" in names else np.full(len(ticks), np.nan))
-    out.ticks.update(t for t in ticks if t is not None)
-    out.times.extend(float(t) for t in times if np.isfinite(t))
+    out.ticks.append(ticks)
+    if np.any(np.isfinite(times)):
+        lo, hi = out.time_range
+        out.time_range = (min(lo, float(np.nanmin(times))), max(hi, float(np.nanmax(times))))
     if entity == "/log":
         cols = {n: batch.column(n).to_pylist() for n in names
                 if n.startswith("TextLog:") or n in ("event", "status", "conflict")}
         for i, (tick, time) in enumerate(zip(ticks, times, strict=True)):
             row = {k: (v[i][0] if v[i] else None) for k, v in cols.items()}
-            out.log.append({"tick": tick, "time_s": float(time), **row})
+            out.log.append({"tick": int(tick), "time_s": float(time), **row})
         return
     component = _value_component(entity, names)
     if component is None:
         return
     s = out.series.setdefault(entity, _Series())
-    s.ticks.extend(ticks)
-    s.times.extend(float(t) for t in times)
-    s.values.extend(batch.column(component).to_pylist())
+    s.ticks.append(ticks)
+    s.times.append(times)
+    column = batch.column(component)
+    s.values.append(_first_values(column) if component == "Scalars:scalars" else column)
+
+
+def _first_values(column: Any) -> np.ndarray:
+    """The first value of each row of a list<double> column (NaN for an empty row)."""
+    import pyarrow.compute as pc
+
+    lengths = pc.list_value_length(column).to_numpy(zero_copy_only=False)
+    if np.all(lengths == 1):
+        return column.flatten().to_numpy(zero_copy_only=False).astype(float)
+    return np.array([v[0] if v else np.nan for v in column.to_pylist()], dtype=float)
 
 
 def _value_component(entity: str, names: list[str]) -> str | None:
@@ -112,14 +137,15 @@ def inspect_recording(path: str | Path) -> dict[str, Any]:
     """The summary of a recording (see the module docstring for its keys)."""
     rec = read_recording(path)
     summary = _run_summary(rec)
-    ticks = sorted(rec.ticks)
+    ticks = np.unique(np.concatenate(rec.ticks)) if rec.ticks else np.zeros(0, dtype=int)
+    lo, hi = rec.time_range
     return {
         "path": str(path),
         "complete": rec.complete,
         "ticks": len(ticks),
-        "first_tick": ticks[0] if ticks else None,
-        "last_tick": ticks[-1] if ticks else None,
-        "duration_s": (max(rec.times) - min(rec.times)) if rec.times else 0.0,
+        "first_tick": int(ticks[0]) if len(ticks) else None,
+        "last_tick": int(ticks[-1]) if len(ticks) else None,
+        "duration_s": hi - lo if hi >= lo else 0.0,
         "outcome": summary.get("outcome"),
         "reason": summary.get("reason"),
         "summary": summary,
@@ -148,22 +174,18 @@ def _min_margins(rec: _Recording) -> dict[str, dict[str, Any]]:
     """Per edge point: the smallest margin (m), its tick, time (s) and position (m) if logged."""
     names = rec.static.get("/world/robot", {}).get("edge_names") or []
     positions = rec.series.get("/world/robot/edge_points")
-    at_tick: dict[int, Any] = {}
-    if positions is not None:
-        at_tick = dict(zip(positions.ticks, positions.values, strict=True))
     out = {}
     for entity, s in sorted(rec.series.items()):
         if not entity.startswith(MARGIN_PREFIX):
             continue
         point = entity[len(MARGIN_PREFIX):]
-        ticks, times, values = s.arrays()
-        m = np.array([v[0] if v else np.nan for v in values], dtype=float)
+        ticks, times, m = s.scalars()
         if not np.any(np.isfinite(m)):
             continue
         i = int(np.nanargmin(m))
         entry: dict[str, Any] = {"margin_m": float(m[i]), "tick": int(ticks[i]),
                                  "time_s": float(times[i]), "position": None}
-        P = at_tick.get(int(ticks[i]))
+        P = positions.row(int(ticks[i])) if positions is not None else None
         if P is not None and point in names and names.index(point) < len(P):
             entry["position"] = [float(x) for x in P[names.index(point)]]
         out[point] = entry
@@ -191,7 +213,8 @@ def _statuses(rec: _Recording) -> dict[str, int]:
     if s is None:
         return {}
     names = {code: name for name, code in STATUS_CODES.items()}
-    counts = Counter(names.get(int(v[0]), str(v[0])) for v in s.values if v)
+    codes = s.scalars()[2]
+    counts = Counter(names.get(int(c), str(c)) for c in codes[np.isfinite(codes)])
     return dict(counts)
 
 
@@ -202,7 +225,8 @@ def _timing(rec: _Recording) -> dict[str, dict[str, float]]:
         if not entity.startswith(TIMING_PREFIX):
             continue
         stage = entity[len(TIMING_PREFIX):].removesuffix("_ms")
-        ms = np.array([v[0] for v in s.values if v], dtype=float)
+        ms = s.scalars()[2]
+        ms = ms[np.isfinite(ms)]
         if len(ms):
             out[stage] = {"count": len(ms), "median": float(np.median(ms)),
                           "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
