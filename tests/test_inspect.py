@@ -199,3 +199,30 @@ def test_the_simulations_commands_and_obstacles_read_back(sim_run) -> None:
     done = subprocess.run([rerun, "rrd", "verify", str(path)], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_nan_margins_foreign_entities_and_stray_events(tmp_path: Path) -> None:
+    """NaN margins are skipped (an all-NaN point is left out), entities inspect does not know are
+    ignored, a release without a brake is no event."""
+    import rerun as rr
+
+    path = tmp_path / "odd.rrd"
+    s = rr.RecordingStream("odd")
+    s.save(str(path))
+    for k, m in enumerate([0.3, np.nan, 0.1, 0.2]):
+        s.set_time("tick", sequence=k)
+        s.set_time("time", duration=0.5 * k)
+        s.log("control/margin/a", rr.Scalars(m))
+        s.log("control/margin/b", rr.Scalars(np.nan))
+        s.log("something/else", rr.Points3D([[k, 0, 0]]))
+        s.log("timing/x_ms", rr.Scalars(float(k)))
+    s.log("log", rr.TextLog("released", level="INFO"), rr.AnyValues(event="release"))
+    s.flush()
+    s.disconnect()
+    report = inspect_recording(path)
+    assert report["min_margin"] == {"a": {"margin_m": 0.1, "tick": 2, "time_s": 1.0,
+                                          "position": None}}
+    assert report["braking_events"] == [] and report["ticks"] == 4
+    assert report["duration_s"] == pytest.approx(1.5)
+    assert report["timing_ms"]["x"]["max"] == 3.0 and report["timing_ms"]["x"]["count"] == 4
+    format_text(report)  # renders without the optional parts
