@@ -195,6 +195,14 @@ class Recorder:
                                "the run goes on without it")
             return None
 
+    def _send(self, send: Any, *args: Any) -> None:
+        """Run a send of the buffered series; one that fails is dropped with a warning (the
+        control loop must never stop for its recording)."""
+        try:
+            send(*args)
+        except (RuntimeError, ValueError, TypeError, OSError) as e:
+            self._warn("send", f"per-tick series could not be sent and were dropped: {e}")
+
     def _timed(self) -> Any:
         """The stream, with the calling thread's timelines at the run's current tick (Rerun keeps
         time per thread: entries logged from another thread still land on the right tick)."""
@@ -230,7 +238,7 @@ class Recorder:
         self._tick, self._time = int(tick), float(seconds)
         self.stream.set_time("tick", sequence=self._tick)
         self.stream.set_time("time", duration=self._time)
-        self._cols.set_time(self._tick, self._time)
+        self._send(self._cols.set_time, self._tick, self._time)
 
     def log_robot(self, robot: Any, q: np.ndarray, margins: np.ndarray | None = None) -> None:
         """The robot at q (nq,): edge points and links coloured by `margins` (k,) m, tool, joint
@@ -401,7 +409,7 @@ class Recorder:
         """Send what is buffered now (the per-tick series go out every ``batch_ticks``)."""
         if self.stream is None:
             return
-        self._cols.send()
+        self._send(self._cols.send)
         self._flush(self.stream, 0.0)
 
     def close(self) -> None:
@@ -410,7 +418,7 @@ class Recorder:
         if self.stream is None:
             return
         stream, self.stream = self.stream, None
-        self._cols.send()
+        self._send(self._cols.send)
         self._flush(stream, self.config.flush_timeout_s)
         try:
             stream.disconnect()

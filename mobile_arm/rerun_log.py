@@ -129,6 +129,9 @@ class TickColumns:
 
     def _add(self, key: str | tuple[str, ...], length: int, values: dict[str, Any]) -> None:
         rows = self._rows.get(key)
+        if rows is not None and rows.values.keys() != values.keys():
+            self._send([key])  # the entity's components changed: send what it had so far
+            rows = None
         if rows is None:
             rows = self._rows[key] = _Rows()
             self._slots.setdefault(key, len(self._slots) % self.batch_ticks)

@@ -801,3 +801,35 @@ def test_the_summary_is_strict_json(tmp_path: Path) -> None:
         "min_clearance_m": None, "x": None, "q": [0.0, 1.0, 2.0], "n": 4,
         "where": str(tmp_path), "nested": {"t": [1.5, None]}, "outcome": "timeout",
         "reason": "slow"}
+
+
+def test_an_entity_whose_components_change_keeps_every_row(tmp_path: Path) -> None:
+    path = tmp_path / "change.rrd"
+    s = rr.RecordingStream("change")
+    s.save(str(path))
+    cols = TickColumns(s, batch_ticks=10)
+    for k in range(6):
+        cols.set_time(k, 0.1 * k)
+        values = {"Points3D:positions": np.full((1, 3), float(k))}
+        if k >= 3:
+            values["Points3D:colors"] = np.array([[1, 2, 3]], np.uint8)
+        cols.row("p", values)
+    cols.send()
+    s.flush()
+    s.disconnect()
+    got = by_tick(read(path)["/p"], "Points3D:positions")
+    assert {k: v[0][0] for k, v in got.items()} == {k: float(k) for k in range(6)}
+
+
+def test_a_send_that_fails_is_dropped_with_one_warning(tmp_path: Path, caplog, monkeypatch,
+                                                       robot, res) -> None:
+    def broken(*args, **kwargs):
+        raise RuntimeError("the encoder is gone")
+
+    monkeypatch.setattr(rr, "send_record_batch", broken)
+    with (caplog.at_level(logging.WARNING, logger="mobile_arm.recording"),
+          Recorder(tmp_path / "x.rrd", config=RecordingConfig(batch_ticks=5)) as rec):
+        for k in range(40):
+            _tick(rec, robot, res, k)
+    messages = [r.getMessage() for r in caplog.records]
+    assert len(messages) == 1 and "the encoder is gone" in messages[0]
