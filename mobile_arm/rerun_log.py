@@ -6,10 +6,12 @@ Entity paths (DESIGN.md "Recording"; a path that changes is a breaking change):
 - ``world/robot/edge_points`` Points3D, coloured by margin; ``world/robot/links`` LineStrips3D
   (radii = each link's radius, coloured by the smaller margin of its two edge points);
   ``world/robot/tool`` Points3D; ``world/robot/model/<joint>`` Transform3D per tick with the
-  URDF collision geometry below it (static, in the joint's frame);
+  URDF collision geometry below it (static, in the joint's frame); ``world/robot`` the edge
+  point and joint names (static);
 - ``world/obstacles`` Boxes3D (oriented by quaternions); ``world/target`` Points3D;
   ``world/safe_set/current`` and ``world/safe_set/corridor/<i>`` Mesh3D from the polytope's
-  vertices (``…/ellipsoid`` the inscribed ellipsoid, Ellipsoids3D); ``world/goal_region``
+  vertices plus its edges (LineStrips3D), ``…/ellipsoid`` the inscribed ellipsoid
+  (Ellipsoids3D); ``world/goal_region`` Mesh3D on the floor with ``…/outline`` and ``…/poses``
   (static); ``world/workspace`` Points3D (static);
 - ``world/camera`` Transform3D + Pinhole, ``world/camera/rgb`` (JPEG), ``world/camera/depth``
   (decimated, uint16 mm), ``world/camera/mask`` SegmentationImage (decimated) with its
