@@ -6,19 +6,21 @@ edge point stays in the safe set.
                lo_i ≤ u_i ≤ hi_i                velocity limits ∩ joint-limit barriers,
                |W M(yaw) u| ≤ w_max              Mecanum rim-speed limit (4 wheels, ± rows).
 
-h_kj(δ_k) is face j's barrier (metres) of the set eroded by edge point k's radius r_k plus its
-margin δ_k, n_kj = −∇h_kj its outward normal. With q ← q + u dt the linear rows need γ dt ≤ 1.
+h_kj(δ) = h_kj − δ is face j's barrier (metres) of the set eroded by edge point k's radius r_k,
+less the margin δ = `SafetyFilter.margin`; n_kj = −∇h_kj its outward normal. With q ← q + u dt
+the linear rows need γ dt ≤ 1.
 
 **Inter-tick safety.** Between ticks q(t) = q + u t, t ∈ [0, dt]. With A_k the bound on
-‖p̈_k‖ at the velocity limits (`MobileArm.motion_bounds`) and ‖∇h‖ ≤ 1, Taylor's theorem gives
-h(t) ≥ h(0) + t ḣ(0) − t² A_k/2, and the row gives ḣ(0) ≥ −γ (h(0) − δ_k), so
+‖p̈_k‖ at the velocity limits (`MobileArm.motion_bounds`) and h affine in p with ‖∇h‖ = 1 (a
+polytope face), Taylor's theorem gives h(t) ≥ h(0) + t ḣ(0) − t² A_k/2, and the row gives
+ḣ(0) ≥ −γ (h(0) − δ), so
 
-    h(t) ≥ h(0) (1 − γ t) + t (γ δ_k − t A_k / 2) ≥ 0   for every t ≤ dt  if  δ_k ≥ dt A_k / (2γ)
+    h(t) ≥ h(0) (1 − γ t) + t (γ δ − t A_k / 2) ≥ 0   for every t ≤ dt   if   δ ≥ dt A_k / (2γ)
 
-(h(0) ≥ 0, γ dt ≤ 1). Each edge point's margin is therefore δ_k = max(filter.margin,
-dt A_k / (2γ)) for a polytope (h affine in p); an ellipsoid adds its own curvature κ ≤ 2/σ_min
-times the point's speed bound squared, dt (A_k + κ V_k²)/(2γ), valid while σ_min/2 exceeds
-r_k + δ_k + V_k dt (closer to the centre h is large anyway).
+(h(0) ≥ 0, γ dt ≤ 1): no edge point leaves a polytope between ticks. `tick_margin` is that
+bound over all edge points, and the margin used is max(filter.margin, tick_margin); the default
+filter.margin is the bound of the default robot, rounded up. (An ellipsoid's barrier is concave,
+which adds ‖ṗ‖²‖∇²h‖ to A_k; the margin does not cover that term, only the check at q + u dt.)
 
 **Rows and tolerances, in one place** (`_rows`). A row's scale is its reach, the largest normal
 speed |C_i|·v_max the velocity limits allow. Rows with reach ≤ d_i cannot bind and are dropped;
@@ -141,7 +143,7 @@ class SafetyFilter:
         cfg = config.filter
         self.robot = robot
         self.dt = float(cfg.dt if dt is None else dt)
-        self.gamma, self.joint_gamma, self.margin = cfg.gamma, cfg.joint_gamma, cfg.margin
+        self.gamma, self.joint_gamma = cfg.gamma, cfg.joint_gamma
         if not (self.dt > 0 and np.isfinite(self.dt)):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         for name, g in (("gamma", self.gamma), ("joint_gamma", self.joint_gamma)):
@@ -159,21 +161,13 @@ class SafetyFilter:
         self._max_nominal = MAX_NOMINAL * self.v_max
         #: (k,) speed (m/s) and acceleration (m/s²) bounds of the edge points at v_max.
         self.speed_bound, self.accel_bound = robot.motion_bounds(self.v_max)
-        #: (k,) margin δ_k (m) of each edge point in a polytope: max(margin, dt A_k / 2γ).
-        self.edge_margins = self._margins(0.0)
-        self._polytope_radii = robot.edge_radii + self.edge_margins
+        #: Inter-tick bound (m): the margin that keeps every edge point inside mid-tick.
+        self.tick_margin = float((self.dt * self.accel_bound / (2.0 * self.gamma)).max())
+        self.margin = max(cfg.margin, self.tick_margin)  # δ (m), used in every barrier row
+        self._eroded = robot.edge_radii + self.margin
         self._reach_h = (self.speed_bound / self.gamma)[:, None]  # γ h ≥ V_k: cannot bind
         self._support = robot.support[:, 0]  # (k, nv)
         self._wheels, self._wheel_up = self._wheel_terms()
-
-    def margins_for(self, safe_set: SafeSet) -> np.ndarray:
-        """(k,) margin δ_k (m) each edge point keeps in `safe_set` (module docstring)."""
-        return self._margins(safe_set.curvature)
-
-    def _margins(self, curvature: float) -> np.ndarray:
-        """(k,) δ_k for a safe set whose barrier has ‖∇²h‖ ≤ curvature (module docstring)."""
-        accel = self.accel_bound + curvature * self.speed_bound**2
-        return np.maximum(self.margin, self.dt * accel / (2.0 * self.gamma))
 
     def _wheel_terms(self) -> tuple[np.ndarray | None, np.ndarray]:
         """(8, nv, 3) unit rows ±W M(yaw) / ‖·‖ = terms @ (cos yaw, sin yaw, 1), and (8,) their
@@ -194,9 +188,7 @@ class SafetyFilter:
         q, u_p = self._check_input(q, u_nominal)
         radii = robot.edge_radii
         P, J = robot.motion(q)
-        curvature = safe_set.curvature
-        eroded = self._polytope_radii if curvature == 0 else radii + self._margins(curvature)
-        h = safe_set.barrier_values(P, eroded)  # (k, m) of the set eroded by r_k + δ_k
+        h = safe_set.barrier_values(P, self._eroded)  # (k, m): h − δ
         sets = (safe_set, radii, P, P)
         if not h.min() >= 0:  # NaN-safe; some point is inside its margin or outside
             h_r = safe_set.barrier_values(P, radii)

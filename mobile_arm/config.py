@@ -120,15 +120,16 @@ QP_SOLVERS = ("daqp", "proxqp")
 class FilterConfig:
     """CBF safety filter (QP2) settings.
 
-    `margin` is the least distance (m) the filter keeps between every edge point's ball and every
-    face; each edge point keeps at least its inter-tick bound dt·A_k/(2γ) as well (A_k its
-    largest acceleration at the velocity limits, see `SafetyFilter`), whichever is larger.
+    `margin` is the distance δ (m) the filter keeps between every edge point's ball and every
+    face. It must cover the FK curvature over one tick at the velocity limits, dt·A/(2γ) (A the
+    largest edge-point acceleration, see `mobile_arm.cbf`): the filter uses the larger of the
+    two. The default is that bound for the default robot and limits (3.2 mm), rounded up.
     """
 
     dt: float = 0.02  # control period (s)
     gamma: float = 10.0  # class-K gain, alpha(h) = gamma h (1/s); needs gamma dt <= 1
     joint_gamma: float = 10.0  # class-K gain of the joint-limit barriers (1/s)
-    margin: float = 0.001  # least distance kept to every face (m)
+    margin: float = 0.0035  # distance kept to every face (m), ≥ the inter-tick bound
     solver: str = QP_SOLVERS[0]  # QP2 backend: "daqp" | "proxqp"
 
     def __post_init__(self) -> None:

@@ -6,8 +6,7 @@ barrier value, and ``eroded(r)``, a set whose every point has its r-ball inside 
 The safety filter needs, without building new sets, the barriers of the set eroded by a radius
 per point, in metres: ``barrier_values(P, radii)`` (k, m), 1-Lipschitz in p (so an edge point
 moving at speed v changes them at most at rate v), and the CBF rows ``−∇h·J_k`` of chosen
-(point, face) pairs, ``cbf_rows(P, J, flat)``, built from the robot's joint Jacobian J (6, nv);
-`curvature` bounds ‖∇²h‖ (0 for a polytope) for the inter-tick bound.
+(point, face) pairs, ``cbf_rows(P, J, flat)``, built from the robot's joint Jacobian J (6, nv).
 """
 
 from __future__ import annotations
@@ -22,8 +21,6 @@ from mobile_arm.qp import solve_lp
 
 class SafeSet(Protocol):
     """What the safety filter needs from a safe set."""
-
-    curvature: float  # bound on ‖∇²h‖ (1/m) where the filter uses h; 0 for a polytope
 
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """(k, m) barrier values (m, 1-Lipschitz) at points P (k, 3) of the set eroded by
@@ -66,7 +63,6 @@ class Polytope:
     chebyshev_radius: float = field(init=False, repr=False)
     _At: np.ndarray = field(init=False, repr=False)  # (3, m) Aᵀ, contiguous
     _K: np.ndarray = field(init=False, repr=False)  # (4m, 6) see cbf_rows
-    curvature: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:
         A = np.array(self.A, dtype=float)
@@ -202,7 +198,6 @@ class Ellipsoid:
     _inv2: np.ndarray = field(init=False, repr=False)  # shape⁻²
     _sigma_min: float = field(init=False, repr=False)
     _inv: np.ndarray = field(init=False, repr=False)  # shape⁻¹
-    curvature: float = field(init=False, default=0.0)  # 2/σ_min: ‖∇²h‖ where ‖S⁻¹(p−c)‖ ≥ ½
 
     def __post_init__(self) -> None:
         c = np.array(self.center, dtype=float)
@@ -225,7 +220,6 @@ class Ellipsoid:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "_sigma_min", float(w[0]))
-        object.__setattr__(self, "curvature", 2.0 / float(w[0]))
 
     def h(self, P: np.ndarray) -> np.ndarray:
         """(n, 1) 1 − (p − c)ᵀ S⁻² (p − c)."""

@@ -30,7 +30,7 @@ def with_solver(config: Config, solver: str) -> Config:
 def reference(robot: MobileArm, f: SafetyFilter, q, u_p, safe_set) -> tuple[np.ndarray | None, str]:
     """Solve QP2 with every row (no pruning) by quadprog. Returns (u or None if infeasible, why)."""
     P, J = robot.edge_points(q), robot.edge_jacobians(q)
-    r = robot.edge_radii + f.margins_for(safe_set)  # each point's ball grown by its margin
+    r = robot.edge_radii + f.margin  # every point's ball grown by the margin
     if isinstance(safe_set, Polytope):
         h = safe_set.b[None, :] - r[:, None] - P @ safe_set.A.T  # (k, m)
         G = np.einsum("md,kdn->kmn", safe_set.A, J)  # a·J
@@ -197,7 +197,7 @@ def test_safe_nominal_is_returned_unchanged(
     f = SafetyFilter(robot, config=with_solver(robot.config, solver))
     q, u_p, S = random_problem(robot, rng)
     first = f.filter(q, u_p, S)
-    if first.braking or (first.margins < f.edge_margins).any():
+    if first.braking or first.margins.min() < f.margin:
         return  # u = 0 is feasible only when no edge point is inside the margin
     safe = first.u * shrink  # 0 and u* are feasible, so is everything between (convexity)
     res = f.filter(q, safe, S)

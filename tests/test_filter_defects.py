@@ -11,11 +11,6 @@ from mobile_arm import Config, Ellipsoid, MobileArm, Polytope, SafetyFilter, Sta
 from tests.test_cbf import reference
 
 
-def _margin(f: SafetyFilter, safe_set, k: int) -> float:
-    """Edge point k's margin δ_k (m) in `safe_set`."""
-    return float(f.margins_for(safe_set)[k])
-
-
 def _near_parallel_problem(robot: MobileArm, rng: np.random.Generator):
     """A box plus a fan of faces within 1e-4 rad of one another, some inside the margin."""
     q = robot.random_configuration(rng, base_range=0.3)
@@ -25,7 +20,7 @@ def _near_parallel_problem(robot: MobileArm, rng: np.random.Generator):
     fan = a0 + rng.normal(size=(8, 3)) * 10.0 ** rng.uniform(-7, -4)
     fan /= np.linalg.norm(fan, axis=1, keepdims=True)
     A = np.vstack([np.eye(3), -np.eye(3), fan])
-    b = (P @ A.T + r[:, None]).max(axis=0) + rng.uniform(0.0, 0.004, len(A))
+    b = (P @ A.T + r[:, None]).max(axis=0) + rng.uniform(0.002, 0.012, len(A))
     u_p = rng.normal(size=robot.nv) * robot.velocity_limit * 2
     return q, u_p, Polytope(A, b)
 
@@ -79,8 +74,7 @@ def _tilted_floor(robot: MobileArm, f: SafetyFilter, q: np.ndarray, tilt: float,
     corners = robot.boxes["base"]
     k = corners[np.argmax(P[corners] @ a)]
     room = Polytope.from_box([-3, -3, -1], [3, 3, 2])
-    delta = _margin(f, room, k)
-    b = a @ P[k] + r[k] + delta - depth
+    b = a @ P[k] + r[k] + f.margin - depth
     return Polytope(np.vstack([room.A, a]), np.append(room.b, b)), k
 
 
@@ -113,14 +107,15 @@ def test_4_rows_with_tiny_gradients_are_honoured(robot: MobileArm, tilt: float) 
     assert res.status == Status.FILTERED
     # d has a rounding error ~1e-16 m·γ, so the optimum is determined to ~1e-15/‖row‖
     np.testing.assert_allclose(res.u, ref, atol=1e-9 + 1e-15 / tilt, rtol=0)
-    # the corner moves down the slope: its row's demand holds to 1e-9 of its own scale
+    # the corner moves down the slope: its row's demand holds to 1e-9 of its own scale (plus
+    # the 1e-15 m/s rounding of γ h)
     row = S.A[-1] @ robot.edge_jacobians(q)[k]
-    assert row @ res.u <= -0.01 * np.sin(tilt) + 1e-9 * np.linalg.norm(row)
+    assert row @ res.u <= -0.01 * np.sin(tilt) + 1e-9 * np.linalg.norm(row) + 1e-15
     assert res.u[robot.index("base_x")] < -0.005
 
 
 def test_5_ellipsoid_margin_is_in_metres(robot: MobileArm) -> None:
-    """Defect 5: in a sphere the filter keeps every ball δ_k metres from the boundary (it kept
+    """Defect 5: in a sphere the filter keeps every ball δ metres from the boundary (it kept
     δ in barrier units, half of that for a unit sphere)."""
     cfg = Config(filter=dataclasses.replace(Config().filter, margin=0.02))
     f = SafetyFilter(robot, config=cfg)
@@ -129,8 +124,8 @@ def test_5_ellipsoid_margin_is_in_metres(robot: MobileArm) -> None:
     center = P.mean(axis=0)
     radius = float((np.linalg.norm(P - center, axis=1) + robot.edge_radii).max()) + 0.05
     E = Ellipsoid(center, radius * np.eye(3))
-    delta = f.margins_for(E)
-    assert delta.min() >= 0.02
+    delta = f.margin
+    assert delta == 0.02
     u_p = np.zeros(robot.nv)
     u_p[robot.index("base_x")] = 0.3  # push the whole robot into the sphere's wall
     gaps = []
@@ -161,11 +156,23 @@ def test_6_motion_bounds_hold_against_finite_differences(robot: MobileArm) -> No
         assert (np.linalg.norm((p2 - 2 * p1 + p0) / eps**2, axis=1) <= accel + 1e-3).all()
 
 
+def test_6_default_margin_is_derived_from_the_inter_tick_bound(robot: MobileArm) -> None:
+    """δ ≥ dt A/(2γ) (A the largest acceleration bound): the default is that bound rounded up
+    to 0.5 mm, and a smaller configured margin is raised to it."""
+    f = SafetyFilter(robot)
+    bound = f.dt * f.accel_bound.max() / (2 * f.gamma)
+    assert f.tick_margin == pytest.approx(bound)
+    assert Config().filter.margin == pytest.approx(np.ceil(bound / 5e-4) * 5e-4)
+    assert f.margin == Config().filter.margin
+    zero = Config(filter=dataclasses.replace(Config().filter, margin=0.0))
+    assert SafetyFilter(robot, config=zero).margin == pytest.approx(bound)
+
+
 @pytest.mark.parametrize("margin", [0.0, 0.001])
 def test_6_no_edge_point_leaves_the_set_between_ticks(robot: MobileArm, margin: float) -> None:
     """Defect 6: with margin 0 an edge point dipped 1.1e-11 m outside mid-tick. Every point
-    stays inside at 16 substeps of every tick, pushed hard into tilted faces (with the
-    per-point margins of the bound checked above)."""
+    stays inside at 16 substeps of every tick, pushed hard into tilted faces, with the margin
+    raised to the bound checked above."""
     cfg = Config(filter=dataclasses.replace(Config().filter, margin=margin))
     f = SafetyFilter(robot, config=cfg)
     rng = np.random.default_rng(60)

@@ -233,7 +233,7 @@ def run_pink(
 
     class PolytopeFrameBarrier(Barrier):
         """h(q) = b − r − δ − A p_frame(q) ≥ 0 (m,): the frame's r-ball inside {A p ≤ b},
-        with the filter's margin δ for that edge point so that pink's rows equal ours."""
+        with the filter's margin δ so that pink's rows equal ours."""
 
         def __init__(self, frame_id: int, radius: float, delta: float) -> None:
             super().__init__(dim=poly.n_faces, gain=gamma, safe_displacement_gain=0.0)
@@ -283,10 +283,8 @@ def run_pink(
     config = pink.Configuration(model, model.createData(), q0)
     task = VelocityTrackingTask()
     barriers = [
-        PolytopeFrameBarrier(fid, float(r), float(delta))
-        for fid, r, delta in zip(
-            robot.edge_frame_ids, robot.edge_radii, f.margins_for(poly), strict=True
-        )
+        PolytopeFrameBarrier(fid, float(r), f.margin)
+        for fid, r in zip(robot.edge_frame_ids, robot.edge_radii, strict=True)
     ]
     limits = [
         ConfigurationLimit(model, config_limit_gain=f.joint_gamma * dt),
@@ -457,8 +455,8 @@ def main(argv: list[str] | None = None) -> int:
         f"bench_filter: {robot.nv}-DOF mobile arm, {len(robot.edge_names)} edge points "
         f"({sum(robot.edge_radii > 0)} with link radius {robot.edge_radii.max():g} m), "
         f"{poly.n_faces}-face polytope, joint limits, wheel-speed limit; dt {dt:g} s, "
-        f"γ {f.gamma:g}, margins {f.edge_margins.min() * 1e3:.2g}–"
-        f"{f.edge_margins.max() * 1e3:.2g} mm, QP2 by {f.solver.backend}; seed {args.seed}"
+        f"γ {f.gamma:g}, margin {f.margin * 1e3:g} mm (inter-tick bound "
+        f"{f.tick_margin * 1e3:.2f} mm), QP2 by {f.solver.backend}; seed {args.seed}"
     )
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(
