@@ -2,7 +2,7 @@
 edge point stays in the safe set.
 
     u* = argmin ‖u − u_p‖²
-         s.t.  n_kj · J_k u ≤ γ h_kj(δ_k)      every edge point k, every face j that can bind,
+         s.t.  n_kj · J_k u ≤ γ h_kj(δ)        every edge point k, every face j that can bind,
                lo_i ≤ u_i ≤ hi_i                velocity limits ∩ joint-limit barriers,
                |W M(yaw) u| ≤ w_max              Mecanum rim-speed limit (4 wheels, ± rows).
 
