@@ -95,7 +95,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _port_args(p: argparse.ArgumentParser, device: str) -> None:
     p.add_argument("--port", help=f"serial device (default: drivers.{device}_port in config)")
-    p.add_argument("--baud", type=int, help=f"baud rate (default: drivers.{device}_baud)")
+    p.add_argument("--baud", type=_baud, help=f"baud rate (default: drivers.{device}_baud)")
+
+
+def _baud(text: str) -> int:
+    """An argparse `type`: a positive integer (0 would hang up a real serial line)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer (e.g. 115200), got {text}")
+    return value
 
 
 def _number(name: str, text: str, unit: str, *, positive: bool = False) -> float:
@@ -115,8 +126,10 @@ def _drivers_config(args: argparse.Namespace) -> DriversConfig:
 
 
 def _say(args: argparse.Namespace, text: str) -> None:
-    """One line on stderr, prefixed like the command line's errors."""
-    print(f"mobile-arm {args.command}: {text}", file=sys.stderr, flush=True)
+    """One line on stderr, prefixed like the command line's errors (dropped if the terminal is
+    gone: the robot is stopped whether or not the operator can read it)."""
+    with contextlib.suppress(OSError):
+        print(f"mobile-arm {args.command}: {text}", file=sys.stderr, flush=True)
 
 
 # -- simulators -----------------------------------------------------------------------------------
@@ -151,9 +164,12 @@ def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
     except JointLimitError:
         raise  # refused before anything was sent
     except BaseException as e:
-        _stop_arm(arm)
-        _say(args, f"arm stopped after {_cause(e)} (feed hold, then soft reset); if the axes "
-             f"are locked, {UNLOCK_HINT}")
+        if _stop_arm(arm):
+            _say(args, f"arm stopped after {_cause(e)} (feed hold, then soft reset); if the "
+                 f"axes are locked, {UNLOCK_HINT}")
+        else:
+            _say(args, f"the stop could NOT be sent after {_cause(e)} (port {arm.port} lost): "
+                 "the arm may still be moving; use its emergency stop or power switch")
         raise
     finally:
         arm.close()
@@ -161,21 +177,28 @@ def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
 
 def _cause(e: BaseException) -> str:
     """What interrupted a command, as the operator knows it."""
-    if type(e).__name__ == "Terminated":  # mobile_arm.cli.common.Terminated (SIGTERM)
-        return "SIGTERM"
-    return "Ctrl-C" if isinstance(e, KeyboardInterrupt) else "an error"
+    from mobile_arm.cli.common import Terminated
+
+    if isinstance(e, Terminated):
+        return e.name
+    if isinstance(e, KeyboardInterrupt):
+        return "Ctrl-C"
+    return "the output closed (broken pipe)" if isinstance(e, BrokenPipeError) else "an error"
 
 
-def _stop_arm(arm: MirobotDriver) -> None:
-    """Feed hold, then the driver's stop sequence, with Ctrl-C / SIGTERM held meanwhile."""
+def _stop_arm(arm: MirobotDriver) -> bool:
+    """Feed hold, then the driver's stop sequence, with the interrupting signals held
+    meanwhile; whether the stop bytes were written."""
     from drivers.errors import DriverError
+    from mobile_arm.cli.common import INTERRUPTS
 
-    mask = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, mask)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)
     try:
         with contextlib.suppress(DriverError):
             arm.hold()
+        stops = arm.stats["stops"]
         arm.stop()
+        return arm.stats["stops"] > stops
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from mobile_arm.config import ConfigError, load_section
+from mobile_arm.config import load_section, require
 from mobile_arm.dh import FIRMWARE_SPEED_DEG_S, MIROBOT_DH
 
 # Firmware soft limits $14x / $13x (drivers/README.md), J1..J6, degrees. UNVERIFIED reference.
@@ -54,27 +54,29 @@ class DriversConfig:
     feedback_timeout: float = 0.3  # no valid base feedback frame this long is a stall
 
     def __post_init__(self) -> None:
-        for name in (
-            "joint_min_deg",
-            "joint_max_deg",
-            "firmware_joint_min_deg",
-            "firmware_joint_max_deg",
-            "firmware_joint_speed_deg_min",
-        ):
-            if len(getattr(self, name)) != 6:
-                raise ConfigError(f"drivers.{name} must have 6 entries (J1..J6)")
-        for lo, hi, i in zip(self.joint_min_deg, self.joint_max_deg, range(1, 7), strict=True):
-            if lo >= hi:
-                raise ConfigError(f"drivers.joint_min_deg[J{i}] must be below joint_max_deg")
+        for name in ("joint_min_deg", "joint_max_deg", "firmware_joint_min_deg",
+                     "firmware_joint_max_deg", "firmware_joint_speed_deg_min"):
+            value = getattr(self, name)
+            require("drivers", name, list(value), len(value) == 6, "6 entries (J1..J6)")
+        for i, (lo, hi) in enumerate(zip(self.joint_min_deg, self.joint_max_deg, strict=True)):
+            require("drivers", f"joint_min_deg[J{i + 1}]", lo, lo < hi,
+                    f"below joint_max_deg[J{i + 1}] = {hi!r}")
         for name in ("reply_timeout", "homing_timeout", "banner_timeout", "ack_timeout",
                      "status_period", "base_watchdog", "feedback_timeout",
                      "move_feed_deg_min", "stream_max_feed_deg_min"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"drivers.{name} must be positive")
-        if min(self.firmware_joint_speed_deg_min) <= 0:
-            raise ConfigError("drivers.firmware_joint_speed_deg_min entries must be positive")
-        if self.max_unacked < 1:
-            raise ConfigError("drivers.max_unacked must be at least 1")
+            value = getattr(self, name)
+            require("drivers", name, value, value > 0, "a positive number")
+        speeds = self.firmware_joint_speed_deg_min
+        require("drivers", "firmware_joint_speed_deg_min", list(speeds), min(speeds) > 0,
+                "positive speeds (deg/min)")
+        require("drivers", "max_unacked", self.max_unacked, self.max_unacked >= 1,
+                "an integer ≥ 1")
+        for name in ("arm_baud", "base_baud"):
+            value = getattr(self, name)
+            require("drivers", name, value, value > 0, "a positive baud rate, e.g. 115200")
+        for name in ("arm_port", "base_port"):
+            value = getattr(self, name)
+            require("drivers", name, value, bool(value.strip()), "a serial device path")
 
 
 def load(path: str | Path | None = None) -> DriversConfig:

@@ -299,24 +299,30 @@ class PtyDevice:
 
 
 def serve_until_killed(*sims: PtyDevice, labels: tuple[str, ...] = ()) -> int:
-    """Print each simulator's path (labelled when `labels` given), serve until SIGINT/SIGTERM.
-    Returns 0, or 1 if a serving thread died."""
+    """Print each simulator's path (labelled when `labels` given), serve until SIGINT, SIGTERM
+    or SIGHUP (the terminal closed). Every simulator is stopped (its link removed) on any exit,
+    also when the paths cannot be printed. Returns 0, or 1 if a serving thread died."""
     stop = False
 
     def _stop(signum: int, frame: object) -> None:
         nonlocal stop
         stop = True
 
-    signal.signal(signal.SIGTERM, _stop)  # before the paths are printed: a client may signal
-    signal.signal(signal.SIGINT, _stop)  # as soon as it has read them
-    for i, sim in enumerate(sims):
-        print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
-        sim.start()
-    while not stop and all(sim.alive for sim in sims):
-        time.sleep(0.05)
-    dead = [type(sim).__name__ for sim in sims if not sim.alive]
-    for sim in sims:
-        sim.stop()
+    # before the paths are printed: a client may signal as soon as it has read them; a signal
+    # ignored by the caller (nohup) stays ignored
+    for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        if signal.getsignal(s) is not signal.SIG_IGN:
+            signal.signal(s, _stop)
+    try:
+        for i, sim in enumerate(sims):
+            print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
+            sim.start()
+        while not stop and all(sim.alive for sim in sims):
+            time.sleep(0.05)
+        dead = [type(sim).__name__ for sim in sims if not sim.alive]
+    finally:
+        for sim in sims:
+            sim.stop()
     if dead:
         print(f"simulator thread died: {', '.join(dead)}", file=sys.stderr, flush=True)
         return 1

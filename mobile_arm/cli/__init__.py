@@ -5,7 +5,8 @@ level so that ``mobile-arm --help`` starts fast, and imports what its command ne
 ``run`` function. Before a command runs, the whole config file is validated
 (`common.load_config_file`, passed on as ``args.config_file``); errors raised as ValueError,
 OSError or RuntimeError become one line ``mobile-arm CMD: error: ...`` and exit 1; Ctrl-C exits
-130 and SIGTERM 143, both as exceptions, so every command's cleanup stops the robot.
+130 and SIGTERM, SIGHUP (terminal closed), SIGQUIT 128 + signal number, all as exceptions, so
+every command's cleanup stops the robot.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ import perception.cli
 from mobile_arm.cli import check, config, inspect, run, sim
 from mobile_arm.cli.common import (
     EXIT_SIGINT,
-    EXIT_SIGTERM,
     CommandLine,
     DefaultsFormatter,
     OneLineParser,
@@ -86,8 +86,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with signals_as_exceptions():
             return _run(build_parser().parse_args(argv))
-    except Terminated:
-        return EXIT_SIGTERM
+    except Terminated as e:
+        return e.exit_code
     except KeyboardInterrupt:
         return EXIT_SIGINT
     except BrokenPipeError:  # the reader went away (`| head`): stop writing, quietly

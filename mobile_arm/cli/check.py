@@ -40,8 +40,10 @@ def run(args: argparse.Namespace) -> int:
     q = robot.neutral()
     print(f"model: nq = {robot.nq}, joints {', '.join(robot.joint_names)}")
     print("edge points at the neutral configuration (m):")
-    for name, p, r in zip(robot.edge_names, robot.edge_points(q), robot.edge_radii, strict=True):
-        print(f"  {name:<14} {p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f}   radius {r:.3f}")
+    width = max(map(len, robot.edge_names))
+    points = np.round(robot.edge_points(q), 4) + 0.0  # no "-0.0000"
+    for name, p, r in zip(robot.edge_names, points, robot.edge_radii, strict=True):
+        print(f"  {name:<{width}} {p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f}   radius {r:.3f}")
     camera = robot.frame_pose("camera", q)[:3, 3]
     print(f"camera at ({', '.join(f'{c:+.4f}' for c in camera)}) m")
 
@@ -66,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
             rec.log_robot(robot, q, res.margins)
             rec.log_filter(robot, u_p, res, times[-1] / 1e6)
         q = q + res.u * f.dt
-        worst = min(worst, float(box.barrier_values(robot.edge_points(q), robot.edge_radii).min()))
+        margins = box.barrier_values(robot.edge_points(q), robot.edge_radii)
+        worst = float(np.min([worst, np.min(margins)]))  # NaN propagates: a fault, never "ok"
     us = np.array(times[len(times) // 10 :]) / 1e3
     print(f"filter: {args.steps} ticks, " + ", ".join(f"{n} {c}" for n, c in statuses.items()))
     print(f"filter step: median {np.median(us):.1f} µs, p99 {np.percentile(us, 99):.1f} µs")
@@ -85,8 +88,9 @@ def _verdict(worst: float, brakes: list[tuple[int, str]], steps: int) -> int:
         print(f"FAIL: the filter braked (u = 0, the robot did not move) on {len(brakes)} of "
               f"{steps} ticks; first at tick {tick}: {conflict}")
         failed = True
-    if worst < 0:
-        print("FAIL: an edge point left the safe set")
+    if not worst >= 0:  # negative or NaN
+        print("FAIL: an edge point left the safe set" if worst < 0
+              else "FAIL: an edge-point margin is not a number (NaN)")
         failed = True
     if failed:
         return 1

@@ -33,7 +33,12 @@ SECTION_SCHEMAS: dict[str, tuple[str, str]] = {
     "daemon": ("mobile_arm.runtime.config", "DaemonConfig"),
 }
 
-EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+EXIT_SIGINT = 130
+#: Signals that end a command like Ctrl-C (as `Terminated`, exit 128 + signal number): a closed
+#: terminal or SSH session (SIGHUP), Ctrl-\\ (SIGQUIT) and SIGTERM. With SIGINT, the signals
+#: blocked while a robot is being stopped.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+INTERRUPTS = (signal.SIGINT, *STOP_SIGNALS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,24 +86,34 @@ def _schema(name: str, missing_ok: bool = False) -> Any:
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread like Ctrl-C so every cleanup path stops the robot."""
+    """SIGTERM, SIGHUP or SIGQUIT, raised in the main thread like Ctrl-C so every cleanup path
+    stops the robot; `signum` is the signal, `exit_code` 128 + signum."""
+
+    def __init__(self, signum: int = signal.SIGTERM) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+        self.exit_code = 128 + signum
 
 
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
-    raise Terminated
+    raise Terminated(signum)
 
 
 @contextmanager
 def signals_as_exceptions() -> Iterator[None]:
-    """Within the block, SIGTERM raises `Terminated` and SIGINT KeyboardInterrupt in the main
-    thread; the previous handlers are restored after it. Elsewhere than in the main thread
-    (where handlers cannot be set), a no-op."""
+    """Within the block, SIGTERM, SIGHUP and SIGQUIT raise `Terminated` and SIGINT
+    KeyboardInterrupt in the main thread; a signal the caller ignores (``nohup``, a background
+    job) stays ignored; the previous handlers are restored after it. Elsewhere than in the main
+    thread (where handlers cannot be set), a no-op."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    signal.signal(signal.SIGTERM, _raise_terminated)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    old = {s: signal.getsignal(s) for s in INTERRUPTS}
+    for s, handler in old.items():
+        if handler is not signal.SIG_IGN:
+            signal.signal(s, signal.default_int_handler if s == signal.SIGINT
+                          else _raise_terminated)
     try:
         yield
     finally:
@@ -182,8 +197,8 @@ class DefaultsFormatter(argparse.HelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if (default in (None, False, argparse.SUPPRESS) or "default" in text.lower()
-                or not action.option_strings):
+        if (default is None or default is False or default is argparse.SUPPRESS
+                or "default" in text.lower() or not action.option_strings):
             return text
         return f"{text} (default: %(default)s)"
 

@@ -1,0 +1,211 @@
+"""Review of issue 8 (operator-grade command line): each finding of the adversarial review as a
+regression test, over the pty simulators where a robot is involved."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import drivers.cli
+from drivers.config import DriversConfig
+from drivers.mirobot import MirobotDriver
+from drivers.sim.mecanum import MecanumSim
+from drivers.sim.mirobot import MirobotSim
+from mobile_arm.cli import build_parser, main
+from mobile_arm.cli.common import signals_as_exceptions
+from mobile_arm.config import ConfigError
+from tests.drivers_fixtures import *  # noqa: F403  (fixtures)
+from tests.drivers_fixtures import FAST, wait_for
+
+CLI = [sys.executable, "-m", "mobile_arm.cli"]
+
+
+def _start(*argv: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([*CLI, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+@pytest.fixture
+def homed_sim(arm_sim: MirobotSim) -> Iterator[MirobotSim]:
+    with MirobotDriver(arm_sim.path, config=FAST) as drv:
+        drv.home()
+    yield arm_sim
+
+
+def _moving_arm(sim: MirobotSim) -> subprocess.Popen[str]:
+    """`arm move` of J1 to 60° at 30 °/s, once the arm has started moving."""
+    proc = _start("arm", "--port", sim.path, "move", "60", "0", "0", "0", "0", "0",
+                  "--speed", "30")
+    assert wait_for(lambda: sim.joints_deg()[0] > 3.0, 10.0)
+    return proc
+
+
+# -- closing the terminal (SIGHUP) or Ctrl-\ (SIGQUIT) is an interruption like Ctrl-C ----------
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGQUIT])
+def test_hangup_during_arm_move_stops_the_arm(homed_sim: MirobotSim, sig: int) -> None:
+    proc = _moving_arm(homed_sim)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 128 + sig
+    assert f"arm stopped after {signal.Signals(sig).name} (feed hold, then soft reset)" in err
+    j1 = homed_sim.joints_deg()[0]
+    time.sleep(0.3)
+    assert homed_sim.joints_deg()[0] == j1 < 59.0, "the arm kept moving"
+
+
+def test_hangup_during_base_drive_stops_the_base(base_sim: MecanumSim) -> None:
+    proc = _start("base", "--port", base_sim.path, "drive", "0.3", "0", "0", "--duration", "10")
+    assert wait_for(lambda: base_sim.body_velocity[0] > 0.1, 10.0)
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 129 and "base stopped after SIGHUP (zero velocity sent)" in err
+    assert not base_sim.target_velocity.any()  # at once, not after the firmware's 1 s watchdog
+
+
+def test_ignored_hangup_stays_ignored() -> None:
+    """Under `nohup` SIGHUP is ignored: the command line must not turn it back on."""
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with signals_as_exceptions():
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGQUIT) is not signal.SIG_DFL
+    finally:
+        signal.signal(signal.SIGHUP, old)
+
+
+def _links(tmp_path: Path) -> tuple[Path, Path]:
+    return tmp_path / "arm", tmp_path / "base"
+
+
+def test_sim_hw_removes_its_links_when_the_terminal_closes(tmp_path: Path) -> None:
+    arm, base = _links(tmp_path)
+    proc = _start("sim-hw", "--arm-link", str(arm), "--base-link", str(base))
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == f"mirobot: {arm}"
+    assert proc.stdout.readline().strip() == f"mecanum: {base}"
+    proc.send_signal(signal.SIGHUP)
+    proc.communicate(timeout=10)
+    assert not arm.is_symlink() and not base.is_symlink()
+
+
+def test_sim_hw_removes_its_links_when_its_output_closes(tmp_path: Path) -> None:
+    arm, base = _links(tmp_path)
+    shell = " ".join([*CLI, "sim-hw", "--arm-link", str(arm), "--base-link", str(base)])
+    proc = subprocess.run(["bash", "-c", f"{shell} | head -n 1"], capture_output=True,
+                          text=True, timeout=30)
+    assert proc.stdout.strip() == f"mirobot: {arm}"
+    assert "Traceback" not in proc.stderr
+    assert not arm.is_symlink() and not base.is_symlink()
+
+
+# -- the arm is never reported stopped when the stop could not be sent -------------------------
+
+def test_lost_port_during_move_does_not_claim_the_arm_stopped(
+        homed_sim: MirobotSim, capsys: pytest.CaptureFixture[str]) -> None:
+    def unplug() -> None:
+        wait_for(lambda: homed_sim.joints_deg()[0] > 3.0, 10.0)
+        homed_sim.disconnect()
+
+    threading.Thread(target=unplug, daemon=True).start()
+    rc = main(["arm", "--port", homed_sim.path, "move", "60", "0", "0", "0", "0", "0",
+               "--speed", "30"])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert homed_sim.state == "Run"  # the simulated firmware never got the stop
+    assert "arm stopped" not in err
+    assert "the stop could NOT be sent" in err and "may still be moving" in err
+
+
+def test_broken_pipe_is_named_not_an_error(homed_sim: MirobotSim,
+                                           monkeypatch: pytest.MonkeyPatch,
+                                           capfd: pytest.CaptureFixture[str]) -> None:
+    def closed(*args: object) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(drivers.cli, "_print_status", closed)
+    assert main(["arm", "--port", homed_sim.path, "status"]) == 141
+    err = capfd.readouterr().err
+    assert "arm stopped after the output closed (broken pipe)" in err
+    assert "after an error" not in err
+
+
+# -- baud rates and the [drivers] messages ------------------------------------------------------
+
+@pytest.mark.parametrize("baud", ["0", "-5"])
+def test_bad_baud_on_the_command_line(baud: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["arm", "--port", "/dev/nonexistent", "--baud", baud, "status"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument --baud: expected a positive integer (e.g. 115200), got {baud}" in err
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("arm_baud = 0", "drivers.arm_baud = 0: expected a positive baud rate"),
+    ("base_baud = -3", "drivers.base_baud = -3: expected a positive baud rate"),
+    ("arm_port = ''", "drivers.arm_port = '': expected a serial device path"),
+    ("reply_timeout = -1", "drivers.reply_timeout = -1.0: expected a positive number"),
+    ("max_unacked = 0", "drivers.max_unacked = 0: expected an integer ≥ 1"),
+    ("joint_min_deg = [0, 0, 0]", "drivers.joint_min_deg = [0.0, 0.0, 0.0]: expected 6 entries"),
+    ("joint_min_deg = [150, -30, -60, -180, -180, -360]",
+     "drivers.joint_min_deg[J1] = 150.0: expected below joint_max_deg[J1] = 100.0"),
+])
+def test_drivers_config_errors_name_the_value(tmp_path: Path, text: str, expected: str,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[drivers]\n{text}\n")
+    assert main(["base", "status", "--config", str(cfg)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expected in err, err
+    assert "cannot open" not in err  # refused before any port is opened
+
+
+def test_drivers_config_checks_the_dataclass_too() -> None:
+    with pytest.raises(ConfigError, match=r"drivers.arm_baud = 0: expected a positive baud"):
+        DriversConfig(arm_baud=0)
+
+
+# -- help shows every default, 0 included ------------------------------------------------------
+
+def test_zero_defaults_are_shown() -> None:
+    parser = build_parser()
+    perceive = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)
+                    ).choices["perceive"]
+    assert "synthetic scene seed (default: 0)" in " ".join(perceive.format_help().split())
+
+
+# -- check never says ok on a margin it could not compute --------------------------------------
+
+def test_check_fails_on_a_nan_margin(monkeypatch: pytest.MonkeyPatch,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    from mobile_arm.safe_sets import Polytope
+
+    real = Polytope.barrier_values
+
+    def nan_once_moved(self: Polytope, points: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        values = np.asarray(real(self, points, radii), dtype=float)
+        return np.full_like(values, np.nan) if sys._getframe(1).f_code.co_name == "run" \
+            else values
+
+    monkeypatch.setattr(Polytope, "barrier_values", nan_once_moved)
+    assert main(["check", "--steps", "5"]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL: an edge-point margin is not a number (NaN)" in out
+    assert not out.rstrip().endswith("ok")
+
+
+def test_check_aligns_the_edge_point_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", "--steps", "2"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if "radius" in line]
+    assert len({line.index(" radius") for line in rows}) == 1
+    assert "-0.0000" not in "".join(rows)
