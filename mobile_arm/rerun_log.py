@@ -32,6 +32,7 @@ import functools
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -233,13 +234,23 @@ def _encode_points(kind: str, X: np.ndarray) -> pa.Array:
 
 
 # -- robot ----------------------------------------------------------------------------------------
+def _margin_palette(levels: int = 256) -> np.ndarray:
+    """(levels, 3) uint8: red (230, 0, 40) at 0, yellow halfway, green (0, 200, 40) at 1."""
+    s = np.linspace(0.0, 1.0, levels)
+    red = np.minimum(230.0, 460.0 * (1.0 - s))
+    green = np.minimum(200.0, 400.0 * s)
+    return np.round(np.stack([red, green, np.full(levels, 40.0)], axis=1)).astype(np.uint8)
+
+
+_PALETTE = _margin_palette()
+
+
 def margin_colors(margins: np.ndarray) -> np.ndarray:
-    """(k, 3) uint8 colours: red at a margin ≤ 0, yellow halfway, green at ≥ `MARGIN_FULL` (m)."""
-    s = np.clip(np.asarray(margins, dtype=float) / MARGIN_FULL, 0.0, 1.0)
-    s = np.nan_to_num(s, nan=0.0)
-    red = np.where(s < 0.5, 230.0, 230.0 * (1.0 - s) * 2.0)
-    green = np.where(s < 0.5, 400.0 * s, 200.0)
-    return np.stack([red, green, np.full_like(s, 40.0)], axis=1).astype(np.uint8)
+    """(k, 3) uint8 colours: red at a margin ≤ 0 (or NaN), yellow halfway, green at ≥
+    `MARGIN_FULL` (m)."""
+    m = np.asarray(margins, dtype=float)
+    s = np.minimum(np.where(m > 0.0, m, 0.0) * (1.0 / MARGIN_FULL), 1.0)  # NaN > 0 is False
+    return _PALETTE[(s * (len(_PALETTE) - 1) + 0.5).astype(np.intp)]
 
 
 def log_robot_model(stream: rr.RecordingStream, robot: MobileArm) -> None:
@@ -305,33 +316,54 @@ def _geometry(robot: MobileArm) -> list[tuple[int, pin.SE3, Any]]:
     return out
 
 
+@dataclass(frozen=True)
+class _Drawing:
+    """What `robot_rows` needs of a model, worked out once: link index pairs (l, 2) and radii
+    (l,), the tool frame id (None without one), the joints carrying geometry and their paths."""
+
+    links: np.ndarray
+    link_radii: np.ndarray
+    tool: int | None
+    joints: tuple[int, ...]
+    paths: tuple[str, ...]
+
+
+@functools.lru_cache(maxsize=8)
+def _drawing(robot: MobileArm) -> _Drawing:
+    model = robot.model
+    joints = _geometry_joints(robot)
+    return _Drawing(
+        links=np.array(robot.links, dtype=np.intp).reshape(-1, 2),
+        link_radii=np.asarray(robot.link_radii, dtype=float),
+        tool=model.getFrameId("tool") if model.existFrame("tool") else None,
+        joints=joints,
+        paths=tuple(f"world/robot/model/{model.names[j]}" for j in joints),
+    )
+
+
 def robot_rows(cols: TickColumns, robot: MobileArm, q: np.ndarray,
                margins: np.ndarray | None = None) -> None:
     """Edge points and links (coloured by `margins` (k,) m when given), the tool point and the
     joint transforms of ``world/robot/model`` at q (nq,)."""
+    d = _drawing(robot)
     P = robot.positions(robot.check_configuration(q))
     k = len(P)
     colors = margin_colors(margins) if margins is not None else np.full((k, 3), 230, np.uint8)
     cols.row("world/robot/edge_points", {"Points3D:positions": P, "Points3D:colors": colors}, k)
-    links = np.array(robot.links, dtype=int).reshape(-1, 2)
-    if len(links):
-        worse = links[:, 0] if margins is None else np.where(
-            margins[links[:, 0]] <= margins[links[:, 1]], links[:, 0], links[:, 1])
-        cols.row("world/robot/links", {
-            "LineStrips3D:strips": P[links],
-            "LineStrips3D:radii": np.asarray(robot.link_radii, dtype=float),
-            "LineStrips3D:colors": colors[worse],
-        }, len(links))
+    if len(d.links):
+        a, b = d.links[:, 0], d.links[:, 1]
+        worse = a if margins is None else np.where(margins[a] <= margins[b], a, b)
+        cols.row("world/robot/links", {"LineStrips3D:strips": P[d.links],
+                                       "LineStrips3D:radii": d.link_radii,
+                                       "LineStrips3D:colors": colors[worse]}, len(d.links))
     model, data = robot.model, robot.data
-    if model.existFrame("tool"):
-        tool = pin.updateFramePlacement(model, data, model.getFrameId("tool"))
+    if d.tool is not None:
+        tool = pin.updateFramePlacement(model, data, d.tool)
         cols.row("world/robot/tool", {"Points3D:positions": np.array([tool.translation])})
-    for j in _geometry_joints(robot):  # copies: Pinocchio's placements are views into its data
-        M = data.oMi[j]
-        cols.row(f"world/robot/model/{model.names[j]}", {
-            "Transform3D:translation": np.array([M.translation]),
-            "Transform3D:mat3x3": np.array([M.rotation]),
-        })
+    for j, path in zip(d.joints, d.paths, strict=True):
+        M = data.oMi[j]  # copies below: Pinocchio's placements are views into its data
+        cols.row(path, {"Transform3D:translation": np.array([M.translation]),
+                        "Transform3D:mat3x3": np.array([M.rotation])})
 
 
 @functools.lru_cache(maxsize=8)
