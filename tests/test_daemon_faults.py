@@ -51,7 +51,7 @@ def run_with(rig_factory, inject, **kw) -> tuple[Rig, int, list[float]]:  # noqa
     rig = rig_factory(hook=hook, **kw)
     holder.append(rig)
     code = rig.daemon.run()
-    assert when, "the fault was never injected"
+    assert when, f"the fault was never injected: {rig.out.getvalue()[-1500:]}"
     return rig, code, when
 
 
@@ -86,12 +86,11 @@ def test_corrupted_arm_replies_stop_both(rig_factory) -> None:  # noqa: F811
     rig, code, (t,) = run_with(rig_factory, corrupt)
     assert code == ExitCode.FAULT
     stop = the_stop(rig)
-    # An unreadable reply to a streamed line is a driver fault; an unreadable status reply
-    # leaves the tick waiting for one, which the overrun watchdog stops.
-    assert (stop["source"], "ProtocolError" in stop["reason"]) in (
-        ("arm driver", True), ("loop overrun", False)), stop
+    # An unreadable reply to a streamed line is a driver fault (a protocol error, or a line
+    # left unacknowledged); unreadable status replies leave the state stale.
+    assert stop["source"] in ("arm driver", "state"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    assert trigger - t <= 3 * PERIOD, "the fault was noticed late"  # next tick + overrun
+    assert trigger - t <= 0.25 + 2 * PERIOD, "the fault was noticed late"  # state_timeout
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
     assert arm_holds(rig, t), "the arm got no feed hold"
 
@@ -114,7 +113,7 @@ def test_camera_stall_is_a_stale_perception_fault(rig_factory) -> None:  # noqa:
     stalled: list[float] = []
 
     def stall(r: Rig) -> None:
-        r.daemon.source.stall()
+        r.camera.stall()
         stalled.append(time.monotonic())
 
     rig, code, _ = run_with(rig_factory, stall, perception_timeout=0.3)
@@ -128,12 +127,12 @@ def test_camera_stall_is_a_stale_perception_fault(rig_factory) -> None:  # noqa:
 
 
 def test_loop_overrun_stops_and_nothing_is_sent_after(rig_factory) -> None:  # noqa: F811
-    rig, code, (t,) = run_with(rig_factory, lambda r: time.sleep(0.15))
+    rig, code, (t,) = run_with(rig_factory, lambda r: time.sleep(0.3), overrun=3.0)
     assert code == ExitCode.FAULT
     stop = the_stop(rig)
     assert stop["source"] == "loop overrun", stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    assert trigger < t + 0.15 - 0.05  # tripped while the tick was still stuck
+    assert trigger < t + 0.3 - 0.1  # tripped while the tick was still stuck
     stop_t = assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base") + trigger
     assert_stopped_within_period(arm_holds(rig, trigger), trigger, "arm feed hold")
     assert not base_moves(rig, stop_t)
@@ -161,14 +160,14 @@ def test_odometry_jump_is_a_state_fault(rig_factory) -> None:  # noqa: F811
 
 
 def test_muted_arm_stops_the_loop(rig_factory) -> None:  # noqa: F811
-    """The status query waits for a reply that does not come: the overrun watchdog (or the
-    driver's acknowledgement timeout, whichever is first) stops the robot."""
+    """No replies: the arm's status goes stale (or the driver's acknowledgement timeout fires,
+    whichever is first) and the robot stops."""
     rig, code, (t,) = run_with(rig_factory, lambda r: r.world.arm.mute(3.0))
     assert code == ExitCode.FAULT
     stop = the_stop(rig)
-    assert stop["source"] in ("loop overrun", "arm driver"), stop
+    assert stop["source"] in ("state", "arm driver"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    assert trigger - t <= 3 * PERIOD
+    assert trigger - t <= 0.25 + 2 * PERIOD  # ack_timeout
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
 
 

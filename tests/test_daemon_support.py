@@ -25,7 +25,7 @@ from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import DaemonConfig, Settings
 from mobile_arm.runtime.daemon import Daemon, Mission
 from mobile_arm.runtime.states import EventLog
-from mobile_arm.runtime.world import SimWorld
+from mobile_arm.runtime.world import SimCamera, SimWorld
 from mobile_arm.safe_sets import Polytope
 from perception.config import PerceptionConfig
 from perception.frame import Intrinsics
@@ -34,7 +34,7 @@ PERIOD = 0.02
 OBSTACLE = Box.from_yaw(np.array([1.1, 0.0, 0.15]), np.array([0.12, 0.2, 0.15]), 0.2)
 ROOM = Polytope.from_box(np.array([-1.0, -1.0, -0.01]), np.array([0.85, 1.5, 1.2]))
 DRIVERS = DriversConfig(reply_timeout=1.0, banner_timeout=0.5, homing_timeout=5.0,
-                        status_period=PERIOD)
+                        status_period=PERIOD / 2)
 
 
 @dataclass
@@ -78,7 +78,10 @@ class GoTo:
 
 
 def settings(**daemon: Any) -> Settings:
-    cfg = {"camera": "synthetic", "perceive_timeout": 4.0, "run_timeout": 10.0, **daemon}
+    """Test settings: a loop overrun is 5 periods (CI machines are shared: the overrun test
+    sets its own), perception may take 8 s to start (a spawned worker on a busy machine)."""
+    cfg = {"camera": "synthetic", "perceive_timeout": 8.0, "run_timeout": 10.0, "overrun": 5.0,
+           **daemon}
     return Settings(Config(), DaemonConfig(**cfg), DRIVERS, PerceptionConfig())
 
 
@@ -90,6 +93,7 @@ class Rig:
     daemon: Daemon
     out: io.StringIO
     controller: GoTo
+    camera: SimCamera
 
     @property
     def log(self) -> EventLog:
@@ -116,9 +120,11 @@ def make_rig(robot: MobileArm, *, goal: tuple[float, float] = (0.0, 0.35),
             raise
 
     out = io.StringIO()
-    camera = world.camera(Intrinsics.d435(160, 120), fps=10.0)
-    d = Daemon(settings(**daemon), robot, mission, connect, camera, log=EventLog(out))
-    return Rig(world, d, out, controller)
+    s = settings(**daemon)
+    camera = world.camera(s.perception, Intrinsics.d435(160, 120))
+    d = Daemon(s, robot, mission, connect, camera.spec, truth=camera.true_pose,
+               log=EventLog(out))
+    return Rig(world, d, out, controller, camera)
 
 
 @pytest.fixture

@@ -1,29 +1,50 @@
-"""The perception thread: frames → obstacle map at camera rate, beside the control loop.
+"""Perception beside the control loop: frames → obstacle map at camera rate, in its own process.
 
-`CameraThread` runs `perception.PerceptionLoop.step` (which never raises) every 1 / rate s and
-publishes a `MapSnapshot`; the control loop and the watchdog read the latest one. The camera
-pose of each frame comes from the caller's `pose` function: FK of the state the drivers
-reported, as on the robot.
+The camera, the detector and the obstacle map run in a worker process (so their numpy and
+OpenCV work never holds the control loop's interpreter lock); `CameraThread`, on the daemon's
+side, asks it for one frame at a time with the camera pose it estimates (FK of the state the
+drivers reported, as on the robot) and publishes the answer as a `MapSnapshot`. A synthetic
+camera renders in the worker from the true camera pose the caller supplies (`truth`); `truth`
+returning None is a stalled camera: no frame.
 """
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing as mp
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from mobile_arm.box import Box
-from perception.loop import PerceptionLoop, Step
+
+START_TIMEOUT = 30.0  # s for the worker to import and open the camera
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """How the worker builds its frame source (picklable): kind "realsense" (`realsense`
+    settings), "file" (recorded frames at `path`) or "synthetic" (`scene` rendered with
+    `intrinsics`, `noise`, `seed` from the true pose of each request)."""
+
+    kind: str
+    perception: Any  # perception.config.PerceptionConfig
+    path: str = ""
+    scene: Any = None  # perception.synthetic.Scene
+    intrinsics: Any = None  # perception.frame.Intrinsics
+    noise: Any = None  # perception.synthetic.NoiseModel
+    seed: int = 0
 
 
 @dataclass(frozen=True)
 class MapSnapshot:
     """The obstacle map as last published: inflated world boxes, the target point (3,) or None,
     when the map was last updated by a usable frame (monotonic s, None: never), a version
-    number that grows with each usable update, and per-frame timing (ms)."""
+    number that grows with each usable update, and the last frame's status and timing (ms)."""
 
     obstacles: tuple[Box, ...] = ()
     target: np.ndarray | None = None
@@ -35,17 +56,19 @@ class MapSnapshot:
 
 
 class CameraThread:
-    """Runs a `PerceptionLoop` at `rate` Hz in a daemon thread."""
+    """Drives the perception worker at `rate` Hz. `pose()` gives the estimated world_T_camera
+    (4, 4) or None; `truth()` the true one for a synthetic camera (None: stalled)."""
 
-    def __init__(self, loop: PerceptionLoop, rate: float,
+    def __init__(self, spec: CameraSpec, rate: float, pose: Callable[[], np.ndarray | None],
+                 truth: Callable[[], np.ndarray | None] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        self.loop = loop
-        self.rate = rate
-        self.clock = clock
+        self.spec, self.rate, self.pose, self.truth, self.clock = spec, rate, pose, truth, clock
         self._snapshot = MapSnapshot()
         self._lock = threading.Lock()
         self._running = False
         self._thread: threading.Thread | None = None
+        self._process: Any = None
+        self._conn: Any = None
 
     def latest(self) -> MapSnapshot:
         with self._lock:
@@ -57,6 +80,12 @@ class CameraThread:
         return None if updated is None else now - updated
 
     def start(self) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._process = ctx.Process(target=_worker, args=(child, self.spec), name="perception",
+                                    daemon=True)
+        self._process.start()
+        child.close()
         self._running = True
         self._thread = threading.Thread(target=self._run, name="perception", daemon=True)
         self._thread.start()
@@ -66,28 +95,139 @@ class CameraThread:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
-        self.loop.close()
+        if self._process is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self._conn.send(None)
+            self._process.join(timeout=2.0)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(timeout=1.0)
+            self._conn.close()
+            self._process = None
 
     def _run(self) -> None:
+        if not self._wait_ready():
+            return
         next_t = self.clock()
         while self._running:
-            t0 = time.perf_counter()
-            step = self.loop.step()
-            ms = 1e3 * (time.perf_counter() - t0)
-            self._publish(step, ms)
+            request = self._request()
+            if request is not None:
+                try:
+                    self._conn.send(request)
+                    self._publish(*self._conn.recv())
+                except (EOFError, OSError) as e:
+                    self._set_status(f"perception process died: {type(e).__name__}")
+                    return
             next_t = max(next_t + 1.0 / self.rate, self.clock())
             time.sleep(max(0.0, next_t - self.clock()))
 
-    def _publish(self, step: Step, ms: float) -> None:
+    def _wait_ready(self) -> bool:
+        """Wait for the worker's hello (its camera opened) or its error."""
+        deadline = self.clock() + START_TIMEOUT
+        while self._running and self.clock() < deadline:
+            if self._conn.poll(0.05):
+                try:
+                    ok, message = self._conn.recv()
+                except (EOFError, OSError):
+                    ok, message = False, "perception process died while starting"
+                if not ok:
+                    self._set_status(message)
+                return ok
+        self._set_status(f"perception process did not start within {START_TIMEOUT} s")
+        return False
+
+    def _request(self) -> tuple[np.ndarray | None, np.ndarray | None] | None:
+        """(estimated pose, true pose) for the next frame; None: no frame this cycle."""
+        true = None
+        if self.truth is not None:
+            true = self.truth()
+            if true is None:
+                return None
+        return self.pose(), true
+
+    def _set_status(self, status: str) -> None:
         old = self.latest()
-        updated = self.loop.map.last_update
-        fresh = updated is not None and updated != old.updated
-        timing = dict(step.detection.timing) if step.detection is not None else {}
-        timing["perception"] = ms
-        status = f"{step.status}: {step.message}" if step.message else str(step.status)
-        new = MapSnapshot(
-            tuple(step.obstacles) if fresh else old.obstacles,
-            step.target if step.target is not None else old.target,
-            updated, old.version + int(fresh), old.frames + 1, status, timing)
+        new = MapSnapshot(old.obstacles, old.target, old.updated, old.version, old.frames,
+                          status, old.timing_ms)
         with self._lock:
             self._snapshot = new
+
+    def _publish(self, obstacles: tuple[Box, ...], target: np.ndarray | None,
+                 updated: float | None, status: str, timing: dict[str, float]) -> None:
+        old = self.latest()
+        fresh = updated is not None and updated != old.updated
+        new = MapSnapshot(obstacles if fresh else old.obstacles,
+                          target if target is not None else old.target, updated,
+                          old.version + int(fresh), old.frames + 1, status, timing)
+        with self._lock:
+            self._snapshot = new
+
+
+class _RequestedSource:
+    """Worker-side frame source: the real one, or the synthetic camera at the requested pose."""
+
+    def __init__(self, spec: CameraSpec) -> None:
+        self.spec = spec
+        self.true_pose: np.ndarray | None = None
+        self._count = 0
+        if spec.kind == "synthetic":
+            self._rng = np.random.default_rng(spec.seed)
+            self._device = None
+        elif spec.kind == "file":
+            from perception.sources import FileSource
+
+            self._device = FileSource(spec.path, loop=True)
+        elif spec.kind == "realsense":
+            from perception.realsense import RealSenseSource
+
+            self._device = RealSenseSource(spec.perception.realsense)
+        else:
+            raise ValueError(f"unknown camera kind {spec.kind!r}")
+
+    def read(self, timeout: float = 1.0) -> Any:
+        if self._device is not None:
+            return self._device.read(timeout)
+        from perception.synthetic import render
+
+        n = self._count
+        self._count += 1
+        return render(self.spec.scene, self.true_pose, self.spec.intrinsics, self.spec.noise,
+                      self._rng, time.monotonic(), n)
+
+    def close(self) -> None:
+        if self._device is not None:
+            self._device.close()
+
+
+def _worker(conn: Any, spec: CameraSpec) -> None:
+    """Perception process: one frame per request (estimated pose, true pose) → map answer."""
+    try:
+        from perception.loop import PerceptionLoop
+
+        source = _RequestedSource(spec)
+        estimate: list[np.ndarray | None] = [None]
+
+        def pose(frame: Any) -> np.ndarray:
+            if estimate[0] is None:
+                raise ValueError("no robot state read yet")
+            return estimate[0]
+
+        loop = PerceptionLoop(source, pose=pose, config=spec.perception)
+    except Exception as e:
+        conn.send((False, f"camera failed to start: {type(e).__name__}: {e}"))
+        return
+    conn.send((True, ""))
+    try:
+        while (request := conn.recv()) is not None:
+            estimate[0], source.true_pose = request
+            t0 = time.perf_counter()
+            step = loop.step()
+            timing = dict(step.detection.timing) if step.detection is not None else {}
+            timing["perception"] = 1e3 * (time.perf_counter() - t0)
+            status = f"{step.status}: {step.message}" if step.message else str(step.status)
+            conn.send((tuple(step.obstacles), step.target, loop.map.last_update, status,
+                       timing))
+    except (EOFError, OSError, KeyboardInterrupt):
+        pass
+    finally:
+        loop.close()

@@ -37,7 +37,7 @@ class DaemonConfig:
     home: bool = True  # run the arm's homing cycle before anything moves
     grasp: bool = True  # after reaching the goal region, grasp the target (needs [goal] target)
     perception_timeout: float = 0.5  # obstacle map older than this while moving: fault (s)
-    state_timeout: float = 0.15  # arm status or base feedback older than this: fault (s)
+    state_timeout: float = 0.25  # arm status or base feedback older than this: fault (s)
     state_jump: float = 0.05  # reported q moving more than this beyond 2 v_max dt per tick (m, rad)
     overrun: float = 1.5  # a tick still running this many periods after its start: fault
     brake_timeout: float = 1.0  # the filter braking this long without recovering: fault (s)

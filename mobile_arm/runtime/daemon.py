@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import math
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -28,14 +29,15 @@ from drivers.errors import DriverError, DriverTimeout
 from mobile_arm.box import Box
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.robot import MobileArm
-from mobile_arm.runtime.camera import CameraThread, MapSnapshot
+from mobile_arm.runtime.camera import CameraSpec, CameraThread, MapSnapshot
 from mobile_arm.runtime.config import Settings
 from mobile_arm.runtime.safety import ARM_JOINTS, Actuators, Supervisor
 from mobile_arm.runtime.states import EventLog, ExitCode, Fault, State, StateMachine
-from perception.loop import PerceptionLoop
-from perception.sources import Source
 
-STAGES = ("state", "map", "controller", "filter", "send", "record")
+STAGES = ("state", "controller", "filter", "send", "record")
+# Python hands the GIL over every this many s (default 5 ms): short, so that the drivers'
+# reader threads answer the control loop while the perception thread computes.
+SWITCH_INTERVAL = 0.0005
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
 
 
@@ -112,16 +114,21 @@ class _Clock:
 
 
 class Daemon:
-    """One run of the robot. `connect()` returns (arm, base) drivers (`drivers.contracts`)."""
+    """One run of the robot. `connect()` returns (arm, base) drivers (`drivers.contracts`);
+    `camera` is the perception worker's frame source, `truth` the true camera pose of a
+    synthetic one (see `camera.CameraThread`)."""
 
     def __init__(self, settings: Settings, robot: MobileArm, mission: Mission,
-                 connect: Callable[[], tuple[Any, Any]], source: Source, *,
+                 connect: Callable[[], tuple[Any, Any]], camera: CameraSpec, *,
+                 truth: Callable[[], np.ndarray | None] | None = None,
                  recorder: Any = None, log: EventLog | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.settings, self.robot, self.mission = settings, robot, mission
         self.cfg = settings.daemon
         self.period = settings.core.filter.dt
-        self.connect, self.source, self.recorder, self.clock = connect, source, recorder, clock
+        self.connect, self.camera_spec, self.truth = connect, camera, truth
+        self.recorder, self.clock = recorder, clock
+        self._fk = MobileArm(robot.model, robot.config)  # the camera thread's own FK data
         self.log = log or EventLog(clock=clock)
         if recorder is not None and getattr(recorder, "enabled", False):
             self.log.sinks.append(lambda text, level: recorder.log_text(text, level=level))
@@ -137,6 +144,7 @@ class Daemon:
         self.exit_code = ExitCode.FAULT
         self.q: np.ndarray | None = None  # last state read from the hardware
         self._q_time = 0.0
+        self._state_stamp = 0.0
         self._base_idx = np.array([robot.index(n) for n in ("base_x", "base_y", "base_yaw")])
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
         self._tick = 0
@@ -146,6 +154,8 @@ class Daemon:
         """Run the mission to its end; returns the exit code. Never raises."""
         self.log.emit("start", config=str(self.settings.source or "defaults"),
                       period_s=self.period)
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL)
         try:
             with self._signals(handle_signals):
                 self._mission()
@@ -165,6 +175,7 @@ class Daemon:
                                            f"({where.filename}:{where.lineno})"))
         finally:
             self._shutdown()
+            sys.setswitchinterval(switch)
         return int(self.exit_code)
 
     def _mission(self) -> None:
@@ -172,7 +183,8 @@ class Daemon:
         self.arm, self.base = self.connect()
         self.actuators = Actuators(self.robot, self.arm, self.base, self.period, self.clock)
         self.supervisor = Supervisor(self.cfg, self.period, self.actuators, self.log,
-                                     perception_age=self._perception_age, clock=self.clock)
+                                     perception_age=self._perception_age,
+                                     state_age=self._state_age, clock=self.clock)
         self.supervisor.watch("arm", self.arm)
         self.supervisor.watch("base", self.base)
         self.supervisor.start()
@@ -211,9 +223,8 @@ class Daemon:
 
     def _perceive(self) -> MapSnapshot:
         """Start the perception thread; wait (robot still, state watched) for a fresh map."""
-        loop = PerceptionLoop(self.source, pose=self._camera_pose,
-                              config=self.settings.perception, clock=self.clock)
-        self.camera = CameraThread(loop, self.cfg.camera_rate, self.clock)
+        self.camera = CameraThread(self.camera_spec, self.cfg.camera_rate, self._camera_pose,
+                                   self.truth, self.clock)
         self.camera.start()
         deadline = self.clock() + self.cfg.perceive_timeout
         while True:
@@ -226,22 +237,32 @@ class Daemon:
                               target=snap.target)
                 return snap
             if self.clock() > deadline:
-                what = "a usable obstacle map" if not fresh else "the grasp target"
+                what = "usable obstacle map" if not fresh else "grasp target"
                 raise Fault("perception", f"no {what} within {self.cfg.perceive_timeout} s "
                                           f"({snap.frames} frames, last: {snap.status})")
             time.sleep(self.period)
 
     def _drive(self, controller: Controller, snap: MapSnapshot) -> Any:
-        """Tick `controller` at the control period until it is done; returns its last step."""
+        """Tick `controller` at the control period until it is done; returns its last step.
+        A changed map is handed to the controller between ticks, the robot braked, so that a
+        rebuild of its regions (tens of ms) is not a loop overrun."""
         assert self.supervisor is not None and self.actuators is not None
         given = tuple(snap.obstacles)
         version = snap.version
+        step = self._prime(controller, None)
         braking_since: float | None = None
-        t_start = self.clock()
-        next_t = t_start
+        t_start = next_t = self.clock()
         safe_set = None
-        while True:
+        while not step.done:
             self._check_tripped()
+            snap = self.camera.latest() if self.camera is not None else snap
+            if snap.version != version and obstacles_changed(given, snap.obstacles):
+                given = tuple(snap.obstacles)
+                step = self._prime(controller, given)
+                next_t = self.clock()
+                if step.done:
+                    break
+            version = snap.version
             now = self.clock()
             if now < next_t:
                 time.sleep(next_t - now)
@@ -249,15 +270,8 @@ class Daemon:
             self.supervisor.tick_begin(t0)
             self.stats.jitter_ms.append(1e3 * (t0 - next_t))
             sw = _Clock(self.stats)
-            q = self.read_state()
+            q = self.read_state(query=False)
             sw.lap("state")
-            snap = self.camera.latest() if self.camera is not None else snap
-            changed = snap.version != version and obstacles_changed(given, snap.obstacles)
-            version = snap.version
-            sw.lap("map")
-            if changed:
-                given = tuple(snap.obstacles)
-                controller.update_obstacles(given)
             step = controller.step(q)
             sw.lap("controller")
             res = self.filter.filter(q, step.u_nominal, step.safe_set)
@@ -265,8 +279,7 @@ class Daemon:
             self.actuators.send(res, q)
             sw.lap("send")
             braking_since = self._brake_watch(res, braking_since, t0)
-            self._record(q, step, res, given if changed else None,
-                         step.safe_set if step.safe_set is not safe_set else None)
+            self._record(q, step, res, step.safe_set if step.safe_set is not safe_set else None)
             safe_set = step.safe_set
             sw.lap("record")
             self.supervisor.tick_end()
@@ -274,24 +287,41 @@ class Daemon:
             self.stats.tick_ms.append(1e3 * (t1 - t0))
             self.stats.ticks += 1
             self._tick += 1
-            if step.done:
-                self.log.emit("phase_end", outcome=step.outcome, reason=step.reason,
-                              ticks=self._tick, q=q)
-                return step
             if t1 - t_start > self.cfg.run_timeout:
-                step.outcome, step.reason = "timeout", f"not done within {self.cfg.run_timeout} s"
-                return step
+                step.done, step.outcome = True, "timeout"
+                step.reason = f"not done within {self.cfg.run_timeout} s"
             next_t += self.period
             if t1 > next_t:  # this tick overran its period: start the next at once
                 self.stats.late_ticks += 1
                 next_t = t1
+        self.log.emit("phase_end", outcome=step.outcome, reason=step.reason, ticks=self._tick,
+                      q=self.q)
+        return step
+
+    def _prime(self, controller: Controller, obstacles: tuple[Box, ...] | None) -> Any:
+        """Between ticks, robot braked: hand over changed obstacles and take one step from the
+        current state, which rebuilds whatever the controller derives from them; its command
+        is not sent (the next tick computes a fresh one)."""
+        assert self.actuators is not None
+        self.actuators.brake()
+        t0 = time.perf_counter()
+        if obstacles is not None:
+            controller.update_obstacles(obstacles)
+            self._record_obstacles(obstacles)
+        step = controller.step(self.read_state())
+        self.log.emit("replan", obstacles=None if obstacles is None else len(obstacles),
+                      ms=round(1e3 * (time.perf_counter() - t0), 2), done=step.done)
+        return step
 
     # -- state and watchdogs of the loop -------------------------------------------------------
-    def read_state(self) -> np.ndarray:
-        """(nq,) state from the hardware: arm joints (status query) and base odometry (wheel
-        feedback, extrapolated to now at the reported velocity). Faults when stale or jumping."""
+    def read_state(self, query: bool = True) -> np.ndarray:
+        """(nq,) state from the hardware: arm joints (a status query, or with `query` False the
+        latest status line, which the driver polls every tick while streaming) and base
+        odometry (wheel feedback, extrapolated to now at the reported velocity). Faults when
+        stale or jumping."""
         now = self.clock()
-        status = self.arm.status()
+        status = None if query else getattr(self.arm, "latest_status", None)
+        status = status if status is not None else self.arm.status()
         if status.state is ArmState.ALARM and self.sm.state is not State.CONNECT:
             raise Fault("arm", "the Mirobot reports Alarm")
         fb = self.base.feedback()
@@ -309,6 +339,7 @@ class Daemon:
         q[self._arm_idx] = status.joints
         self._check_jump(q, now)
         self.q, self._q_time = q, now
+        self._state_stamp = min(status.stamp, fb.stamp)
         return q
 
     def _first_state(self) -> None:
@@ -345,14 +376,18 @@ class Daemon:
                                   f"{res.status.value}: {res.conflict}")
         return since
 
+    def _state_age(self, now: float) -> float | None:
+        """Age (s) of the older of the two reports the last state was made of."""
+        return None if self.q is None else now - self._state_stamp
+
     def _perception_age(self, now: float) -> float | None:
         return None if self.camera is None else self.camera.age(now)
 
-    def _camera_pose(self, frame: Any) -> np.ndarray:
-        """world_T_camera of a frame: FK of the last state the hardware reported."""
-        if self.q is None:
-            raise ValueError("no robot state read yet")
-        return self.robot.frame_pose("camera", self.q)
+    def _camera_pose(self) -> np.ndarray | None:
+        """world_T_camera (4, 4) for the next frame: FK of the last state the hardware
+        reported (None before the first)."""
+        q = self.q
+        return None if q is None else self._fk.frame_pose("camera", q)
 
     def _check_tripped(self) -> None:
         if self.supervisor is not None and self.supervisor.tripped:
@@ -432,18 +467,23 @@ class Daemon:
                 **self.stats.summary()}
 
     # -- recording and signals -----------------------------------------------------------------
-    def _record(self, q: np.ndarray, step: Any, res: Any, obstacles: Sequence[Box] | None,
-                safe_set: Any) -> None:
-        rec = self.recorder
-        if rec is None or not getattr(rec, "enabled", False):
+    @property
+    def _recording(self) -> bool:
+        return self.recorder is not None and bool(getattr(self.recorder, "enabled", False))
+
+    def _record(self, q: np.ndarray, step: Any, res: Any, safe_set: Any) -> None:
+        if not self._recording:
             return
+        rec = self.recorder
         rec.set_time(self._tick, self._tick * self.period)
-        rec.log_robot(self.robot, q)
+        rec.log_robot(self.robot, q, res.margins)
         rec.log_filter(self.robot, step.u_nominal, res, self.stats.wall_ms["filter"][-1])
-        if obstacles is not None:
-            rec.log_obstacles(list(obstacles))
         if safe_set is not None:
             rec.log_safe_set(safe_set)
+
+    def _record_obstacles(self, obstacles: Sequence[Box]) -> None:
+        if self._recording:
+            self.recorder.log_obstacles(list(obstacles))
 
     @contextlib.contextmanager
     def _signals(self, enabled: bool) -> Iterator[None]:

@@ -8,7 +8,8 @@ stop is followed by the stop bytes again, so a stop is always the last thing on 
 `Supervisor` is a thread polling at `daemon.supervisor_period`: a stop request (SIGTERM /
 SIGINT), a driver's sticky fault (lost serial line, alarm, timeout, unreadable reply), a tick
 overrunning `daemon.overrun` periods and a stale obstacle map while moving each trip the safe
-stop at once, from this thread, whatever the control loop is doing.
+stop at once, from this thread, whatever the control loop is doing; so does the control loop
+reading no state from the hardware for `daemon.state_timeout` while moving.
 """
 
 from __future__ import annotations
@@ -74,6 +75,14 @@ class Actuators:
             self._stop_bytes()
         return u
 
+    def brake(self) -> None:
+        """The filter's braking command u = 0 for the coming period: a zero base frame (the arm
+        is streamed one period at a time, so it stops at the end of its last block)."""
+        if not self.stopped:
+            self.base.send_velocity(np.zeros(3))
+            if self.stopped:
+                self._stop_bytes()
+
     def safe_stop(self) -> tuple[float, list[str]]:
         """Zero base velocity and arm feed hold, once; returns (time written, notes on what
         could not be sent because that driver had already stopped or lost its line)."""
@@ -98,10 +107,11 @@ class Supervisor:
 
     def __init__(self, cfg: DaemonConfig, period: float, actuators: Actuators, log: EventLog,
                  *, perception_age: Callable[[float], float | None] | None = None,
+                 state_age: Callable[[float], float | None] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.cfg, self.period, self.actuators, self.log, self.clock = (
             cfg, period, actuators, log, clock)
-        self.perception_age = perception_age
+        self.perception_age, self.state_age = perception_age, state_age
         self.moving = False  # perception watchdog armed (navigate, grasp)
         self.trip_record: Trip | None = None
         self._tick_start: float | None = None
@@ -183,6 +193,12 @@ class Supervisor:
         if start is not None and now - start > limit:
             return Fault("loop overrun", f"a tick has run {1e3 * (now - start):.1f} ms, limit "
                                          f"{1e3 * limit:.1f} ms"), start + limit, None
+        if self.moving and self.state_age is not None:
+            age = self.state_age(now)
+            limit = self.cfg.state_timeout
+            if age is not None and age > limit:
+                return (Fault("state", f"no state read from the hardware for {age:.3f} s, "
+                                       f"limit {limit} s"), now - age + limit, None)
         if self.moving and self.perception_age is not None:
             age = self.perception_age(now)
             timeout = self.cfg.perception_timeout

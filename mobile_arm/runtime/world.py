@@ -22,9 +22,11 @@ from drivers.sim.mirobot import MirobotSim
 from mobile_arm.box import Box
 from mobile_arm.mecanum import MecanumKinematics
 from mobile_arm.robot import MobileArm
+from mobile_arm.runtime.camera import CameraSpec
 from mobile_arm.runtime.safety import ARM_JOINTS
-from perception.frame import Frame, Intrinsics
-from perception.synthetic import NoiseModel, Scene, SceneObject, render
+from perception.config import PerceptionConfig
+from perception.frame import Intrinsics
+from perception.synthetic import NoiseModel, Scene, SceneObject
 
 
 def compose(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -40,19 +42,21 @@ class SimWorld:
     def __init__(self, robot: MobileArm, start_q: np.ndarray, obstacles: Sequence[Box],
                  target_box: Box | None = None, *, drivers: DriversConfig | None = None,
                  homing_time: float = 0.2, seed: int = 0) -> None:
-        self.robot = robot
+        self.robot = MobileArm(robot.model, robot.config)  # own FK data: used from threads
         self.start_q = robot.check_configuration(start_q).copy()
         self.obstacles = tuple(obstacles)
         self.target_box = target_box
         self._base_idx = np.array([robot.index(n) for n in ("base_x", "base_y", "base_yaw")])
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
         self.arm = MirobotSim(drivers, homing_time=homing_time, seed=seed)
-        self.arm.position[:6] = np.degrees(self.start_q[self._arm_idx])
         self.base = MecanumSim(MecanumKinematics.from_config(robot.config.mecanum), seed=seed)
-        objects = [SceneObject(b, "red") for b in self.obstacles]
+        objects = [SceneObject(b, "red") for b in self.obstacles if b is not target_box]
         if target_box is not None:
             objects.append(SceneObject(target_box, "green"))
         self.scene = Scene(tuple(objects))
+        self.truth: list[tuple[float, np.ndarray]] = []  # (monotonic s, true q) samples
+        self._sampling = False
+        self._sampler: threading.Thread | None = None
         self.arm.start()
         self.base.start()
 
@@ -78,50 +82,65 @@ class SimWorld:
         return q
 
     def clearance(self, q: np.ndarray | None = None) -> float:
-        """Exact (coal) smallest distance (m) from the robot at q (default: true q) to every
-        obstacle and to the target; inf without obstacles."""
-        boxes = [*self.obstacles, *([self.target_box] if self.target_box is not None else [])]
+        """Exact (coal) smallest distance (m) from every body of the robot at q (default: the
+        true q now) to every obstacle but the grasp target; inf without obstacles."""
+        boxes = [b for b in self.obstacles if b is not self.target_box]
         if not boxes:
             return math.inf
         return float(self.robot.distances(self.true_q() if q is None else q, boxes).min())
 
-    def camera(self, intrinsics: Intrinsics, noise: NoiseModel | None = None,
-               seed: int = 0, fps: float = 30.0) -> SimCamera:
-        return SimCamera(self, intrinsics, noise or NoiseModel(), seed, fps)
+    def start_truth(self, period: float) -> None:
+        """Sample the true q every `period` s in a thread (into `truth`) until `close()`."""
+        def sample() -> None:
+            while self._sampling:
+                self.truth.append((time.monotonic(), self.true_q()))
+                time.sleep(period)
+
+        self._sampling = True
+        self._sampler = threading.Thread(target=sample, name="truth", daemon=True)
+        self._sampler.start()
+
+    def stop_truth(self) -> None:
+        self._sampling = False
+        if self._sampler is not None:
+            self._sampler.join(timeout=1.0)
+            self._sampler = None
+
+    def safety_report(self) -> dict[str, float | int]:
+        """Coal clearance over the sampled true trajectory: {samples, min_clearance_m,
+        collisions (samples below 0)}."""
+        self.stop_truth()
+        c = np.array([self.clearance(q) for _, q in self.truth]) if self.truth else np.zeros(0)
+        return {"samples": len(c), "min_clearance_m": float(c.min()) if len(c) else math.inf,
+                "collisions": int(np.sum(c < 0))}
+
+    def camera(self, perception: PerceptionConfig, intrinsics: Intrinsics,
+               noise: NoiseModel | None = None, seed: int = 0) -> SimCamera:
+        """The synthetic RGB-D camera on the arm, seeing this world."""
+        return SimCamera(self, CameraSpec("synthetic", perception, scene=self.scene,
+                                          intrinsics=intrinsics, noise=noise or NoiseModel(),
+                                          seed=seed))
 
     def close(self) -> None:
+        self.stop_truth()
         self.arm.stop()
         self.base.stop()
 
 
 class SimCamera:
-    """A perception `Source`: renders the world from the true camera pose; `stall(seconds)`
-    makes it deliver nothing (a frozen USB camera)."""
+    """The synthetic camera: `spec` for the perception worker, `true_pose()` the true camera
+    pose of the next frame; `stall(seconds)` makes it deliver nothing (a frozen USB camera)."""
 
-    def __init__(self, world: SimWorld, intrinsics: Intrinsics, noise: NoiseModel, seed: int,
-                 fps: float) -> None:
-        self.world, self.intrinsics, self.noise, self.fps = world, intrinsics, noise, fps
-        self._rng = np.random.default_rng(seed)
-        self._count = 0
+    def __init__(self, world: SimWorld, spec: CameraSpec) -> None:
+        self.world, self.spec = world, spec
+        self._fk = MobileArm(world.robot.model, world.robot.config)  # own FK data: a thread
         self._stall_until = 0.0
-        self._lock = threading.Lock()
 
     def stall(self, seconds: float = math.inf) -> None:
-        with self._lock:
-            self._stall_until = time.monotonic() + seconds
+        self._stall_until = time.monotonic() + seconds
 
-    def read(self, timeout: float = 1.0) -> Frame | None:
-        """The next frame, or None after `timeout` s while stalled."""
-        with self._lock:
-            stall_until = self._stall_until
-        if time.monotonic() < stall_until:
-            time.sleep(min(timeout, stall_until - time.monotonic()))
+    def true_pose(self) -> np.ndarray | None:
+        """(4, 4) world_T_camera from the simulators' true state; None while stalled."""
+        if time.monotonic() < self._stall_until:
             return None
-        pose = self.world.robot.frame_pose("camera", self.world.true_q())
-        n = self._count
-        self._count += 1
-        return render(self.world.scene, pose, self.intrinsics, self.noise, self._rng,
-                      time.monotonic(), n)
-
-    def close(self) -> None:
-        """Nothing to release."""
+        return self._fk.frame_pose("camera", self.world.true_q())
