@@ -28,6 +28,9 @@ TOOL_STATES = ("off", "suction", "blow", "gripper_open", "gripper_closed")  # dr
 DRIVE_PERIOD = 0.05  # s between base commands while driving (20 Hz)
 SETTLE_TIMEOUT = 2.0  # s to wait for the base to stand still after the stop
 PRINT_PERIOD = 1.0  # s between progress lines
+STILL = 1e-3  # m/s, rad/s: a measured (or commanded) speed below this is standing still
+MOVE_CHECK_AFTER = 0.3  # s of driving after which no measured motion is a failure (20 Hz, ramp)
+MOTORS_DISABLED = "DISABLED by the controller (enable switch off or fault)"
 UNLOCK_HINT = "run `mobile-arm arm home` (or `mobile-arm arm unlock` to move without homing)"
 
 
@@ -91,11 +94,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     drive.set_defaults(run=_base_drive)
     base_sub.add_parser("status", help="print one feedback frame",
                         description="Print one feedback frame.").set_defaults(run=_base_status)
+    for device, actions in (("arm", arm_sub), ("base", base_sub)):
+        for action in actions.choices.values():  # `arm status --port P` as `arm --port P status`
+            _port_args(action, device, default=argparse.SUPPRESS)
 
 
-def _port_args(p: argparse.ArgumentParser, device: str) -> None:
-    p.add_argument("--port", help=f"serial device (default: drivers.{device}_port in config)")
-    p.add_argument("--baud", type=_baud, help=f"baud rate (default: drivers.{device}_baud)")
+def _port_args(p: argparse.ArgumentParser, device: str, default: Any = None) -> None:
+    """--port and --baud on `p`; an action's (default SUPPRESS) keeps its command's value."""
+    p.add_argument("--port", default=default,
+                   help=f"serial device (default: drivers.{device}_port in config)")
+    p.add_argument("--baud", type=_baud, default=default,
+                   help=f"baud rate (default: drivers.{device}_baud)")
 
 
 def _baud(text: str) -> int:
@@ -354,9 +363,8 @@ def _base_session(args: argparse.Namespace) -> Iterator[MecanumDriver]:
 
 def _print_feedback(fb: BaseFeedback) -> None:
     v = fb.velocity
-    moving = "moving" if any(abs(x) > 1e-3 for x in v) else "standing still"
-    motors = ("DISABLED by the controller (enable switch off or fault)" if fb.stopped
-              else "enabled")
+    moving = "moving" if any(abs(x) > STILL for x in v) else "standing still"
+    motors = MOTORS_DISABLED if fb.stopped else "enabled"
     print(f"base     {moving}, motors {motors}, battery {fb.battery:.2f} V")
     print(f"velocity vx={v[0]:+.3f} vy={v[1]:+.3f} m/s  wz={v[2]:+.3f} rad/s")
     print(f"imu      accel ({', '.join(f'{a:+.3f}' for a in fb.accel)}) m/s²  "
@@ -375,20 +383,38 @@ def _base_drive(args: argparse.Namespace) -> int:
             _say(args, f"notice: ({', '.join(f'{x:g}' for x in velocity)}) exceeds the "
                  f"wheel-speed limit {base.kinematics.max_wheel_speed:g} m/s; driving at "
                  f"({', '.join(f'{x:.3f}' for x in limited)})")
-        base.wait_feedback()
-        end = time.monotonic() + duration
-        while time.monotonic() < end:
-            base.send_velocity(limited)
-            time.sleep(min(DRIVE_PERIOD, max(0.0, end - time.monotonic())))
-        last = base.feedback().velocity
-        base.stop()
-        print(f"drove    {duration:g} s; last measured before the stop: vx={last[0]:+.3f} "
-              f"vy={last[1]:+.3f} m/s  wz={last[2]:+.3f} rad/s")
-        print("after the stop:")
-        _print_feedback(_wait_still(args, base))
-        pose = base.odometry()
-        print(f"odometry x={pose.x:+.3f} m y={pose.y:+.3f} m yaw={pose.yaw:+.3f} rad")
+        disabled = base.wait_feedback().stopped
+        peak = 0.0 if disabled else _drive(args, base, limited, duration)
+    if disabled:
+        raise RuntimeError(f"the base's motors are {MOTORS_DISABLED}: nothing sent")
+    if duration >= MOVE_CHECK_AFTER and np.max(np.abs(limited)) >= STILL and peak < STILL:
+        raise RuntimeError("the base did not move: no motion measured while driving; motors "
+                           "disabled, the controller's ~12 s power-on dead time, or blocked "
+                           "wheels?")
     return 0
+
+
+def _drive(args: argparse.Namespace, base: MecanumDriver, velocity: Any,
+           duration: float) -> float:
+    """Send `velocity` at 20 Hz for `duration` s, stop, print the feedback once the base stands
+    still and the odometry; the largest measured speed component while driving."""
+    import numpy as np
+
+    peak = 0.0
+    end = time.monotonic() + duration
+    while time.monotonic() < end:
+        base.send_velocity(velocity)
+        peak = max(peak, float(np.max(np.abs(base.feedback().velocity))))
+        time.sleep(min(DRIVE_PERIOD, max(0.0, end - time.monotonic())))
+    last = base.feedback().velocity
+    base.stop()
+    print(f"drove    {duration:g} s; last measured before the stop: vx={last[0]:+.3f} "
+          f"vy={last[1]:+.3f} m/s  wz={last[2]:+.3f} rad/s")
+    print("after the stop:")
+    _print_feedback(_wait_still(args, base))
+    pose = base.odometry()
+    print(f"odometry x={pose.x:+.3f} m y={pose.y:+.3f} m yaw={pose.yaw:+.3f} rad")
+    return peak
 
 
 def _wait_still(args: argparse.Namespace, base: MecanumDriver) -> BaseFeedback:
@@ -396,10 +422,10 @@ def _wait_still(args: argparse.Namespace, base: MecanumDriver) -> BaseFeedback:
     within SETTLE_TIMEOUT, with a notice)."""
     deadline = time.monotonic() + SETTLE_TIMEOUT
     fb = base.wait_feedback()
-    while any(abs(x) > 1e-3 for x in fb.velocity) and time.monotonic() < deadline:
+    while any(abs(x) > STILL for x in fb.velocity) and time.monotonic() < deadline:
         base.stop()
         fb = base.wait_feedback()
-    if any(abs(x) > 1e-3 for x in fb.velocity):
+    if any(abs(x) > STILL for x in fb.velocity):
         _say(args, f"notice: the base still reports motion {SETTLE_TIMEOUT:g} s after the stop")
     return fb
 

@@ -209,3 +209,46 @@ def test_check_aligns_the_edge_point_table(capsys: pytest.CaptureFixture[str]) -
     rows = [line for line in capsys.readouterr().out.splitlines() if "radius" in line]
     assert len({line.index(" radius") for line in rows}) == 1
     assert "-0.0000" not in "".join(rows)
+
+
+# -- --port / --baud after the action, as an operator types them -------------------------------
+
+def test_port_after_the_action(arm_sim: MirobotSim, base_sim: MecanumSim,
+                               capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["arm", "status", "--port", arm_sim.path]) == 0
+    assert main(["arm", "--port", "/dev/nonexistent", "status", "--port", arm_sim.path]) == 0
+    assert main(["base", "drive", "0", "0", "0", "--duration", "0.1", "--port",
+                 base_sim.path]) == 0
+    assert capsys.readouterr().out.startswith("state   Alarm")
+    for argv in (["arm", "move"], ["arm", "status"], ["base", "drive"], ["base", "status"]):
+        with pytest.raises(SystemExit):
+            main([*argv, "--help"])
+        assert "--port PORT" in capsys.readouterr().out
+
+
+# -- base drive fails when the base did not move ----------------------------------------------
+
+def test_drive_with_the_motors_disabled_sends_nothing(
+        base_sim: MecanumSim, capsys: pytest.CaptureFixture[str]) -> None:
+    base_sim.stopped = True  # the enable switch is off
+    assert main(["base", "--port", base_sim.path, "drive", "0.3", "0", "0"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert "the base's motors are DISABLED by the controller" in err and "nothing sent" in err
+    assert not any(v.any() for _, v in base_sim.command_log)
+
+
+def test_drive_that_moved_nothing_fails(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    with MecanumSim(startup_delay=30.0) as sim:  # the controller's power-on dead time
+        assert main(["base", "--port", sim.path, "drive", "0.3", "0", "0",
+                     "--duration", "0.5"]) == 1
+    err = capsys.readouterr().err
+    assert "the base did not move: no motion measured while driving" in err
+
+
+def test_drive_of_zero_or_a_short_moving_drive_is_fine(base_sim: MecanumSim) -> None:
+    assert main(["base", "--port", base_sim.path, "drive", "0", "0", "0",
+                 "--duration", "0.5"]) == 0
+    assert main(["base", "--port", base_sim.path, "drive", "0", "0", "0.01",
+                 "--duration", "0.3"]) == 0
