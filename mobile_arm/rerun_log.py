@@ -14,8 +14,8 @@ Entity paths (DESIGN.md "Recording"; a path that changes is a breaking change):
   (Ellipsoids3D); ``world/goal_region`` Mesh3D on the floor with ``…/outline`` and ``…/poses``
   (static); ``world/workspace`` Points3D (static);
 - ``world/camera`` Transform3D + Pinhole, ``world/camera/rgb`` (JPEG), ``world/camera/depth``
-  (decimated, uint16 mm), ``world/camera/mask`` SegmentationImage (decimated) with its
-  annotation context;
+  (decimated, uint16 mm), ``world/camera/mask`` SegmentationImage (decimated; its classes
+  in the annotation context at ``world``);
 - ``control/u_nominal``, ``control/u_safe`` (one named series per joint), ``control/margin/<edge
   point>`` (m), ``control/status`` (index into `STATUS_CODES`), ``control/active`` (the active
   constraints as "point:face" text), ``timing/<stage>_ms`` Scalars; ``log`` TextLog;
@@ -562,8 +562,10 @@ def log_camera_images(stream: rr.RecordingStream, color_bgr: np.ndarray | None =
 
 
 def log_mask_classes(stream: rr.RecordingStream) -> None:
-    """The annotation context of ``world/camera/mask`` (static)."""
-    stream.log("world/camera/mask",
+    """The class names and colours of ``world/camera/mask``: an annotation context at ``world``
+    (static; it applies to everything below, and keeps the camera's own entities free of
+    static chunks)."""
+    stream.log("world",
                rr.AnnotationContext([rr.AnnotationInfo(id=i, label=n, color=c)
                                      for i, n, c in MASK_CLASSES]), static=True)
 

@@ -390,7 +390,11 @@ def test_camera_at_its_reduced_rate_with_images_as_configured(tmp_path: Path) ->
             np.testing.assert_allclose(got, want, atol=0.5 + 1e-9)
             mask_format = column(data["/world/camera/mask"], "SegmentationImage:format")[0][0]
             assert (mask_format["width"], mask_format["height"]) == (16, 12)
-            assert column(data["/world/camera/mask"], "AnnotationContext:context")
+            classes = column(data["/world"], "AnnotationContext:context")[0][0]
+            assert [c["class_description"]["info"]["label"] for c in classes] == [
+                "background", "obstacle", "target"]
+            assert all(b.schema.names.count("SegmentationImage:buffer")
+                       for b in data["/world/camera/mask"])  # no static chunk there
 
 
 def test_margin_colours_run_from_red_to_green() -> None:
@@ -833,3 +837,25 @@ def test_a_send_that_fails_is_dropped_with_one_warning(tmp_path: Path, caplog, m
             _tick(rec, robot, res, k)
     messages = [r.getMessage() for r in caplog.records]
     assert len(messages) == 1 and "the encoder is gone" in messages[0]
+
+
+def test_no_static_chunk_at_the_per_tick_and_design_paths(run, tmp_path: Path) -> None:
+    """A reader that takes the first chunk of a DESIGN path finds its data there (static names,
+    geometry and class colours live at other paths)."""
+    path = tmp_path / "cam.rrd"
+    with Recorder(path) as rec:
+        rec.set_time(0, 0.0)
+        rec.log_camera(np.eye(4), (60.0, 60.0, 32.0, 24.0, 64, 48),
+                       np.zeros((48, 64, 3), np.uint8), np.ones((48, 64)),
+                       np.zeros((48, 64), np.uint8))
+    design = ("/world/robot/edge_points", "/world/robot/links", "/world/robot/tool",
+              "/world/obstacles", "/world/safe_set/current", "/world/camera",
+              "/world/camera/rgb", "/world/camera/depth", "/world/camera/mask",
+              "/control/u_nominal", "/control/u_safe", "/control/margin/J1", "/log")
+    seen = set()
+    for p in (run[0], path):
+        for chunk in rr.chunk.RrdReader(str(p)).stream().to_chunks():
+            if str(chunk.entity_path) in design:
+                seen.add(str(chunk.entity_path))
+                assert not chunk.is_static, chunk.entity_path
+    assert seen == set(design)
