@@ -6,8 +6,9 @@ around the robot's edge points at the start and the goal posture of the phase:
 
 1. to the pre-grasp posture (tool backed off along the approach), the target's own box among
    the obstacles;
-2. the last centimetres down to the grasp posture, with the target's box removed from the
-   obstacles (the gripper must enclose it);
+2. the last centimetres down to the grasp posture along the straight line of the approach
+   (IK waypoints every centimetre, all of them seeds of the safe set), with the target's box
+   removed from the obstacles (the gripper must enclose it);
 
 then the gripper closes. Every tick is checked by coal against every obstacle but the target.
 
@@ -286,6 +287,8 @@ STALL_S = 1.0  # no progress toward the phase's posture for this long: stalled (
 #: and pre-grasp need not be exact, and the final approach is judged by the tool's error.
 NEAR = {"dock": 0.01, "pregrasp": 0.01, "approach": 0.05, "correction": 0.05}
 MAX_SHIFT = 0.05  # m: a measured target farther than this from the expected one is not used
+WAYPOINT_STEP = 0.01  # m: spacing of the final approach's waypoints along its line
+WAYPOINT_TOL = 0.02  # rad: a waypoint before the last is passed this close
 POSTURE_TOL = 1e-3  # rad: a phase ends when every arm joint is this close to its posture
 _BALL = np.vstack([np.eye(3), -np.eye(3), np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
                    / math.sqrt(3.0)])  # (14, 3) directions sampling a ball's surface
@@ -356,13 +359,49 @@ class PartitionedSafeSet:
         return np.all(self.barrier_values(P, np.zeros(len(P))) >= 0, axis=1)
 
 
+def _grown(A: np.ndarray, b: np.ndarray, obstacles: Sequence[Box]) -> Polytope:
+    """{A p ≤ b} with each face that has obstacles beyond it moved out until it touches the
+    nearest of them (each stays beyond it), so points near a face (the gripper above the block
+    the target stands on) get all the room there is."""
+    reach = np.full(len(b), np.inf)
+    for box in obstacles:
+        excess = (box.corners() @ A.T).min(axis=0) - b  # how far the box lies beyond each face
+        beyond = excess >= 0
+        reach[beyond] = np.minimum(reach[beyond], excess[beyond])
+    return Polytope(A, b + np.where(np.isfinite(reach), reach, 0.0))
+
+
+def _box_faces(seeds: np.ndarray, obstacles: Sequence[Box], lower: np.ndarray,
+               upper: np.ndarray) -> Polytope | None:
+    """The bounds cut by, for each obstacle, the plane of its face that the seeds (m, 3) lie
+    farthest beyond; None when some obstacle has no face with every seed beyond it.
+
+    Near the block a target stands on this keeps the block's top face as the boundary, where
+    IRIS's plane through one of its corners may pass a millimetre from the gripper."""
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    if np.any(seeds <= lo) or np.any(seeds >= hi):
+        return None
+    rows, offsets = [np.eye(3), -np.eye(3)], [hi, -lo]
+    for box in obstacles:
+        n = np.hstack([box.rotation, -box.rotation]).T  # (6, 3) outward face normals
+        o = n @ box.center + np.tile(box.half_sizes, 2)
+        margin = (seeds @ n.T - o).min(axis=0)  # (6,) how far every seed is beyond each face
+        i = int(np.argmax(margin))
+        if margin[i] <= 0:
+            return None
+        rows.append(-n[i : i + 1])
+        offsets.append(-o[i : i + 1])
+    return Polytope(np.vstack(rows), np.concatenate(offsets))
+
+
 def grasp_safe_set(
     robot: MobileArm, postures: Sequence[np.ndarray], obstacles: Sequence[Box],
     lower: np.ndarray, upper: np.ndarray, base_postures: int = 1,
 ) -> PartitionedSafeSet:
-    """IRIS safe sets for the base (its edge points at the first `base_postures` postures) and
-    for the arm (its edge points, and the balls of those with a radius sampled by 14 points
-    each, at every posture); ValueError when there is none."""
+    """Safe sets for the base (its edge points at the first `base_postures` postures) and for
+    the arm (its edge points, and the balls of those with a radius sampled by 14 points each,
+    at every posture): the bounds and one face plane of each obstacle (`_box_faces`), or an
+    IRIS region when a face plane cannot separate the seeds; ValueError when there is none."""
     model = robot.model
     base_joint = model.getJointId("base_yaw") if model.existJointName("base_yaw") else 0
     on_base = np.array([model.frames[model.getFrameId(n)].parentJoint <= base_joint
@@ -376,8 +415,12 @@ def grasp_safe_set(
             P = robot.edge_points(q)[members]
             rk = r[members]
             seeds += [P, (P[rk > 0, None, :] + rk[rk > 0, None, None] * _BALL).reshape(-1, 3)]
-        region = iris(list(obstacles), np.vstack(seeds), lower, upper, 0.0)
-        sets.append(Polytope(region.A, region.b))
+        S = np.vstack(seeds)
+        faces = _box_faces(S, obstacles, lower, upper)
+        if faces is None:
+            region = iris(list(obstacles), S, lower, upper, 0.0)
+            faces = _grown(region.A, region.b, obstacles)
+        sets.append(faces)
     return PartitionedSafeSet(sets, (~on_base).astype(int) if len(groups) == 2 else
                               np.zeros(len(on_base), dtype=int))
 
@@ -433,12 +476,23 @@ def run_grasp(
     pre = ik.solve(pre_point, grasp.q, a)
     if not pre.ok:
         return run.end("unreachable", f"pre-grasp posture: {pre.reason}")
-    for name, goal, boxes in (("pregrasp", pre.q, with_target), ("approach", grasp.q, others)):
-        try:
-            S = grasp_safe_set(robot, [run.q, goal], boxes, lo, hi)
-        except ValueError as e:
-            return run.end("no_safe_set", f"{name}: no convex safe set holds the robot: {e}")
-        ended = run.phase(name, goal, S)
+    try:
+        S = grasp_safe_set(robot, [run.q, pre.q], with_target, lo, hi)
+    except ValueError as e:
+        return run.end("no_safe_set", f"pregrasp: no convex safe set holds the robot: {e}")
+    ended = run.phase("pregrasp", pre.q, S)
+    if ended is not None:
+        return ended
+    # The final approach follows the straight line from the pre-grasp point to the target
+    # (IK waypoints, each from the last); the safe set holds the robot at every waypoint.
+    path = _straight_line(ik, pre_point, t, pre.q, grasp.q, a)
+    try:
+        S = grasp_safe_set(robot, [run.q, *path], others, lo, hi)
+    except ValueError as e:
+        return run.end("no_safe_set", f"approach: no convex safe set holds the robot: {e}")
+    for i, goal in enumerate(path):
+        ended = run.phase("approach", goal, S, tol=POSTURE_TOL if i == len(path) - 1 else
+                          WAYPOINT_TOL)
         if ended is not None:
             return ended
     if run.tool_error(t) > cfg.ik_accept:  # the filter moved the base: re-aim from where it is
@@ -453,6 +507,20 @@ def run_grasp(
         return run.end("missed", f"the tool stopped {err * 1000:.1f} mm from the target "
                        f"(tolerance {cfg.grasp_tolerance * 1000:.1f} mm)")
     return run.end("grasped", f"tool {err * 1000:.2f} mm from the target, gripper closed")
+
+
+def _straight_line(ik: GraspIK, start: np.ndarray, end: np.ndarray, q_start: np.ndarray,
+                   q_end: np.ndarray, approach: np.ndarray) -> list[np.ndarray]:
+    """Postures with the tool every ≤ WAYPOINT_STEP m along the segment start → end (the
+    last is q_end); a waypoint IK cannot reach is skipped."""
+    n = max(1, math.ceil(float(np.linalg.norm(end - start)) / WAYPOINT_STEP))
+    path, q = [], q_start
+    for s in np.linspace(0.0, 1.0, n + 1)[1:-1]:
+        res = ik.solve(start + s * (end - start), q, approach, seeds=1)
+        if res.ok:
+            path.append(res.q)
+            q = res.q
+    return [*path, q_end]
 
 
 def same_box(a: Box, b: Box) -> bool:
@@ -513,7 +581,7 @@ class _GraspRun:
         return None
 
     def phase(self, name: str, goal: np.ndarray, S: PartitionedSafeSet,
-              move_base: bool = False) -> GraspResult | None:
+              move_base: bool = False, tol: float = POSTURE_TOL) -> GraspResult | None:
         """Drive the arm (and with `move_base` the base) to `goal` inside S; None when it got
         there (or stalled within `NEAR[name]` of it: the filter holds it off a face by its
         margin), else the ending result."""
@@ -530,14 +598,14 @@ class _GraspRun:
             if not move_base:  # the base's nominal is zero (the filter may still move it)
                 dq[self.base] = 0.0
             dist = float(np.abs(dq).max())
-            if dist <= POSTURE_TOL:
-                self.phases.append((name, self.tick - start))
+            if dist <= tol:
+                self._done(name, start)
                 return None
             if dist < best - 1e-6:
                 best, best_tick = dist, self.tick
             elif (self.tick - best_tick) * self.dt > STALL_S:
-                if dist <= NEAR.get(name, POSTURE_TOL):
-                    self.phases.append((name, self.tick - start))
+                if dist <= NEAR.get(name, tol):
+                    self._done(name, start)
                     return None
                 return self.end("stalled", f"{name}: no progress for {STALL_S:g} s, "
                                 f"{dist:.4f} rad from the posture ({self.last_status})")
@@ -547,6 +615,13 @@ class _GraspRun:
             ended = self.step(u_p, S)
             if ended is not None:
                 return ended
+
+    def _done(self, name: str, start: int) -> None:
+        """Count a phase's ticks (waypoints of one phase add up)."""
+        if self.phases and self.phases[-1][0] == name:
+            self.phases[-1] = (name, self.phases[-1][1] + self.tick - start)
+        else:
+            self.phases.append((name, self.tick - start))
 
     def step(self, u_p: np.ndarray, S: PartitionedSafeSet) -> GraspResult | None:
         """One filtered tick; the result when it collided."""
