@@ -388,7 +388,7 @@ class Recorder:
         level = "WARN" if level.upper() == "WARNING" else level.upper()
         if level not in LEVELS:
             raise ValueError(f"log level {level!r}: expected one of {LEVELS}")
-        self._text(message, level)
+        self._text(str(message), level)
 
     def _text(self, message: str, level: str, **fields: str) -> None:
         from mobile_arm import rerun_log
