@@ -143,3 +143,28 @@ def test_camera_measurements_far_from_the_expected_target_are_not_used(arm, star
                     upper=UPPER, look=camera)
     assert seen and res.target_source == "ground_truth" and "not used" in res.look_reason
     assert res.outcome == "grasped", res.reason
+
+
+def test_box_face_sets_hold_the_seeds_and_exclude_every_box():
+    """Random boxes and seed clouds: the set holds every seed, and every box lies beyond one of
+    its faces (so no box point is inside); None when a seed sits inside a box."""
+    from mobile_arm.grasp import _box_faces
+
+    rng = np.random.default_rng(7)
+    lo, hi = np.array([-2.0, -2.0, -0.1]), np.array([2.0, 2.0, 2.0])
+    built = 0
+    for _ in range(200):
+        boxes = [Box.from_yaw(np.r_[rng.uniform(-1.5, 1.5, 2), rng.uniform(0.1, 1.0)],
+                              rng.uniform(0.05, 0.3, 3), rng.uniform(-np.pi, np.pi))
+                 for _ in range(rng.integers(1, 6))]
+        seeds = rng.uniform([-0.3, -0.3, 0.0], [0.3, 0.3, 0.5], (20, 3))
+        S = _box_faces(seeds, boxes, lo, hi)
+        inside_a_box = any(b.contains(seeds).any() for b in boxes)
+        if S is None:
+            continue
+        built += 1
+        assert not inside_a_box and S.contains(seeds).all()
+        for b in boxes:
+            pts = b.center + rng.uniform(-1, 1, (200, 3)) * b.half_sizes @ b.rotation.T
+            assert not S.contains(np.vstack([pts, b.corners()]), tol=-1e-9).any()
+    assert built > 50
