@@ -170,7 +170,7 @@ def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
     arm = MirobotDriver(args.port, baud=args.baud, config=_drivers_config(args))
     try:
         yield arm
-    except JointLimitError:
+    except (JointLimitError, Refused):
         raise  # refused before anything was sent
     except BaseException as e:
         if _stop_arm(arm):
@@ -182,6 +182,10 @@ def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
         raise
     finally:
         arm.close()
+
+
+class Refused(RuntimeError):
+    """An arm command refused by the command line before anything was sent."""
 
 
 def _cause(e: BaseException) -> str:
@@ -312,10 +316,15 @@ def _capped_speed(args: argparse.Namespace, arm: MirobotDriver, delta_deg: Any,
 def _arm_move(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from drivers.contracts import ArmState
+
     joints, speed = _move_request(args)
     with _arm_session(args) as arm:
         target = np.array(joints)
-        start = np.degrees(arm.status().joints)
+        status = arm.status()
+        if status.state is ArmState.ALARM:
+            raise Refused(f"the axes are locked (Alarm), nothing sent: {UNLOCK_HINT}")
+        start = np.degrees(status.joints)
         if args.relative:
             target = start + target
         arm.check_limits(np.radians(target))

@@ -208,7 +208,7 @@ def test_alarm_message_has_no_api_hints(arm_sim: MirobotSim,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["arm", "--port", arm_sim.path, "move", "1", "0", "0", "0", "0", "0"]) == 1
     line = _one_error_line(capsys.readouterr().err, "arm")
-    assert "(run `mobile-arm arm home` or `mobile-arm arm unlock` first)" in line
+    assert "run `mobile-arm arm home` (or `mobile-arm arm unlock`" in line and "()" not in line
 
 
 def test_operator_text_rewrites_every_api_hint() -> None:

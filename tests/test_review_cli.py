@@ -252,3 +252,12 @@ def test_drive_of_zero_or_a_short_moving_drive_is_fine(base_sim: MecanumSim) -> 
                  "--duration", "0.5"]) == 0
     assert main(["base", "--port", base_sim.path, "drive", "0", "0", "0.01",
                  "--duration", "0.3"]) == 0
+
+
+def test_move_of_a_locked_arm_is_one_line_and_sends_nothing(
+        arm_sim: MirobotSim, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["arm", "--port", arm_sim.path, "move", "10", "0", "0", "0", "0", "0"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.count("mobile-arm arm home") == 1, err
+    assert "the axes are locked (Alarm), nothing sent" in err and "arm stopped" not in err
+    assert not arm_sim.event_times("line") and not arm_sim.event_times("rt", "reset")
