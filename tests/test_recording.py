@@ -150,6 +150,11 @@ def test_run_reads_back_to_what_it_computed(run, robot: MobileArm) -> None:
         np.testing.assert_allclose(u_nom[k], u_p, rtol=0, atol=1e-12)
         np.testing.assert_allclose(u_safe[k], res.u, rtol=0, atol=1e-12)
         assert status[k] == [STATUS_CODES[res.status.name]]
+    colors = by_tick(data["/world/robot/edge_points"], "Points3D:colors")
+    for k in (0, 17, 59):
+        rgb = margin_colors(steps[k][2].margins).astype(np.uint32)
+        assert colors[k] == ((rgb[:, 0] << 24) | (rgb[:, 1] << 16) | (rgb[:, 2] << 8) | 255
+                             ).tolist()
     names = by_tick(data["/control/u_safe"], "SeriesLines:names")
     assert names[0] == list(robot.joint_names)
     times = by_tick(data["/control/u_safe"], "time")
