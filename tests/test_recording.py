@@ -155,6 +155,9 @@ def test_run_reads_back_to_what_it_computed(run, robot: MobileArm) -> None:
         rgb = margin_colors(steps[k][2].margins).astype(np.uint32)
         assert colors[k] == ((rgb[:, 0] << 24) | (rgb[:, 1] << 16) | (rgb[:, 2] << 8) | 255
                              ).tolist()
+    active = by_tick(data["/control/active"], "active")
+    want = [",".join(f"{p}:{j}" for p, j in res.active) for _, _, res in steps]
+    assert [active[k][0] for k in range(len(steps))] == want and any(want)
     names = by_tick(data["/control/u_safe"], "SeriesLines:names")
     assert names[0] == list(robot.joint_names)
     times = by_tick(data["/control/u_safe"], "time")
