@@ -275,10 +275,17 @@ def _arm_unlock(args: argparse.Namespace) -> int:
 
 
 def _arm_stop(args: argparse.Namespace) -> int:
-    with _arm_session(args) as arm:
-        _stop_arm(arm)
-        print("arm stopped (feed hold, then soft reset; queued moves discarded)")
-        _print_status(arm.status())
+    from drivers.errors import DriverDisconnected, PortInUse
+
+    try:
+        with _arm_session(args) as arm:
+            if not _stop_arm(arm):
+                raise DriverDisconnected(f"the stop bytes could not be written to {arm.port}")
+            print("arm stopped (feed hold, then soft reset; queued moves discarded)")
+            _print_status(arm.status())
+    except PortInUse as e:
+        raise PortInUse(f"{e}; to stop the arm now, interrupt that program (its Ctrl-C stops "
+                        "the arm) or use the arm's emergency stop") from None
     return 0
 
 

@@ -261,3 +261,22 @@ def test_move_of_a_locked_arm_is_one_line_and_sends_nothing(
     assert err.count("\n") == 1 and err.count("mobile-arm arm home") == 1, err
     assert "the axes are locked (Alarm), nothing sent" in err and "arm stopped" not in err
     assert not arm_sim.event_times("line") and not arm_sim.event_times("rt", "reset")
+
+
+def test_arm_stop_never_claims_a_stop_it_could_not_send(
+        arm_sim: MirobotSim, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(drivers.cli, "_stop_arm", lambda arm: False)  # the write failed
+    assert main(["arm", "--port", arm_sim.path, "stop"]) == 1
+    out, err = capsys.readouterr()
+    assert "arm stopped" not in out + err
+    assert "the stop could NOT be sent" in err and "may still be moving" in err
+
+
+def test_arm_stop_on_a_busy_port_says_how_to_stop(arm_sim: MirobotSim,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    with MirobotDriver(arm_sim.path, config=FAST):
+        assert main(["arm", "--port", arm_sim.path, "stop"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is in use by another program" in err
+    assert "interrupt that program (its Ctrl-C stops the arm) or use the arm's emergency" in err
