@@ -52,6 +52,7 @@ class RecordingConfig:
     depth_decimation: int = 4  # depth is recorded at 1/n resolution
     jpeg_quality: int = 80  # colour JPEG quality, 1..100
     flush_timeout_s: float = 2.0  # close() waits at most this long for the sinks
+    serve_memory_mb: int = 256  # --live serve keeps at most this much for late viewers (MiB)
 
     def __post_init__(self) -> None:
         require("recording", "batch_ticks", self.batch_ticks, self.batch_ticks >= 1, "≥ 1")
@@ -63,6 +64,8 @@ class RecordingConfig:
         require("recording", "jpeg_quality", j, 1 <= j <= 100, "an integer in 1..100")
         t = self.flush_timeout_s
         require("recording", "flush_timeout_s", t, t > 0, "> 0 s")
+        m = self.serve_memory_mb
+        require("recording", "serve_memory_mb", m, m >= 1, "an integer ≥ 1 (MiB)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -179,7 +182,8 @@ class Recorder:
         """The gRPC sink of a live mode (spawning the viewer first), or None if it fails."""
         try:
             if kind == SERVE:
-                sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=where)
+                sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=where,
+                                         server_memory_limit=f"{self.config.serve_memory_mb}MiB")
                 self.live_uri = sink.uri
                 return sink
             if kind == SPAWN:

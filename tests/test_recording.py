@@ -482,7 +482,8 @@ def test_arguments_and_live_values() -> None:
 
 def test_recording_config(tmp_path: Path) -> None:
     for key, value in (("batch_ticks", 0), ("image_rate_hz", 0.0), ("depth_decimation", 0),
-                       ("jpeg_quality", 101), ("flush_timeout_s", -1.0)):
+                       ("jpeg_quality", 101), ("flush_timeout_s", -1.0),
+                       ("serve_memory_mb", 0)):
         with pytest.raises(ConfigError, match=f"recording.{key}"):
             RecordingConfig(**{key: value})
     toml = tmp_path / "c.toml"
