@@ -49,6 +49,7 @@ class MapSnapshot:
     obstacles: tuple[Box, ...] = ()
     target: np.ndarray | None = None
     updated: float | None = None
+    target_box: Box | None = None  # the target's fitted box, when last seen
     version: int = 0
     frames: int = 0
     status: str = "no frame yet"
@@ -147,17 +148,19 @@ class CameraThread:
 
     def _set_status(self, status: str) -> None:
         old = self.latest()
-        new = MapSnapshot(old.obstacles, old.target, old.updated, old.version, old.frames,
-                          status, old.timing_ms)
+        new = MapSnapshot(old.obstacles, old.target, old.updated, old.target_box, old.version,
+                          old.frames, status, old.timing_ms)
         with self._lock:
             self._snapshot = new
 
     def _publish(self, obstacles: tuple[Box, ...], target: np.ndarray | None,
-                 updated: float | None, status: str, timing: dict[str, float]) -> None:
+                 target_box: Box | None, updated: float | None, status: str,
+                 timing: dict[str, float]) -> None:
         old = self.latest()
         fresh = updated is not None and updated != old.updated
         new = MapSnapshot(obstacles if fresh else old.obstacles,
                           target if target is not None else old.target, updated,
+                          target_box if target_box is not None else old.target_box,
                           old.version + int(fresh), old.frames + 1, status, timing)
         with self._lock:
             self._snapshot = new
@@ -225,8 +228,10 @@ def _worker(conn: Any, spec: CameraSpec) -> None:
             timing = dict(step.detection.timing) if step.detection is not None else {}
             timing["perception"] = 1e3 * (time.perf_counter() - t0)
             status = f"{step.status}: {step.message}" if step.message else str(step.status)
-            conn.send((tuple(step.obstacles), step.target, loop.map.last_update, status,
-                       timing))
+            det = step.detection
+            target_box = det.target_box if det is not None and det.usable else None
+            conn.send((tuple(step.obstacles), step.target, target_box, loop.map.last_update,
+                       status, timing))
     except (EOFError, OSError, KeyboardInterrupt):
         pass
     finally:

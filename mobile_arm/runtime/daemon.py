@@ -38,6 +38,7 @@ STAGES = ("state", "controller", "filter", "send", "record")
 # Python hands the GIL over every this many s (default 5 ms): short, so that the drivers'
 # reader threads answer the control loop while the perception thread computes.
 SWITCH_INTERVAL = 0.0005
+TARGET_SHIFT = 0.05  # m: a measured target farther than this from the expected one is not used
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
 
 
@@ -53,14 +54,23 @@ class Controller(Protocol):
 @dataclass
 class Mission:
     """What the run does. `start_pose` (3,) is the base's world pose at start (odometry origin);
-    `navigator(obstacles, target)` builds the reach-avoid controller once the map is known;
-    `grasper(q, obstacles, target, last_step)` the grasp controller after the goal is reached
-    (None: the mission ends in the goal region); `needs_target`: wait for the target too."""
+    `navigator(obstacles, target)` builds the reach-avoid controller once the map is known
+    (target: the best estimate of the grasp target, or None); `grasper(q, obstacles, target,
+    last_step)` the grasp controller after the goal is reached (None: the mission ends in the
+    goal region). `target` (3,) is where the target is expected (the scene's): the camera's
+    measurement replaces it when it lies within `TARGET_SHIFT` of it."""
 
     start_pose: np.ndarray
     navigator: Callable[[Sequence[Box], np.ndarray | None], Controller]
     grasper: Callable[[np.ndarray, Sequence[Box], np.ndarray, Any], Controller] | None = None
-    needs_target: bool = False
+    target: np.ndarray | None = None
+
+    def best_target(self, seen: np.ndarray | None) -> tuple[np.ndarray | None, str]:
+        """(target, source): the camera's if it agrees with the expected one, else that."""
+        if seen is not None and (self.target is None or
+                                 np.linalg.norm(seen - self.target) <= TARGET_SHIFT):
+            return np.asarray(seen, float), "perception"
+        return self.target, "expected"
 
 
 @dataclass
@@ -201,7 +211,9 @@ class Daemon:
         self._first_state()
         self.sm.go(State.PERCEIVE)
         snap = self._perceive()
-        navigator = self.mission.navigator(snap.obstacles, snap.target)
+        navigator = self.mission.navigator(snap.obstacles,
+                                           self.mission.best_target(snap.target)[0])
+        self.read_state()  # building the planner may have taken a while
         self.sm.go(State.NAVIGATE, f"{len(snap.obstacles)} obstacles in the map")
         self.supervisor.moving = True
         step = self._drive(navigator, snap)
@@ -210,19 +222,26 @@ class Daemon:
         if self.mission.grasper is None:
             return self._done(step)
         self.sm.go(State.GRASP, "goal region reached")
+        self.supervisor.moving = False  # braked while the grasp is prepared
         assert self.q is not None
         snap = self.camera.latest() if self.camera is not None else snap
-        target = snap.target
+        target, source = self.mission.best_target(snap.target)
         if target is None:
-            raise Fault("perception", "the grasp target was lost from the map")
-        grasp = self.mission.grasper(self.q, snap.obstacles, target, step)
+            raise Fault("perception", "the grasp target was not seen from the goal region")
+        self.log.emit("target", point=target, source=source, seen=snap.target)
+        obstacles = snap.obstacles
+        if source == "perception" and snap.target_box is not None:
+            obstacles = below(obstacles, snap.target_box)
+        grasp = self.mission.grasper(self.q, obstacles, target, step)
+        self.read_state()
+        self.supervisor.moving = True
         step = self._drive(grasp, snap)
         if step.outcome != "grasped":
             return self._mission_failed("grasp", step)
         return self._done(step)
 
     def _perceive(self) -> MapSnapshot:
-        """Start the perception thread; wait (robot still, state watched) for a fresh map."""
+        """Start perception; wait (robot still, state watched) for a fresh map."""
         self.camera = CameraThread(self.camera_spec, self.cfg.camera_rate, self._camera_pose,
                                    self.truth, self.clock)
         self.camera.start()
@@ -231,15 +250,14 @@ class Daemon:
             self._check_tripped()
             self.read_state()
             snap = self.camera.latest()
-            fresh = snap.updated is not None
-            if fresh and (snap.target is not None or not self.mission.needs_target):
+            if snap.updated is not None:
                 self.log.emit("map", obstacles=len(snap.obstacles), frames=snap.frames,
                               target=snap.target)
                 return snap
             if self.clock() > deadline:
-                what = "usable obstacle map" if not fresh else "grasp target"
-                raise Fault("perception", f"no {what} within {self.cfg.perceive_timeout} s "
-                                          f"({snap.frames} frames, last: {snap.status})")
+                raise Fault("perception", f"no usable obstacle map within "
+                                          f"{self.cfg.perceive_timeout} s ({snap.frames} frames, "
+                                          f"last: {snap.status})")
             time.sleep(self.period)
 
     def _drive(self, controller: Controller, snap: MapSnapshot) -> Any:
@@ -274,6 +292,9 @@ class Daemon:
             sw.lap("state")
             step = controller.step(q)
             sw.lap("controller")
+            if step.done:
+                self.supervisor.tick_end()
+                break
             res = self.filter.filter(q, step.u_nominal, step.safe_set)
             sw.lap("filter")
             self.actuators.send(res, q)
@@ -294,6 +315,11 @@ class Daemon:
             if t1 > next_t:  # this tick overran its period: start the next at once
                 self.stats.late_ticks += 1
                 next_t = t1
+            if getattr(step, "close_gripper", False):  # between ticks: waits for the arm
+                self.actuators.close_gripper()
+                self.log.emit("gripper", tool="closed")
+                next_t = self.clock()
+        self.actuators.brake()
         self.log.emit("phase_end", outcome=step.outcome, reason=step.reason, ticks=self._tick,
                       q=self.q)
         return step
@@ -510,6 +536,22 @@ def _raised_in(err: BaseException, module: str) -> bool:
     """Whether `err` was raised inside a file named `module`.py."""
     frames = traceback.extract_tb(err.__traceback__)
     return bool(frames) and frames[-1].filename.endswith(f"{module}.py")
+
+
+def below(obstacles: Sequence[Box], target: Box, gap: float = 0.002) -> tuple[Box, ...]:
+    """The obstacles with any that reaches over the target's bottom face (the support it
+    stands on, grown by the map's inflation) cut `gap` (m) below that face; upright boxes."""
+    bottom = float(target.center[2] - target.half_sizes[2]) - gap
+    out = []
+    for b in obstacles:
+        lo, hi = float(b.center[2] - b.half_sizes[2]), float(b.center[2] + b.half_sizes[2])
+        over = hi > bottom and bool(b.contains(np.r_[target.center[:2], bottom][None])[0])
+        if not over:
+            out.append(b)
+        elif bottom > lo:
+            out.append(Box(np.r_[b.center[:2], (lo + bottom) / 2], np.r_[b.half_sizes[:2],
+                           (bottom - lo) / 2], b.rotation, b.uncertainty))
+    return tuple(out)
 
 
 def obstacles_changed(old: Sequence[Box], new: Sequence[Box],

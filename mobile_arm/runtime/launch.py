@@ -13,8 +13,6 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, TextIO
 
-import numpy as np
-
 from drivers.mecanum import MecanumDriver
 from drivers.mirobot import MirobotDriver
 from mobile_arm.mecanum import MecanumKinematics
@@ -87,9 +85,7 @@ def launch(robot: MobileArm, scene: Scene, settings: Settings, *, sim: bool, see
         else:
             ports = (settings.drivers.arm_port, settings.drivers.base_port)
             spec, truth = camera_spec(settings), None
-        grasper = grasp_controller(robot, settings) if grasp and scene.goal_target is not None \
-            else None
-        mission = scene_mission(robot, scene, settings, grasper=grasper)
+        mission = scene_mission(robot, scene, settings, grasp=grasp)
         daemon = Daemon(settings, robot, mission, lambda: connect(robot, settings, *ports),
                         spec, truth=truth, recorder=recorder, log=EventLog(stream))
         code = daemon.run()
@@ -126,13 +122,3 @@ def camera_spec(settings: Settings) -> CameraSpec:
     if cfg.camera == "synthetic":
         raise ValueError("daemon.camera = 'synthetic' needs a simulated world: use run --sim")
     return CameraSpec(cfg.camera, settings.perception, path=cfg.camera_file)
-
-
-def grasp_controller(robot: MobileArm, settings: Settings) -> Any:
-    """The grasper of the mission (see `Mission.grasper`)."""
-    from mobile_arm.runtime.grasp_phase import GraspPhase
-
-    def make(q: np.ndarray, obstacles: Any, target: np.ndarray, last: Any) -> GraspPhase:
-        return GraspPhase.start(robot, settings, q, target, obstacles, last.safe_set)
-
-    return make

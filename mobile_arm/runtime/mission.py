@@ -1,16 +1,23 @@
 """A scene file as the daemon's mission: where the base starts, the reach-avoid planner toward
-the goal region (given, or computed for the grasp target from the perceived map), then the
-grasp of the target.
+the goal, then (with a target) the grasp.
+
+With a `[goal] region` the planner drives the base into it. With a `[goal] target` the goal
+comes from the target's goal region X_goal over the perceived map (`mobile_arm.goal_region`):
+the planner drives to a staging square behind X_goal's dock pose, and the grasp first docks
+(the base straight to the dock pose, filtered), as `mobile_arm.grasp_task` does in simulation.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from mobile_arm.box import Box
+from mobile_arm.config import load_section
+from mobile_arm.grasp import GraspConfig
 from mobile_arm.planner import Goal, ReachAvoidPlanner
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import Settings
@@ -19,44 +26,62 @@ from mobile_arm.scene import Scene
 
 
 def scene_mission(robot: MobileArm, scene: Scene, settings: Settings, *,
-                  grasper: Any = None) -> Mission:
-    """The mission of `scene` for the full model `robot`: start at the scene's base pose, plan
-    into its goal region (or into the goal region of its target, from the perceived map);
-    `grasper` (see `Mission`) when the target is to be grasped."""
+                  grasp: bool = True) -> Mission:
+    """The mission of `scene` for the full model `robot` (see the module text); `grasp`: grasp
+    the scene's target after reaching the goal (needs `[goal] target`)."""
     if scene.kind != "mobile_arm":
         raise ValueError(f"the daemon drives the mobile arm; scene {scene.name!r} is a "
                          f"{scene.kind!r} scene")
     if scene.goal_region is None and scene.goal_target is None:
         raise ValueError(f"scene {scene.name!r} has no [goal] region or target")
     start = np.asarray(scene.start_q, float)[:3].copy()
-    needs_target = scene.goal_region is None or grasper is not None
+    dock: list[np.ndarray | None] = [None]  # X_goal's dock pose, once the goal is computed
 
     def navigator(obstacles: Sequence[Box], target: np.ndarray | None) -> Controller:
-        goal = scene_goal(robot, scene, obstacles, target, settings)
+        goal, dock[0] = scene_goal(robot, scene, obstacles, target, settings)
         planner = ReachAvoidPlanner(robot, goal, scene.lower, scene.upper, settings.core)
         planner.update_obstacles(tuple(obstacles))
         return planner
 
-    return Mission(start, navigator, grasper, needs_target)
+    def grasper(q: np.ndarray, obstacles: Sequence[Box], target: np.ndarray,
+                last: Any) -> Controller:
+        """The grasp, its dock pose recomputed over the map seen from the staging area."""
+        from mobile_arm.runtime.grasp_phase import FailedGrasp, GraspPhase
+
+        if dock[0] is not None:
+            try:
+                dock[0] = scene_goal(robot, scene, obstacles, target, settings)[1]
+            except ValueError as e:
+                return FailedGrasp(robot, "unreachable", str(e))
+        return GraspPhase.start(robot, settings, q, target, obstacles, dock=dock[0])
+
+    target = None if scene.goal_target is None else np.asarray(scene.goal_target, float)
+    wants_grasp = grasp and target is not None
+    return Mission(start, navigator, grasper if wants_grasp else None, target)
 
 
 def scene_goal(robot: MobileArm, scene: Scene, obstacles: Sequence[Box],
-               target: np.ndarray | None, settings: Settings) -> Goal:
-    """The base (x, y) goal: the scene's region, else a convex piece of the target's goal
-    region X_goal over the perceived obstacles."""
+               target: np.ndarray | None, settings: Settings
+               ) -> tuple[Goal, np.ndarray | None]:
+    """(base (x, y) goal, dock pose (3,) or None): the scene's region; else the staging square
+    of the goal region X_goal of `target` (the mission's best estimate) over the perceived
+    obstacles, and X_goal's dock pose."""
     if scene.goal_region is not None:
-        return Goal.from_box(*scene.goal_region)
+        return Goal.from_box(*scene.goal_region), None
     if target is None:
-        raise ValueError("the grasp target has not been seen: no goal region to plan into")
-    from mobile_arm.config import load_section
+        raise ValueError("no grasp target: no goal region to plan into")
     from mobile_arm.goal_region import goal_region
-    from mobile_arm.grasp import GraspConfig
+    from mobile_arm.grasp_task import _dock_pose, _staging
 
-    grasp = load_section("grasp", GraspConfig, settings.source)
-    region = goal_region(robot, np.asarray(target, float), list(obstacles), scene.lower,
-                         scene.upper, grasp)
+    cfg = load_section("grasp", GraspConfig, settings.source)
+    t = np.asarray(target, float)
+    yaw = float(scene.start_q[robot.index("base_yaw")])
+    region = goal_region(robot, t, list(obstacles), scene.lower, scene.upper, cfg, yaw=yaw)
     if not region.reachable:
-        raise ValueError(f"no base pose reaches the target {np.round(target, 3).tolist()}: "
+        region = goal_region(robot, t, list(obstacles), scene.lower, scene.upper, cfg)
+    if not region.reachable:
+        raise ValueError(f"no base pose reaches the target {np.round(t, 3).tolist()}: "
                          f"{region.reason}")
-    A, b = region.convex_piece()
-    return Goal(A, b)
+    dock = _dock_pose(region)
+    seen = replace(scene, obstacles=tuple(obstacles))
+    return _staging(robot, region, dock, seen, settings.core), dock

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from drivers.contracts import Tool
 from mobile_arm.cbf import FilterResult
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import DaemonConfig
@@ -82,6 +83,11 @@ class Actuators:
             self.base.send_velocity(np.zeros(3))
             if self.stopped:
                 self._stop_bytes()
+
+    def close_gripper(self) -> None:
+        """Close the gripper (not a motion command); nothing once stopped."""
+        if not self.stopped:
+            self.arm.set_tool(Tool.GRIPPER_CLOSED)
 
     def safe_stop(self) -> tuple[float, list[str]]:
         """Zero base velocity and arm feed hold, once; returns (time written, notes on what

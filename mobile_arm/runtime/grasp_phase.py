@@ -1,0 +1,154 @@
+"""The grasp on the hardware, one tick at a time: dock (the base straight to the pose the goal
+region chose, arm held), pre-grasp above the target, the final approach (base held), the
+gripper closed. Every command is the SafetyFilter's.
+
+Postures come from grasp IK (`mobile_arm.grasp.GraspIK`), safe sets from
+`mobile_arm.grasp.grasp_safe_set` (a set for the base, one for the arm, IRIS around the edge
+points of the postures of each phase, over the perceived obstacles). The nominal command moves
+the phase's joints (base or arm) toward its posture at `grasp.gain` (1/s); a phase is over when
+they are within `DOCK_TOL` / `POSTURE_TOL` of it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mobile_arm.box import Box
+from mobile_arm.config import load_section
+from mobile_arm.grasp import GraspConfig, GraspIK, grasp_safe_set, pregrasp_point
+from mobile_arm.robot import MobileArm
+from mobile_arm.runtime.config import Settings
+from mobile_arm.runtime.safety import ARM_JOINTS
+from mobile_arm.urdf import BASE_JOINTS
+
+POSTURE_TOL = 2e-3  # rad: a phase ends when every arm joint is this close to its posture
+DOCK_TOL = 0.01  # m, rad: docking ends when the base is this close to the dock pose
+APPROACH_SAMPLES = 6  # postures between pre-grasp and grasp seeding the approach's safe set
+
+
+@dataclass
+class GraspStep:
+    """One tick of the grasp (the fields the daemon reads, like `planner.PlanStep`)."""
+
+    u_nominal: np.ndarray
+    safe_set: Any
+    done: bool = False
+    outcome: str | None = None
+    reason: str = ""
+    close_gripper: bool = False  # the daemon closes the gripper, then steps again
+
+
+@dataclass
+class _Phase:
+    name: str
+    posture: np.ndarray  # (nq,)
+    safe_set: Any
+
+
+class GraspPhase:
+    """Per-tick grasp controller; build it with `GraspPhase.start`."""
+
+    def __init__(self, robot: MobileArm, phases: list[_Phase], config: GraspConfig,
+                 dt: float, target: np.ndarray) -> None:
+        self.robot, self.phases, self.cfg, self.dt = robot, phases, config, dt
+        self.target = target
+        self.arm = np.array([robot.index(j) for j in ARM_JOINTS])
+        self.base = np.array([robot.index(n) for n in BASE_JOINTS])
+        self.index = 0
+        self.gripper_closed = False
+        self._ticks = 0
+        self._closing = 0
+
+    @classmethod
+    def start(cls, robot: MobileArm, settings: Settings, q: np.ndarray, target: np.ndarray,
+              obstacles: Sequence[Box], dock: np.ndarray | None = None
+              ) -> GraspPhase | FailedGrasp:
+        """Postures and safe sets for grasping `target` (3,) from q (nq,) among `obstacles`
+        (the perceived map), first driving the base to `dock` (x, y, yaw) if given; a
+        `FailedGrasp` (done at its first step) when there are none."""
+        cfg = load_section("grasp", GraspConfig, settings.source)
+        t = np.asarray(target, dtype=float)
+        a = np.asarray(cfg.approach, dtype=float) / np.linalg.norm(cfg.approach)
+        lo = np.r_[q[:2] - 2.0, -0.01]
+        hi = np.r_[q[:2] + 2.0, 2.0]
+        phases = []
+        if dock is not None:
+            docked = q.copy()
+            docked[[robot.index(n) for n in BASE_JOINTS]] = dock
+            try:
+                S = grasp_safe_set(robot, [q, docked], list(obstacles), lo, hi, base_postures=2)
+            except ValueError as e:
+                return FailedGrasp(robot, "no_safe_set", f"dock: no convex safe set: {e}")
+            phases.append(_Phase("dock", docked, S))
+            q = docked
+        ik = GraspIK(robot, cfg)
+        grasp = ik.solve(t, q, a)
+        if not grasp.ok:
+            return FailedGrasp(robot, "unreachable", f"grasp posture: {grasp.reason} "
+                               f"({grasp.residual_m:.4f} m)")
+        pre_point = pregrasp_point(robot, t, a, None, cfg)
+        pre = ik.solve(pre_point, grasp.q, a)
+        if not pre.ok:
+            return FailedGrasp(robot, "unreachable", f"pre-grasp posture: {pre.reason}")
+        line = [pre.q + s * (grasp.q - pre.q) for s in np.linspace(0, 1, APPROACH_SAMPLES)]
+        try:
+            phases += [_Phase("pregrasp", pre.q, grasp_safe_set(robot, [q, pre.q],
+                                                                list(obstacles), lo, hi)),
+                       _Phase("approach", grasp.q, grasp_safe_set(robot, [q, *line],
+                                                                  list(obstacles), lo, hi))]
+        except ValueError as e:
+            return FailedGrasp(robot, "no_safe_set", f"no convex safe set holds the robot: {e}")
+        return cls(robot, phases, cfg, settings.core.filter.dt, t)
+
+    def update_obstacles(self, boxes: Sequence[Box]) -> None:
+        """The grasp keeps the safe sets it started with (the map seen from the goal region)."""
+
+    def step(self, q: np.ndarray) -> GraspStep:
+        self._ticks += 1
+        u = np.zeros(self.robot.nv)
+        if self._ticks * self.dt > self.cfg.max_time_s:
+            return GraspStep(u, self._set(), True, "timeout",
+                             f"not grasped within {self.cfg.max_time_s} s")
+        if self.index == len(self.phases):
+            return self._close(q, u)
+        phase = self.phases[self.index]
+        moving = self.base if phase.name == "dock" else self.arm
+        err = phase.posture[moving] - q[moving]
+        if np.max(np.abs(err)) <= (DOCK_TOL if phase.name == "dock" else POSTURE_TOL):
+            self.index += 1
+            return self.step(q)
+        vmax = self.robot.velocity_limit[moving]
+        u[moving] = np.clip(self.cfg.gain * err, -vmax, vmax)
+        return GraspStep(u, phase.safe_set)
+
+    def _close(self, q: np.ndarray, u: np.ndarray) -> GraspStep:
+        """Hold still while the gripper closes (`gripper_close_s`), then done."""
+        if not self.gripper_closed:
+            self.gripper_closed = True
+            return GraspStep(u, self._set(), close_gripper=True)
+        self._closing += 1
+        if self._closing * self.dt < self.cfg.gripper_close_s:
+            return GraspStep(u, self._set())
+        error = np.linalg.norm(self.robot.frame_pose("tool", q)[:3, 3] - self.target)
+        return GraspStep(u, self._set(), True, "grasped", f"gripper closed with the tool "
+                         f"{1e3 * error:.1f} mm from the perceived target")
+
+    def _set(self) -> Any:
+        return self.phases[min(self.index, len(self.phases) - 1)].safe_set
+
+
+class FailedGrasp:
+    """A grasp that cannot start: its first step ends the phase with the outcome."""
+
+    def __init__(self, robot: MobileArm, outcome: str, reason: str) -> None:
+        self.robot, self.outcome, self.reason = robot, outcome, reason
+
+    def update_obstacles(self, boxes: Sequence[Box]) -> None:
+        """Nothing to update."""
+
+    def step(self, q: np.ndarray) -> GraspStep:
+        return GraspStep(np.zeros(self.robot.nv), None, True, self.outcome, self.reason)
