@@ -1,0 +1,65 @@
+"""`run --sim` end to end: the real daemon, the reach-avoid planner and perception against both
+firmware simulators on ptys through real pyserial; safety judged by coal on the true state the
+simulators report (never on what the daemon commanded or believed)."""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mobile_arm.planner import Goal
+from mobile_arm.robot import MobileArm
+from mobile_arm.runtime.config import load_settings
+from mobile_arm.runtime.launch import launch
+from mobile_arm.runtime.states import ExitCode
+from mobile_arm.scene import grasp_room, random_room
+
+
+@pytest.fixture(scope="module")
+def settings():
+    s = load_settings(None)
+    # Shared CI machines: a loop overrun is 5 periods here (the fault tests check 1.5), and a
+    # frame may take a while.
+    return replace(s, daemon=replace(s.daemon, overrun=5.0, run_timeout=40.0,
+                                     perception_timeout=1.5, sim_camera_width=240,
+                                     sim_camera_height=180))
+
+
+def test_run_sim_reaches_the_goal_region_without_collision(robot: MobileArm, settings) -> None:
+    scene = random_room(0)
+    out = io.StringIO()
+    result = launch(robot, scene, settings, sim=True, grasp=False, stream=out)
+    lines = [json.loads(x) for x in out.getvalue().splitlines()]
+    assert result.exit_code == ExitCode.DONE, result.screen()
+    assert [x["to"] for x in lines if x["event"] == "state"] == [
+        "connect", "home", "perceive", "navigate", "done"]
+    safety = result.safety
+    assert safety["collisions"] == 0 and safety["min_clearance_m"] > 0, safety
+    assert safety["samples"] > 100
+    final = lines[-2] if lines[-1]["event"] == "safety" else lines[-1]
+    assert final["event"] in ("summary", "safety")
+    # The goal judged on the simulators' true base pose, not on the daemon's odometry.
+    (phase_end,) = [x for x in lines if x["event"] == "phase_end"]
+    true_xy = np.array(phase_end["q"][:2])
+    assert Goal.from_box(*scene.goal_region).contains(true_xy, margin=-0.05)
+    assert result.summary["commands"] == result.summary["ticks"]  # one filtered command a tick
+    assert "true trajectory" in result.screen()
+
+
+def test_run_sim_grasp_ends_safely_with_its_outcome(robot: MobileArm, settings) -> None:
+    """The grasp task on the seeded grasp room: it reaches the staging area through the
+    perceived room and then grasps, or ends in a safe stop naming why (exit 3); never a
+    collision."""
+    out = io.StringIO()
+    result = launch(robot, grasp_room(0), settings, sim=True, grasp=True, stream=out)
+    assert result.exit_code in (ExitCode.DONE, ExitCode.MISSION_FAILED), result.screen()
+    assert result.safety["collisions"] == 0, result.safety
+    lines = [json.loads(x) for x in out.getvalue().splitlines()]
+    states = [x["to"] for x in lines if x["event"] == "state"]
+    assert states[:5] == ["connect", "home", "perceive", "navigate", "grasp"], states
+    if result.exit_code == ExitCode.MISSION_FAILED:
+        assert result.summary["reason"].startswith("grasp:")
