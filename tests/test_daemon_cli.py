@@ -1,0 +1,91 @@
+"""`mobile-arm run` as a process: a bad config fails before anything connects; SIGTERM mid-run
+is a safe stop with exit 143, JSON lines on stdout and the summary on stderr."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mobile_arm.scene import random_room
+
+
+def toml_value(v) -> str:
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list | tuple | np.ndarray):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return json.dumps(v)
+    return repr(float(v))
+
+
+def scene_file(path: Path) -> Path:
+    """random_room(0) as a scene file (DESIGN.md format), written independently of the code."""
+    d = random_room(0).to_dict()
+    lines = ["[robot]", f'kind = "{d["robot"]["kind"]}"', "[workspace]",
+             f"lower = {toml_value(d['workspace']['lower'])}",
+             f"upper = {toml_value(d['workspace']['upper'])}", "[start]",
+             f"q = {toml_value(d['start']['q'])}", "[goal]",
+             f"region = {toml_value(d['goal']['region'])}"]
+    for o in d["obstacles"]:
+        lines += ["[[obstacles]]", f"center = {toml_value(o['center'])}",
+                  f"half_sizes = {toml_value(o['half_sizes'])}",
+                  f"rotation = {toml_value(o['rotation'])}"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def mobile_arm(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "mobile_arm.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def test_bad_config_fails_before_anything_connects(tmp_path: Path) -> None:
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text("[daemon]\nstate_timeout = -1\n")
+    p = mobile_arm("--config", str(cfg), "run", "--sim")
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 1
+    assert out == "", "something ran before the config was checked"
+    assert err.strip() == ("mobile-arm run: error: daemon.state_timeout = -1.0: expected a "
+                           "positive number"), err
+
+
+def test_run_without_scene_on_the_robot_is_an_error() -> None:
+    p = mobile_arm("run")
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 1 and "no scene" in err and out == ""
+
+
+def test_sigterm_mid_run_is_a_safe_stop_with_exit_143(tmp_path: Path) -> None:
+    cfg = tmp_path / "robot.toml"
+    cfg.write_text("[daemon]\noverrun = 5.0\nperception_timeout = 1.5\n"
+                   "sim_camera_width = 160\nsim_camera_height = 120\n")
+    p = mobile_arm("--config", str(cfg), "run", "--sim", "--no-grasp", "--scene",
+                   str(scene_file(tmp_path / "room.toml")))
+    lines = []
+    deadline = time.monotonic() + 90
+    assert p.stdout is not None
+    for text in p.stdout:  # wait until it moves, then stop it
+        lines.append(json.loads(text))
+        if lines[-1]["event"] == "replan" or time.monotonic() > deadline:
+            break
+    time.sleep(0.3)
+    os.kill(p.pid, signal.SIGTERM)
+    rest, err = p.communicate(timeout=60)
+    lines += [json.loads(x) for x in rest.splitlines()]
+    assert p.returncode == 143, err
+    (stop,) = [x for x in lines if x["event"] == "safe_stop"]
+    assert stop["source"] == "signal" and stop["latency_ms"] < 20.0, stop
+    summary = [x for x in lines if x["event"] == "summary"][-1]
+    assert summary["state"] == "stopped" and summary["exit_code"] == 143
+    assert "mobile-arm run: stopped" in err and "true trajectory" in err
+    safety = [x for x in lines if x["event"] == "safety"][-1]
+    assert safety["collisions"] == 0
