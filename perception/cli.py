@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "line.")
     p.add_argument("--source", default="synthetic", help=SOURCES)
     p.add_argument("--frames", type=int, default=30, help="frames to process, ≥ 1")
-    p.add_argument("--seed", type=int, default=0, help="synthetic scene seed")
+    p.add_argument("--seed", type=int, default=0, help="synthetic scene seed, ≥ 0")
     p.add_argument("--quiet", action="store_true", help="print only the summary line")
     p.add_argument("--q", type=parse_configuration, metavar="X,Y,YAW,J1,...,J6",
                    help="robot configuration the camera pose of a realsense or .bag source is "
@@ -136,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.frames < 1:
         raise ValueError(f"--frames must be at least 1, got {args.frames}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
     config = args.config_file.section("perception")
     source, pose = open_source(args.source, config, args.seed, args.q, args.config_file.core)
     loop = PerceptionLoop(source, pose, config)
@@ -152,11 +154,13 @@ def run(args: argparse.Namespace) -> int:
                 _record(rec, i, step, config, line)
             if step.frame is None and args.source != "realsense":
                 break  # a recorded source has ended
+    except KeyboardInterrupt:  # Ctrl-C / SIGTERM: what was seen so far, then the exit code
+        print(_summary(steps, _totals(steps)) + " (interrupted)", flush=True)
+        raise
     finally:
         loop.close()
         rec.close()
-    totals = [s.detection.timing for s in steps
-              if s.detection is not None and "total" in s.detection.timing]
+    totals = _totals(steps)
     if totals and not args.quiet:
         stages = {k: float(np.median([t.get(k, 0.0) for t in totals])) for k in totals[0]}
         print("median ms per stage: " + ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
@@ -198,6 +202,12 @@ def _record(rec: Any, i: int, step: Step, config: PerceptionConfig, line: str) -
     timing = step.detection.timing if step.detection is not None else {}
     recording.log_detection(rec.stream, step.obstacles, step.target,
                             recording.ground_truth(frame, config), timing, line.split("\n")[0])
+
+
+def _totals(steps: list[Step]) -> list[dict[str, float]]:
+    """The stage timings (ms) of every frame that was detected."""
+    return [s.detection.timing for s in steps
+            if s.detection is not None and "total" in s.detection.timing]
 
 
 def _summary(steps: list[Step], totals: list[dict[str, float]]) -> str:

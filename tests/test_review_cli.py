@@ -280,3 +280,36 @@ def test_arm_stop_on_a_busy_port_says_how_to_stop(arm_sim: MirobotSim,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is in use by another program" in err
     assert "interrupt that program (its Ctrl-C stops the arm) or use the arm's emergency" in err
+
+
+# -- perceive and --record ---------------------------------------------------------------------
+
+@pytest.mark.parametrize(("record", "expected"), [
+    ("missing/out.rrd", "folder missing does not exist"),
+    (".", "is a folder, expected a file name"),
+])
+def test_record_path_is_checked_before_the_run(tmp_path: Path, record: str, expected: str,
+                                               monkeypatch: pytest.MonkeyPatch,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    for argv in (["perceive", "--frames", "1"], ["check", "--steps", "1"]):
+        assert main([*argv, "--record", record]) == 1
+        out, err = capsys.readouterr()
+        assert out == "" and err.count("\n") == 1
+        assert f"error: --record {record}: {expected}" in err
+
+
+def test_perceive_bad_seed_names_the_option(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["perceive", "--seed", "-1"]) == 1
+    assert "--seed must be a non-negative integer, got -1" in capsys.readouterr().err
+
+
+def test_interrupted_perceive_prints_its_summary() -> None:
+    proc = _start("perceive", "--frames", "100000")
+    assert proc.stdout is not None
+    assert proc.stdout.readline().startswith("frame ")  # the loop runs
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert out.splitlines()[-1].startswith("perceive: ")
+    assert out.rstrip().endswith("(interrupted)") and "Traceback" not in err

@@ -25,6 +25,7 @@ from mobile_arm.cli.common import (
     DefaultsFormatter,
     OneLineParser,
     Terminated,
+    check_output_path,
     load_config_file,
     signals_as_exceptions,
 )
@@ -102,6 +103,8 @@ def _run(args: argparse.Namespace) -> int:
     try:
         with out.notices():
             args.config_file = load_config_file(args.config)
+            if getattr(args, "record", None):
+                check_output_path("--record", args.record)
             return int(args.run(args) or 0)
     except (ValueError, RuntimeError) as e:
         out.error(str(e))

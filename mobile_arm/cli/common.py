@@ -11,6 +11,7 @@ import argparse
 import dataclasses
 import importlib
 import logging
+import os
 import re
 import signal
 import sys
@@ -83,6 +84,19 @@ def _schema(name: str, missing_ok: bool = False) -> Any:
         if missing_ok:
             return None
         raise
+
+
+def check_output_path(option: str, path: str | Path) -> None:
+    """OSError unless a new file can be written at `path` (its folder exists and is writable,
+    it is not a folder): checked before a command starts, not found out at its end."""
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if target.is_dir():
+        raise OSError(f"{option} {path}: is a folder, expected a file name")
+    if not folder.is_dir():
+        raise OSError(f"{option} {path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        raise OSError(f"{option} {path}: not writable")
 
 
 class Terminated(KeyboardInterrupt):
