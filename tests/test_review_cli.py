@@ -313,3 +313,15 @@ def test_interrupted_perceive_prints_its_summary() -> None:
     assert proc.returncode == 130, err
     assert out.splitlines()[-1].startswith("perceive: ")
     assert out.rstrip().endswith("(interrupted)") and "Traceback" not in err
+
+
+@pytest.mark.parametrize(("bench", "argv", "expected"), [
+    ("bench_drivers.py", ["--seconds", "0"], "--seconds must be a positive number, got 0.0"),
+    ("bench_perception.py", ["--scenes", "0"], "--scenes must be at least 1, got 0"),
+    ("bench_perception.py", ["--repeats", "-2"], "--repeats must be at least 1, got -2"),
+])
+def test_bench_bad_counts_are_usage_errors(bench: str, argv: list[str], expected: str) -> None:
+    tool = Path(__file__).parents[1] / "tools" / bench
+    proc = subprocess.run([sys.executable, str(tool), *argv], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and expected in proc.stderr and "Traceback" not in proc.stderr

@@ -85,6 +85,8 @@ def main() -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=5.0, help="length of the CPU run (s)")
     args = p.parse_args()
+    if not args.seconds > 0:  # NaN too
+        p.error(f"--seconds must be a positive number, got {args.seconds}")
     from drivers.mecanum import MecanumDriver
     from drivers.mirobot import MirobotDriver
 

@@ -20,6 +20,9 @@ def main() -> int:
     parser.add_argument("--scenes", type=int, default=50, help="random scenes (default 50)")
     parser.add_argument("--repeats", type=int, default=5, help="passes over them (default 5)")
     args = parser.parse_args()
+    for name in ("scenes", "repeats"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be at least 1, got {getattr(args, name)}")
     import cv2
     import numpy as np
 
