@@ -65,6 +65,7 @@ class CameraThread:
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.spec, self.rate, self.pose, self.truth, self.clock = spec, rate, pose, truth, clock
         self._snapshot = MapSnapshot()
+        self.frame_ms: list[float] = []  # the worker's time per frame (read, detect, map)
         self._lock = threading.Lock()
         self._running = False
         self._thread: threading.Thread | None = None
@@ -157,6 +158,7 @@ class CameraThread:
                  target_box: Box | None, updated: float | None, status: str,
                  timing: dict[str, float]) -> None:
         old = self.latest()
+        self.frame_ms.append(timing.get("perception", float("nan")))
         fresh = updated is not None and updated != old.updated
         new = MapSnapshot(obstacles if fresh else old.obstacles,
                           target if target is not None else old.target, updated,

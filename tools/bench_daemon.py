@@ -1,0 +1,177 @@
+"""Loop timing of the onboard daemon on simulated hardware (the `run --sim` path).
+
+The real daemon drives both firmware simulators over ptys through pyserial, with perception in
+its worker process rendering and detecting the synthetic camera, while a patrol controller keeps
+the base circling and J1 sweeping (every tick filtered and sent). Reports the tick start jitter
+(actual − scheduled start), tick time, wall and CPU time per stage, the perception frame time,
+and a TX2 estimate (3–5× slower per core than a desktop core).
+
+    python tools/bench_daemon.py                 # 20 s
+    python tools/bench_daemon.py --minutes 5 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import resource
+import sys
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from mobile_arm.box import Box
+from mobile_arm.robot import MobileArm
+from mobile_arm.runtime.config import load_settings
+from mobile_arm.runtime.daemon import Daemon, Mission
+from mobile_arm.runtime.launch import connect
+from mobile_arm.runtime.states import EventLog
+from mobile_arm.runtime.world import SimWorld
+from mobile_arm.safe_sets import Polytope
+from perception.frame import Intrinsics
+
+TX2_SLOWDOWN = (3.0, 5.0)
+OBSTACLES = (Box.from_yaw(np.array([1.4, 0.3, 0.15]), np.array([0.12, 0.2, 0.15]), 0.3),
+             Box.from_yaw(np.array([1.2, -0.6, 0.2]), np.array([0.1, 0.1, 0.2]), 0.0))
+ROOM = Polytope.from_box(np.array([-1.0, -1.0, -0.01]), np.array([1.0, 1.0, 1.2]))
+
+
+@dataclass
+class Step:
+    u_nominal: np.ndarray
+    safe_set: Polytope
+    done: bool = False
+    outcome: str | None = None
+    reason: str = ""
+
+
+class Patrol:
+    """Base on a circle of `radius` m at `rate` rad/s, J1 sweeping ±0.3 rad, for `duration` s."""
+
+    def __init__(self, robot: MobileArm, duration: float, dt: float, radius: float = 0.25,
+                 rate: float = 0.8) -> None:
+        self.robot, self.duration, self.dt, self.radius, self.rate = (
+            robot, duration, dt, radius, rate)
+        self.j1 = robot.index("J1")
+        self.t = 0.0
+
+    def update_obstacles(self, boxes: Any) -> None:
+        """The patrol ignores the map (its safe set keeps it clear of the obstacles)."""
+
+    def step(self, q: np.ndarray) -> Step:
+        self.t += self.dt
+        u = np.zeros(self.robot.nv)
+        if self.t > self.duration:
+            return Step(u, ROOM, True, "reached", f"patrolled {self.duration:.0f} s")
+        w, r, t = self.rate, self.radius, self.t
+        goal = r * np.array([math.cos(w * t) - 1.0, math.sin(w * t)])
+        u[:2] = 2.0 * (goal - q[:2]) + r * w * np.array([-math.sin(w * t), math.cos(w * t)])
+        u[self.j1] = 2.0 * (0.3 * math.sin(0.5 * t) - q[self.j1]) + 0.15 * math.cos(0.5 * t)
+        return Step(u, ROOM)
+
+
+def stats(xs: list[float]) -> dict[str, float]:
+    a = np.asarray([x for x in xs if math.isfinite(x)])
+    if not len(a):
+        return {"median": math.nan, "p99": math.nan, "max": math.nan, "mean": math.nan}
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "mean": float(a.mean())}
+
+
+def run(seconds: float, overrun: float, width: int, height: int) -> dict[str, Any]:
+    settings = load_settings(None)
+    settings = replace(settings, daemon=replace(settings.daemon, overrun=overrun,
+                                                run_timeout=seconds + 30.0))
+    robot = MobileArm.load(config=settings.core)
+    dt = settings.core.filter.dt
+    with SimWorld(robot, robot.neutral(), OBSTACLES, drivers=settings.drivers) as world:
+        camera = world.camera(settings.perception, Intrinsics.d435(width, height))
+        patrol = Patrol(robot, seconds, dt)
+        mission = Mission(np.zeros(3), lambda obstacles, target: patrol)
+        daemon = Daemon(settings, robot, mission,
+                        lambda: connect(robot, settings, world.arm_port, world.base_port),
+                        camera.spec, truth=camera.true_pose, log=EventLog(io.StringIO()))
+        world.start_truth(dt)
+        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        t0 = time.monotonic()
+        code = daemon.run()
+        wall = time.monotonic() - t0
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+        safety = world.safety_report()
+    st = daemon.stats
+    cpu_tick = float(np.sum([np.mean(v) for v in st.cpu_ms.values() if v]))
+    frames = daemon.camera.frame_ms if daemon.camera is not None else []
+    out = {
+        "seconds": seconds, "exit_code": code, "outcome": daemon.outcome,
+        "reason": daemon.reason, "ticks": st.ticks, "late_ticks": st.late_ticks,
+        "period_ms": 1e3 * dt, "jitter_ms": stats(st.jitter_ms), "tick_ms": stats(st.tick_ms),
+        "wall_ms": {k: stats(v) for k, v in st.wall_ms.items()},
+        "cpu_ms": {k: stats(v) for k, v in st.cpu_ms.items()},
+        "loop_cpu_ms_per_tick": cpu_tick,
+        "perception_ms_per_frame": stats(frames), "frames": len(frames),
+        "camera": [width, height],
+        "process_cpu_s": (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime),
+        "wall_s": wall, "safety": safety,
+    }
+    med_frame = out["perception_ms_per_frame"]["median"]
+    out["tx2_estimate"] = {
+        "loop_cpu_ms_per_tick": [cpu_tick * k for k in TX2_SLOWDOWN],
+        "loop_budget_fraction": [cpu_tick * k / (1e3 * dt) for k in TX2_SLOWDOWN],
+        "perception_ms_per_frame": [med_frame * k for k in TX2_SLOWDOWN],
+        "perception_max_hz": [1e3 / (med_frame * k) for k in TX2_SLOWDOWN],
+    }
+    return out
+
+
+def report(r: dict[str, Any]) -> str:
+    def ms(s: dict[str, float]) -> str:
+        return f"median {s['median']:7.3f}  p99 {s['p99']:7.3f}  max {s['max']:7.3f} ms"
+
+    tx = r["tx2_estimate"]
+    lines = [f"daemon on simulated hardware: {r['seconds']:.0f} s, {r['ticks']} ticks at "
+             f"{r['period_ms']:.0f} ms, {r['late_ticks']} late; exit {r['exit_code']} "
+             f"({r['outcome']}: {r['reason']})",
+             f"  tick start jitter  {ms(r['jitter_ms'])}",
+             f"  tick time          {ms(r['tick_ms'])}"]
+    for k in r["wall_ms"]:
+        lines.append(f"  {k:<10} wall {ms(r['wall_ms'][k])} | cpu {ms(r['cpu_ms'][k])}")
+    lines += [f"  loop CPU per tick  {r['loop_cpu_ms_per_tick']:.3f} ms (mean, all stages)",
+              f"  perception         {ms(r['perception_ms_per_frame'])} per frame "
+              f"({r['frames']} frames at {r['camera'][0]}x{r['camera'][1]}, worker process)",
+              f"  process CPU        {r['process_cpu_s']:.1f} s over {r['wall_s']:.1f} s wall "
+              "(daemon, drivers and both simulators in this process)",
+              f"  true trajectory    {r['safety']['collisions']} collisions, min clearance "
+              f"{r['safety']['min_clearance_m']:.3f} m ({r['safety']['samples']} samples)",
+              f"  TX2 (3-5x slower per core): loop {tx['loop_cpu_ms_per_tick'][0]:.2f}-"
+              f"{tx['loop_cpu_ms_per_tick'][1]:.2f} ms/tick = "
+              f"{100 * tx['loop_budget_fraction'][0]:.0f}-{100 * tx['loop_budget_fraction'][1]:.0f}"
+              f"% of the period; perception {tx['perception_ms_per_frame'][0]:.0f}-"
+              f"{tx['perception_ms_per_frame'][1]:.0f} ms/frame (≤ "
+              f"{tx['perception_max_hz'][1]:.1f}-{tx['perception_max_hz'][0]:.1f} Hz on one core)"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--minutes", type=float, default=20.0 / 60.0, help="run length (min)")
+    p.add_argument("--overrun", type=float, default=3.0,
+                   help="loop overrun fault after this many periods (default config: 1.5)")
+    p.add_argument("--camera", default="320x240", help="synthetic camera WxH")
+    p.add_argument("--json", help="also write the numbers to this file")
+    args = p.parse_args(argv)
+    w, h = (int(v) for v in args.camera.lower().split("x"))
+    r = run(60.0 * args.minutes, args.overrun, w, h)
+    print(report(r))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(r, f, indent=2)
+    return 0 if r["exit_code"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
