@@ -17,10 +17,12 @@ recorder warns once (logger ``mobile_arm.recording``) and goes on without it.
 from __future__ import annotations
 
 import argparse
+import collections
 import logging
 import math
 import socket
 import sys
+import threading
 import time
 import urllib.parse
 from collections.abc import Sequence
@@ -120,6 +122,7 @@ class Recorder:
         self._brake: tuple[str, str, int] | None = None  # (status, conflict, first tick)
         self._tick, self._time = 0, 0.0
         self._last_camera = -math.inf
+        self._camera: _CameraWriter | None = None
         if self.path is None and live is None:
             return
         mode = parse_live(live) if live is not None else None  # bad input raises here
@@ -370,19 +373,20 @@ class Recorder:
                    mask: np.ndarray | None = None) -> None:
         """Camera pose (4, 4), pinhole (fx, fy, ppx, ppy, width, height, or an object with those
         fields) and, with ``[recording] images``, colour, depth and class mask; at most at
-        ``image_rate_hz`` (calls in between return at once)."""
+        ``image_rate_hz`` (calls in between return at once). The frame is copied and encoded on
+        the recorder's camera thread, so the caller never waits for JPEG encoding."""
         if not self.camera_due():
             return
-        from mobile_arm import rerun_log
-
         self._last_camera = self._time
         k = intrinsics
         if not isinstance(k, Sequence):
             k = (k.fx, k.fy, k.ppx, k.ppy, k.width, k.height)
-        rerun_log.log_camera_pose(self._timed(), world_T_camera, k)
-        if self.config.images:
-            rerun_log.log_camera_images(self._timed(), color_bgr, depth_m, mask,
-                                        self.config.depth_decimation, self.config.jpeg_quality)
+        images = (color_bgr, depth_m, mask) if self.config.images else (None, None, None)
+        frame = _Frame(self._tick, self._time, np.array(world_T_camera, dtype=float), tuple(k),
+                       *(None if a is None else np.array(a) for a in images))
+        if self._camera is None:
+            self._camera = _CameraWriter(self.stream, self.config, self._warn)
+        self._camera.submit(frame)
 
     # -- text and outcome -------------------------------------------------------------------
     def log_text(self, message: str, level: str = "INFO") -> None:
@@ -410,9 +414,12 @@ class Recorder:
         rerun_log.log_summary(self.stream, {**summary, "outcome": outcome, "reason": reason})
 
     def flush(self) -> None:
-        """Send what is buffered now (the per-tick series go out every ``batch_ticks``)."""
+        """Send what is buffered now (the per-tick series go out every ``batch_ticks``; camera
+        frames waiting for their thread are written first)."""
         if self.stream is None:
             return
+        if self._camera is not None:
+            self._camera.drain(self.config.flush_timeout_s)
         self._send(self._cols.send)
         self._flush(self.stream, 0.0)
 
@@ -421,6 +428,8 @@ class Recorder:
         warns if a sink failed on the way (the file is then incomplete). Idempotent."""
         if self.stream is None:
             return
+        if self._camera is not None:
+            self._camera.close(self.config.flush_timeout_s)
         stream, self.stream = self.stream, None
         self._send(self._cols.send)
         self._flush(stream, self.config.flush_timeout_s)
@@ -436,6 +445,83 @@ class Recorder:
             where = self.path if self.path is not None else self.live_uri
             self._warn("flush", f"the recording to {where} failed on the way ({e}); "
                                 "what was written is incomplete")
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """One camera frame to record: its tick and time (s), pose (4, 4), pinhole, images."""
+
+    tick: int
+    time: float
+    pose: np.ndarray
+    intrinsics: tuple
+    color_bgr: np.ndarray | None
+    depth_m: np.ndarray | None
+    mask: np.ndarray | None
+
+
+class _CameraWriter:
+    """Logs camera frames on its own thread (JPEG encoding and the depth conversion stay off the
+    control loop). At most `QUEUE` frames wait; a newer one pushes out the oldest, counted as
+    dropped and reported when the writer closes."""
+
+    QUEUE = 2
+
+    def __init__(self, stream: Any, config: RecordingConfig, warn: Any) -> None:
+        self._stream, self._config, self._warn = stream, config, warn
+        self._frames: collections.deque[_Frame] = collections.deque()
+        self._cond = threading.Condition()
+        self._busy, self._closed, self.dropped = False, False, 0
+        self._thread = threading.Thread(target=self._run, name="recording-camera", daemon=True)
+        self._thread.start()
+
+    def submit(self, frame: _Frame) -> None:
+        with self._cond:
+            if len(self._frames) >= self.QUEUE:
+                self._frames.popleft()
+                self.dropped += 1
+            self._frames.append(frame)
+            self._cond.notify_all()
+
+    def drain(self, timeout_s: float) -> None:
+        """Wait (at most `timeout_s`) until every submitted frame is written."""
+        with self._cond:
+            self._cond.wait_for(lambda: not self._frames and not self._busy, timeout_s)
+
+    def close(self, timeout_s: float) -> None:
+        self.drain(timeout_s)
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._thread.join(timeout_s)
+        if self.dropped:
+            self._warn("camera", f"{self.dropped} camera frames were not recorded (the camera "
+                                 "thread was still writing the previous ones)")
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._frames or self._closed)
+                if not self._frames:
+                    return
+                frame, self._busy = self._frames.popleft(), True
+            try:
+                self._write(frame)
+            except (RuntimeError, ValueError, TypeError, OSError) as e:
+                self._warn("camera", f"a camera frame could not be recorded: {e}")
+            with self._cond:
+                self._busy = False
+                self._cond.notify_all()
+
+    def _write(self, f: _Frame) -> None:
+        from mobile_arm import rerun_log
+
+        stream, config = self._stream, self._config
+        stream.set_time("tick", sequence=f.tick)  # this thread's timelines
+        stream.set_time("time", duration=f.time)
+        rerun_log.log_camera_pose(stream, f.pose, f.intrinsics)
+        rerun_log.log_camera_images(stream, f.color_bgr, f.depth_m, f.mask,
+                                    config.depth_decimation, config.jpeg_quality)
 
 
 def _listening(url: str, wait_s: float) -> bool:

@@ -386,6 +386,7 @@ def test_camera_at_its_reduced_rate_with_images_as_configured(tmp_path: Path) ->
             for k in range(100):  # 2 s at 50 Hz
                 rec.set_time(k, 0.02 * k)
                 rec.log_camera(T, (60.0, 61.0, 32.0, 24.0, 64, 48), color, depth, mask)
+                rec.flush()  # let the camera thread write each frame (none is dropped)
         data = read(path)
         assert len(column(data["/world/camera"], "Transform3D:translation")) == 10
         assert column(data["/world/camera"], "Pinhole:resolution")[0] == [[64.0, 48.0]]
@@ -629,10 +630,12 @@ def test_a_bad_path_warns_once_and_the_run_goes_on(tmp_path: Path, caplog, robot
         assert len(warnings_) == 1 and str(bad) in warnings_[0].getMessage(), bad
 
 
-def test_a_bad_path_does_not_change_the_check(tmp_path: Path, capsys) -> None:
+def test_a_file_that_refuses_writes_does_not_change_the_check(capsys) -> None:
+    """/dev/full passes the CLI's up-front path check (it exists and is writable) and refuses
+    the first write: one warning, the same check."""
     assert main(["check", "--steps", "20"]) == 0
     plain = capsys.readouterr().out
-    assert main(["check", "--steps", "20", "--record", str(tmp_path / "no" / "x.rrd")]) == 0
+    assert main(["check", "--steps", "20", "--record", "/dev/full"]) == 0
     recorded = capsys.readouterr()
     assert "cannot write the recording" in recorded.err
     keep = [ln for ln in plain.splitlines() if ln.startswith(("filter:", "smallest", "ok"))]
@@ -868,3 +871,38 @@ def test_no_static_chunk_at_the_per_tick_and_design_paths(run, tmp_path: Path) -
                 seen.add(str(chunk.entity_path))
                 assert not chunk.is_static, chunk.entity_path
     assert seen == set(design)
+
+
+def test_camera_frames_are_written_off_the_loop(tmp_path: Path, caplog, monkeypatch) -> None:
+    """log_camera copies the frame and returns; a slow writer drops the oldest waiting frames
+    (one warning at close), never the loop's time."""
+    from mobile_arm import rerun_log
+
+    real = rerun_log.log_camera_images
+
+    def slow(*args, **kwargs):
+        time.sleep(0.05)
+        real(*args, **kwargs)
+
+    monkeypatch.setattr(rerun_log, "log_camera_images", slow)
+    color = np.zeros((480, 640, 3), np.uint8)
+    depth = np.ones((480, 640))
+    path = tmp_path / "slow.rrd"
+    calls = []
+    with caplog.at_level(logging.WARNING, logger="mobile_arm.recording"):
+        rec = Recorder(path, config=RecordingConfig(image_rate_hz=50.0))
+        for k in range(10):
+            rec.set_time(k, 0.02 * k)
+            t0 = time.perf_counter()
+            rec.log_camera(np.eye(4), (600.0, 600.0, 320.0, 240.0, 640, 480), color, depth)
+            calls.append(time.perf_counter() - t0)
+            color[:] = k  # the caller reuses its buffer: the recorder copied it
+        rec.close()
+    assert max(calls) < 0.04  # far below one slow write
+    dropped = rec._camera.dropped
+    assert 1 <= dropped <= 8
+    messages = [r.getMessage() for r in caplog.records]
+    assert len(messages) == 1 and f"{dropped} camera frames" in messages[0]
+    data = read(path)
+    assert len(column(data["/world/camera"], "Transform3D:translation")) == 10 - dropped
+    assert len(column(data["/world/camera/rgb"], "EncodedImage:blob")) == 10 - dropped
