@@ -12,6 +12,7 @@ fault into a safe stop. `Daemon.run()` returns the process exit code (`states.Ex
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import signal
 import sys
@@ -39,6 +40,11 @@ STAGES = ("state", "controller", "filter", "send", "record")
 # reader threads answer the control loop while the perception thread computes.
 SWITCH_INTERVAL = 0.0005
 TARGET_SHIFT = 0.05  # m: a measured target farther than this from the expected one is not used
+# The garbage collector's automatic passes stop every thread for as long as they take (tens of
+# ms over a long run): during a run only the young generations are collected, between ticks
+# with this fraction of the period to spare, the middle one every GC_OLD_EVERY ticks.
+GC_SLACK = 0.5
+GC_OLD_EVERY = 50
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
 
 
@@ -166,6 +172,9 @@ class Daemon:
                       period_s=self.period)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL)
+        gc_was_enabled = gc.isenabled()
+        gc.freeze()  # what exists now is never scanned again
+        gc.disable()  # young generations are collected between ticks (`_drive`)
         try:
             with self._signals(handle_signals):
                 self._mission()
@@ -186,6 +195,9 @@ class Daemon:
         finally:
             self._shutdown()
             sys.setswitchinterval(switch)
+            gc.unfreeze()
+            if gc_was_enabled:
+                gc.enable()
         return int(self.exit_code)
 
     def _mission(self) -> None:
@@ -315,6 +327,8 @@ class Daemon:
             if t1 > next_t:  # this tick overran its period: start the next at once
                 self.stats.late_ticks += 1
                 next_t = t1
+            elif next_t - t1 > GC_SLACK * self.period:
+                gc.collect(0 if self._tick % GC_OLD_EVERY else 1)
             if getattr(step, "close_gripper", False):  # between ticks: waits for the arm
                 self.actuators.close_gripper()
                 self.log.emit("gripper", tool="closed")
