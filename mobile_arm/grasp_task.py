@@ -3,7 +3,8 @@
 1. X_goal of the scene's target (`[goal] target`, known a priori as in the paper's Problem 1),
    its convex piece the planner's goal;
 2. `sim.simulate` drives the base through the corridor to a staging square behind it, and the
-   base covers the last stretch into X_goal straight (arm held), safety-filtered;
+   base covers the last stretch into X_goal straight (arm held, turning to X_goal's yaw when
+   the start yaw has none), safety-filtered;
 3. the arm turns the camera onto the target; a synthetic RGB-D image of the scene (obstacles
    red, the target green) goes through `perception.Detector`, and the detected point, moved to
    the world by FK, is what the arm grasps (ground truth, labelled so, when nothing is seen);
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -59,21 +59,12 @@ def run_grasp_task(
     if recording is not None:
         recording.set_time(0, 0.0)
         recording.log_target(target)
-    start_yaw = float(scene.start_q[robot.index("base_yaw")])
-    region = goal_region(robot, target, others, scene.lower, scene.upper, cfg, yaw=start_yaw,
-                         target_box=tbox)
-    if not region.reachable:
-        region = goal_region(robot, target, others, scene.lower, scene.upper, cfg,
-                             target_box=tbox)
+    region, dock, staging = _plan(robot, scene, target, others, tbox, config, cfg)
     if not region.reachable:
         return _unreachable(scene, robot, region, recording)
     if recording is not None:
         recording.log_goal_region(region, poses=region.samples)
-    dock = _dock_pose(region)
-    start = scene.start_q.copy()
-    start[robot.index("base_yaw")] = region.yaw
-    staging = _staging(robot, region, dock, replace(scene, start_q=start), config)
-    nav = simulate(replace(scene, start_q=start), config=config, recorder=recorder, goal=staging)
+    nav = simulate(scene, config=config, recorder=recorder, goal=staging)
     out = nav.to_json()
     out.update(task="grasp", goal_region=_region_json(region),
                navigation={"outcome": nav.outcome, "reason": nav.reason, "ticks": nav.ticks},
@@ -101,6 +92,32 @@ def run_grasp_task(
     return _finish(out, trajectory, robot, target, grasp.target_source, recording)
 
 
+def _plan(robot: MobileArm, scene: Scene, target: np.ndarray, others: list[Box],
+          tbox: Box | None, config: Config, cfg: GraspConfig,
+          ) -> tuple[GoalRegion, np.ndarray, Goal | None]:
+    """X_goal, the dock pose in it and the navigation's staging goal. The base yaw at the start
+    first, then the three other quarter turns (the dock turns the base), until the planner
+    finds a travel path to the staging square; the first reachable region when none does."""
+    yaw0 = float(scene.start_q[robot.index("base_yaw")])
+    first: tuple[GoalRegion, np.ndarray, Goal | None] | None = None
+    at_start = None
+    for turn in (0.0, math.pi / 2, -math.pi / 2, math.pi):
+        region = goal_region(robot, target, others, scene.lower, scene.upper, cfg,
+                             yaw=yaw0 + turn, target_box=tbox)
+        at_start = at_start or region
+        if not region.reachable:
+            continue
+        dock = _dock_pose(region)
+        staging, ok = _staging(robot, region, dock, scene, config)
+        if ok:
+            return region, dock, staging
+        first = first or (region, dock, staging)
+    if first is not None:
+        return first
+    assert at_start is not None
+    return at_start, np.zeros(3), None  # why it is unreachable at the start yaw
+
+
 def _dock_pose(region: GoalRegion) -> np.ndarray:
     """(3,) the base pose the grasp starts from: the centre of X_goal's convex piece (an
     axis-aligned rectangle), or the sample nearest to it if the centre itself is not in X_goal."""
@@ -114,13 +131,13 @@ def _dock_pose(region: GoalRegion) -> np.ndarray:
 
 
 def _staging(robot: MobileArm, region: GoalRegion, dock: np.ndarray, scene: Scene,
-             config: Config) -> Goal:
+             config: Config) -> tuple[Goal, bool]:
     """The navigation's goal: a square of half side STAGING_HALF backed off from the dock pose.
 
     X_goal hugs the obstacle the target stands on, closer than the corridor planner's
     clearances; the base covers the last stretch into it straight, filtered. The first square
     (straight back from the target, then turned by ±30°, ±60°, farther back) that the planner
-    finds a travel path into is taken; the first one when none is.
+    finds a travel path into is taken (True); the first one when none is (False).
     """
     away = dock[:2] - region.target[:2]
     n = float(np.linalg.norm(away))
@@ -139,8 +156,8 @@ def _staging(robot: MobileArm, region: GoalRegion, dock: np.ndarray, scene: Scen
         path = travel_path(robot, scene.start_q, goal, scene.obstacles, scene.lower,
                            scene.upper, planner)
         if path.ok:
-            return goal
-    return goals[0]
+            return goal, True
+    return goals[0], False
 
 
 def _camera(robot: MobileArm, scene: Scene, target_box: Box, others: list[Box],

@@ -63,8 +63,9 @@ def bench_ik(robot, n: int) -> list[str]:
 
 
 def jittered(scene, seed: int):
-    """The grasp room with its pedestal and cube moved (±0.45 m around the goal area's centre),
-    the pedestal 0.1-0.22 m high and both turned at random."""
+    """The grasp room with its pedestal and cube moved (within the area the room keeps free of
+    other boxes, the base standing in it to grasp), the pedestal 0.1-0.22 m high and both
+    turned at random."""
     from dataclasses import replace
 
     import numpy as np
@@ -73,7 +74,7 @@ def jittered(scene, seed: int):
 
     rng = np.random.default_rng(10_000 + seed)
     height = rng.uniform(0.1, 0.22)
-    xy = np.array([2.9 + rng.uniform(-0.45, 0.5), 1.9 + rng.uniform(-0.45, 0.45)])
+    xy = np.array([2.9 + rng.uniform(-0.1, 0.5), 1.9 + rng.uniform(-0.4, 0.4)])
     pedestal = Box.from_yaw(np.r_[xy, height / 2], np.array([0.08, 0.08, height / 2]),
                             rng.uniform(-np.pi, np.pi))
     cube = Box.from_yaw(np.r_[xy, height + 0.02], np.full(3, 0.02), rng.uniform(-np.pi, np.pi))
