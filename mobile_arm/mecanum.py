@@ -1,4 +1,5 @@
-"""Mecanum base kinematics, as the WHEELTEC firmware implements it (PROTOCOLS.md B.5).
+"""Mecanum base kinematics, as the WHEELTEC firmware implements it (drivers/README.md,
+protocol notes).
 
 Wheels A, B (left) and C, D (right); wheel targets are rim speeds in m/s:
 A = vx + vy − ω(a+b), B = vx − vy − ω(a+b), C = vx + vy + ω(a+b), D = vx − vy + ω(a+b),

@@ -1,4 +1,4 @@
-"""Mecanum kinematics against the firmware's formulas (PROTOCOLS.md B.5)."""
+"""Mecanum kinematics against the firmware's formulas (drivers/README.md, protocol notes)."""
 
 from __future__ import annotations
 
