@@ -103,7 +103,7 @@ class Rig:
 def make_rig(robot: MobileArm, *, goal: tuple[float, float] = (0.0, 0.35),
              hook: Callable[[int], None] | None = None, start: tuple[float, float, float] =
              (0.0, 0.0, 0.0), obstacles: Sequence[Box] = (OBSTACLE,), grasper: Any = None,
-             **daemon: Any) -> Rig:
+             recorder: Any = None, **daemon: Any) -> Rig:
     q0 = robot.neutral()
     q0[:3] = start
     world = SimWorld(robot, q0, obstacles, drivers=DRIVERS)
@@ -123,7 +123,7 @@ def make_rig(robot: MobileArm, *, goal: tuple[float, float] = (0.0, 0.35),
     s = settings(**daemon)
     camera = world.camera(s.perception, Intrinsics.d435(160, 120))
     d = Daemon(s, robot, mission, connect, camera.spec, truth=camera.true_pose,
-               log=EventLog(out))
+               recorder=recorder, log=EventLog(out))
     return Rig(world, d, out, controller, camera)
 
 

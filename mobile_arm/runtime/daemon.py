@@ -339,18 +339,23 @@ class Daemon:
         return step
 
     def _prime(self, controller: Controller, obstacles: tuple[Box, ...] | None) -> Any:
-        """Between ticks, robot braked: hand over changed obstacles and take one step from the
-        current state, which rebuilds whatever the controller derives from them; its command
-        is not sent (the next tick computes a fresh one)."""
-        assert self.actuators is not None
+        """Between ticks, robot braked and the moving-robot watchdogs paused: hand over changed
+        obstacles and take one step from the current state, which rebuilds whatever the
+        controller derives from them; its command is not sent (the next tick computes a fresh
+        one from a fresh state)."""
+        assert self.actuators is not None and self.supervisor is not None
         self.actuators.brake()
+        armed, self.supervisor.moving = self.supervisor.moving, False
         t0 = time.perf_counter()
         if obstacles is not None:
             controller.update_obstacles(obstacles)
             self._record_obstacles(obstacles)
         step = controller.step(self.read_state())
+        ms = 1e3 * (time.perf_counter() - t0)
+        self.read_state()
+        self.supervisor.moving = armed
         self.log.emit("replan", obstacles=None if obstacles is None else len(obstacles),
-                      ms=round(1e3 * (time.perf_counter() - t0), 2), done=step.done)
+                      ms=round(ms, 2), done=step.done)
         return step
 
     # -- state and watchdogs of the loop -------------------------------------------------------

@@ -1,0 +1,54 @@
+"""The run's Rerun recording, read back: the robot and filter per tick, every state transition
+and the safe stop's reason in the `log` entity."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import rerun as rr
+
+from mobile_arm.recording import Recorder
+from mobile_arm.runtime.states import ExitCode
+from tests.test_daemon_support import rig_factory  # noqa: F401  (fixture)
+
+
+def texts(path: Path) -> tuple[set[str], list[str]]:
+    """(entity paths, every string logged under `log`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        chunks = rr.chunk.RrdReader(str(path)).stream().to_chunks()
+    paths, out = set(), []
+    for chunk in chunks:
+        entity = str(chunk.entity_path)
+        paths.add(entity)
+        if entity.strip("/") != "log":
+            continue
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if "text" in name.lower():
+                for v in batch.column(name).to_pylist():
+                    out.extend(x for x in (v if isinstance(v, list) else [v]) if isinstance(x, str))
+    return paths, out
+
+
+def test_fault_reason_and_transitions_are_in_the_recording(rig_factory, tmp_path) -> None:  # noqa: F811
+    path = tmp_path / "run.rrd"
+    rec = Recorder(path)
+    holder = []
+
+    def hook(tick: int) -> None:
+        if tick == 15:
+            holder[0].world.arm.trigger_alarm()
+            time.sleep(0.05)
+
+    rig = rig_factory(hook=hook, recorder=rec)
+    holder.append(rig)
+    assert rig.daemon.run() == ExitCode.FAULT
+    rec.close()
+    paths, logged = texts(path)
+    assert {"/world/robot/edge_points", "/control/u_safe"} <= {f"/{p.strip('/')}" for p in paths}
+    joined = "\n".join(logged)
+    assert '"to": "navigate"' in joined and '"to": "fault"' in joined, joined[-2000:]
+    assert "safe_stop" in joined and "ArmAlarm" in joined
