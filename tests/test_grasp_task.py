@@ -87,3 +87,16 @@ def test_ground_truth_when_not_perceiving_and_unreachable_targets():
     assert out["ticks"] == 0 and out["collisions"] == 0
     with pytest.raises(ValueError, match="no \\[goal\\] target"):
         run_grasp_task(replace(scene, goal_target=None), config=CONFIG)
+
+
+def test_start_facing_away_turns_the_base_at_the_dock():
+    """From the start yaw π no base pose east of the target fits in the room: X_goal is taken
+    at a quarter turn and the dock turns the base, through the filter."""
+    scene = grasp_room(1, CONFIG)
+    q = scene.start_q.copy()
+    q[2] = np.pi
+    out = run_grasp_task(replace(scene, start_q=q), config=CONFIG)
+    assert out["outcome"] == "grasped" and out["collisions"] == 0
+    assert abs(out["goal_region"]["yaw"] - np.pi) > 1.0
+    assert out["trajectory"][0, 2] == np.pi  # the start is the scene's
+    assert out["q_final"][2] == pytest.approx(out["goal_region"]["yaw"], abs=0.02)
