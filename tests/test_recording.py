@@ -898,7 +898,8 @@ def test_camera_frames_are_written_off_the_loop(tmp_path: Path, caplog, monkeypa
             calls.append(time.perf_counter() - t0)
             color[:] = k  # the caller reuses its buffer: the recorder copied it
         rec.close()
-    assert max(calls) < 0.04  # far below one slow write
+    # waiting for the writes would take ≥ 9 × 50 ms; the first call also starts the thread
+    assert np.median(calls[1:]) < 0.01 and sum(calls[1:]) < 0.2
     dropped = rec._camera.dropped
     assert 1 <= dropped <= 8
     messages = [r.getMessage() for r in caplog.records]
