@@ -20,6 +20,12 @@ from drivers.units import degs_to_rads, mm_to_m
 BAUD = 115200
 EOL_OUT = "\n"  # host → arm line ending ([GMAN] §1); the firmware also accepts "\r\n"
 EOL_IN = "\r\n"  # arm → host line ending
+# Sent once on open, before the line ending: ends whatever partial line another program left in
+# the firmware's receive buffer so that the firmware REFUSES it, never runs it (a half-typed
+# `G0 X40` completed by a bare newline would move the arm). `)` closes an open `(` comment, `#`
+# is no G-code word nor part of a `$` command, so Grbl rejects the whole block (UNVERIFIED on
+# the Mirobot). Alone, it is refused too; its error reply arrives with nothing in flight.
+LINE_DISCARD = ")#"
 
 # Real-time bytes. `?` is documented; the other three are Grbl's, UNVERIFIED for Mirobot (A.3).
 # `?` is a real-time byte: sent bare, since on Grbl 0.9 a "\n" after it is an empty line that

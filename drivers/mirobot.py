@@ -115,9 +115,9 @@ class MirobotDriver(SerialLink):
         self._expect_reset_until = time.monotonic() + self.cfg.banner_timeout
         self._start_threads(reader=self._read_loop)
         try:
-            # End any partial line another program left in the firmware's receive buffer; its
-            # reply (an error or `ok`) arrives with nothing in flight and is ignored.
-            self._write(gcode.EOL_OUT.encode("ascii"))
+            # End any partial line another program left in the firmware's receive buffer as a
+            # refused line (`gcode.LINE_DISCARD`); its error arrives with nothing in flight.
+            self._write((gcode.LINE_DISCARD + gcode.EOL_OUT).encode("ascii"))
             if not self._banner.wait(self.cfg.banner_timeout):
                 log.info("no boot banner from %s within %.1f s", self.port,
                          self.cfg.banner_timeout)

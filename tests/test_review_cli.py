@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import serial
 
 import drivers.cli
 from drivers.config import DriversConfig
@@ -325,3 +326,29 @@ def test_bench_bad_counts_are_usage_errors(bench: str, argv: list[str], expected
     proc = subprocess.run([sys.executable, str(tool), *argv], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2 and expected in proc.stderr and "Traceback" not in proc.stderr
+
+
+# -- the flush on open never runs a partial line another program left -------------------------
+
+@pytest.mark.parametrize("partial", [b"M21 G90 G00 X40", b"$H", b"G0 X40 (note", b"%"])
+def test_a_half_typed_line_is_refused_not_run(homed_sim: MirobotSim, partial: bytes,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    t0 = time.monotonic()
+    with serial.Serial(homed_sim.path, 115200) as terminal:  # typed, never ended with Enter
+        terminal.write(partial)
+        assert wait_for(lambda: homed_sim.bytes_in >= len(partial))
+    banners = len(homed_sim.event_times("reply", "Using reset pos!"))
+    assert main(["arm", "--port", homed_sim.path, "status"]) == 0
+    assert main(["arm", "--port", homed_sim.path, "move", "5", "0", "0", "0", "0", "0"]) == 0
+    assert np.isclose(homed_sim.joints_deg()[0], 5.0, atol=1e-3)
+    ran = [t for t in homed_sim.event_times("line", partial.decode()) if t > t0]
+    assert not ran  # never executed as it was
+    assert len(homed_sim.event_times("reply", "Using reset pos!")) == banners + 2  # 2 opens
+    assert "Home" not in capsys.readouterr().out
+
+
+def test_flush_line_alone_is_refused(raw_arm: serial.Serial) -> None:
+    from drivers import gcode
+    from tests.drivers_fixtures import ask
+
+    assert ask(raw_arm, gcode.LINE_DISCARD + "\n").startswith("Error")

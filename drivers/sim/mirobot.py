@@ -42,6 +42,7 @@ RX_LINE_MAX = 256  # receive buffer (characters per line); a longer line is refu
 _MODAL = ("locked", "joint_mode", "relative", "rapid", "feed", "pump", "valve", "dwell_until",
           "dwell_ok")
 _WORD_RE = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
+_HOMING_RE = re.compile(r"\$H[A-Z\d]?")  # nothing else after it: "$H)#" is refused
 _SETTING_RE = re.compile(r"^\$(\d+)=([-+]?(?:\d+\.?\d*|\.\d+))$")
 _AXES = "XYZABCD"
 # Status-order setting index k (J4, J5, J6, D, J1, J2, J3) → index in J1..J6 + rail.
@@ -401,7 +402,7 @@ class MirobotSim(PtyDevice):
     def _dollar(self, text: str, now: float) -> None:
         if text in ("%",):
             self._soft_reset(now)
-        elif text.startswith("$H"):  # $H, $HH, $H7, $HE: all home to zero here
+        elif _HOMING_RE.fullmatch(text):  # $H, $HH, $H7, $HE: all home to zero here
             target = self._pose(now).copy()
             target[:6] = 0.0
             self.planner.append(_Segment(None, target, self.homing_time, homing=True))
@@ -416,7 +417,7 @@ class MirobotSim(PtyDevice):
         elif m := _SETTING_RE.match(text):
             self.settings[int(m[1])] = float(m[2])
             self._reply("ok", now)
-        elif text.startswith("$M"):
+        elif text == "$M":
             target = self._pose(now).copy()
             target[:6] = 0.0
             if self.locked:
