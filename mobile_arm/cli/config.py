@@ -16,7 +16,9 @@ CORE_SECTIONS = {name: ("mobile_arm.config", cls) for name, cls in (
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("config", help="print the default config file or check one",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description="Print the full default config file (every section and "
+                       "key with its comment), or validate one: errors name the key and the "
+                       "bad value.")
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--print-default", action="store_true",
                       help="print the full default file (every key with its comment)")

@@ -17,22 +17,28 @@ import argparse
 import sys
 from typing import Any
 
+DESCRIPTION = (
+    "The onboard daemon: camera, obstacle map, planner, safety filter and drivers at the "
+    "filter's rate. On the robot it uses the configured serial ports and camera; with --sim "
+    "both firmware simulators run on pseudo-terminals and a synthetic camera renders the "
+    "scene, and the real daemon drives them through pyserial. JSON lines on stdout, a "
+    "summary on stderr. Exit codes: 0 done, 2 fault (safe stop), 3 mission failed (safe "
+    "stop), 128 + N after signal N (SIGTERM: 143). A bad config file fails before anything "
+    "connects.")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the onboard daemon (robot, or --sim)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=DESCRIPTION)
     p.add_argument("--sim", action="store_true",
                    help="simulated hardware: firmware simulators on ptys, synthetic camera")
     p.add_argument("--scene", metavar="FILE",
                    help="scene file (default: [daemon] scene; with --sim a seeded grasp room)")
     p.add_argument("--seed", type=int, default=0, help="seed of the built-in --sim scene")
     p.add_argument("--no-grasp", action="store_true", help="end in the goal region")
-    try:
-        from mobile_arm.recording import add_arguments
-    except ImportError:  # pragma: no cover - the recording module is part of the package
-        pass
-    else:
-        add_arguments(p)
+    from mobile_arm.recording import add_arguments
+
+    add_arguments(p)
     p.set_defaults(run=run)
 
 
