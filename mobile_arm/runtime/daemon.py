@@ -1,12 +1,14 @@
 """The onboard daemon: camera → obstacle map → planner → SafetyFilter → drivers, at filter.dt.
 
-Each tick reads the state the hardware reports (arm status query, base odometry from its wheel
-feedback), takes the latest obstacle map from the perception thread, hands changed obstacles
-to the controller (the reach-avoid planner, then the grasp), filters the controller's nominal
-command and sends the result through `Actuators`. The state machine (`states.py`) logs every
-transition; the watchdogs (`safety.Supervisor` and the per-tick state checks here) turn every
-fault into a safe stop. `Daemon.run()` returns the process exit code (`states.ExitCode`, or
-128 + signal number after SIGTERM / SIGINT).
+Each tick reads the state the hardware reports (the arm's latest status line, polled by its
+driver every tick, and the base's odometry from its wheel feedback), runs the controller (the
+reach-avoid planner, then the grasp), filters its nominal command and sends the result through
+`safety.Actuators`. A changed obstacle map (from the perception process, `camera.py`) is handed
+to the controller between ticks with the robot braked, so a rebuild of the regions is not a
+loop overrun. The state machine (`states.py`) logs every transition; the watchdogs
+(`safety.Supervisor` and the per-tick checks here: stale or jumping state, a filter braking
+without recovering, the run's time) turn every fault into a safe stop. `Daemon.run()` returns
+the process exit code (`states.ExitCode`, or 128 + the signal number after SIGTERM / SIGINT).
 """
 
 from __future__ import annotations
@@ -201,17 +203,7 @@ class Daemon:
         return int(self.exit_code)
 
     def _mission(self) -> None:
-        self.sm.go(State.CONNECT)
-        self.arm, self.base = self.connect()
-        self.actuators = Actuators(self.robot, self.arm, self.base, self.period, self.clock)
-        self.supervisor = Supervisor(self.cfg, self.period, self.actuators, self.log,
-                                     perception_age=self._perception_age,
-                                     state_age=self._state_age, clock=self.clock)
-        self.supervisor.watch("arm", self.arm)
-        self.supervisor.watch("base", self.base)
-        self.supervisor.start()
-        self.log.emit("connected", arm=getattr(self.arm, "port", "?"),
-                      base=getattr(self.base, "port", "?"))
+        self._connect()
         if self.cfg.home:
             self.sm.go(State.HOME)
             self.arm.home()
@@ -223,19 +215,46 @@ class Daemon:
         self._first_state()
         self.sm.go(State.PERCEIVE)
         snap = self._perceive()
+        step = self._navigate(snap)
+        if step.outcome != "reached":
+            return self._mission_failed("planner", step)
+        if self.mission.grasper is None:
+            return self._done(step)
+        step = self._grasp(step, snap)
+        if step.outcome != "grasped":
+            return self._mission_failed("grasp", step)
+        return self._done(step)
+
+    def _connect(self) -> None:
+        """Open the drivers; from here on the supervisor watches them."""
+        self.sm.go(State.CONNECT)
+        self.arm, self.base = self.connect()
+        self.actuators = Actuators(self.robot, self.arm, self.base, self.period, self.clock)
+        self.supervisor = Supervisor(self.cfg, self.period, self.actuators, self.log,
+                                     perception_age=self._perception_age,
+                                     state_age=self._state_age, clock=self.clock)
+        self.supervisor.watch("arm", self.arm)
+        self.supervisor.watch("base", self.base)
+        self.supervisor.start()
+        self.log.emit("connected", arm=getattr(self.arm, "port", "?"),
+                      base=getattr(self.base, "port", "?"))
+
+    def _navigate(self, snap: MapSnapshot) -> Any:
+        """Reach-avoid into the goal; returns the planner's last step."""
+        assert self.supervisor is not None
         navigator = self.mission.navigator(snap.obstacles,
                                            self.mission.best_target(snap.target)[0])
         self.read_state()  # building the planner may have taken a while
         self.sm.go(State.NAVIGATE, f"{len(snap.obstacles)} obstacles in the map")
         self.supervisor.moving = True
-        step = self._drive(navigator, snap)
-        if step.outcome != "reached":
-            return self._mission_failed("planner", step)
-        if self.mission.grasper is None:
-            return self._done(step)
+        return self._drive(navigator, snap)
+
+    def _grasp(self, reached: Any, snap: MapSnapshot) -> Any:
+        """The grasp from the goal region, at the measured target if it agrees with the
+        expected one; returns the grasp's last step."""
+        assert self.supervisor is not None and self.q is not None
         self.sm.go(State.GRASP, "goal region reached")
         self.supervisor.moving = False  # braked while the grasp is prepared
-        assert self.q is not None
         snap = self.camera.latest() if self.camera is not None else snap
         target, source = self.mission.best_target(snap.target)
         if target is None:
@@ -244,13 +263,10 @@ class Daemon:
         obstacles = snap.obstacles
         if source == "perception" and snap.target_box is not None:
             obstacles = below(obstacles, snap.target_box)
-        grasp = self.mission.grasper(self.q, obstacles, target, step)
+        grasp = self.mission.grasper(self.q, obstacles, target, reached)
         self.read_state()
         self.supervisor.moving = True
-        step = self._drive(grasp, snap)
-        if step.outcome != "grasped":
-            return self._mission_failed("grasp", step)
-        return self._done(step)
+        return self._drive(grasp, snap)
 
     def _perceive(self) -> MapSnapshot:
         """Start perception; wait (robot still, state watched) for a fresh map."""
