@@ -70,18 +70,13 @@ def scene_goal(robot: MobileArm, scene: Scene, obstacles: Sequence[Box],
         return Goal.from_box(*scene.goal_region), None
     if target is None:
         raise ValueError("no grasp target: no goal region to plan into")
-    from mobile_arm.goal_region import goal_region
-    from mobile_arm.grasp_task import _dock_pose, _staging
+    from mobile_arm.grasp_task import _plan
 
     cfg = load_section("grasp", GraspConfig, settings.source)
     t = np.asarray(target, float)
-    yaw = float(scene.start_q[robot.index("base_yaw")])
-    region = goal_region(robot, t, list(obstacles), scene.lower, scene.upper, cfg, yaw=yaw)
-    if not region.reachable:
-        region = goal_region(robot, t, list(obstacles), scene.lower, scene.upper, cfg)
-    if not region.reachable:
+    seen = replace(scene, obstacles=tuple(obstacles))
+    region, dock, staging = _plan(robot, seen, t, list(obstacles), None, settings.core, cfg)
+    if not region.reachable or staging is None:
         raise ValueError(f"no base pose reaches the target {np.round(t, 3).tolist()}: "
                          f"{region.reason}")
-    dock = _dock_pose(region)
-    seen = replace(scene, obstacles=tuple(obstacles))
-    return _staging(robot, region, dock, seen, settings.core), dock
+    return staging, dock
