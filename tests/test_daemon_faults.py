@@ -13,7 +13,7 @@ import pytest
 
 from drivers.contracts import Pose2D
 from mobile_arm.runtime.states import ExitCode
-from tests.test_daemon_support import PERIOD, Rig, rig_factory  # noqa: F401  (fixture)
+from tests.test_daemon_support import DRIVERS, PERIOD, Rig, rig_factory  # noqa: F401
 
 INJECT_TICK = 15
 
@@ -161,13 +161,15 @@ def test_odometry_jump_is_a_state_fault(rig_factory) -> None:  # noqa: F811
 
 def test_muted_arm_stops_the_loop(rig_factory) -> None:  # noqa: F811
     """No replies: the arm's status goes stale (or the driver's acknowledgement timeout fires,
-    whichever is first) and the robot stops."""
+    whichever is first) and the robot stops. A status query of a braked replan waits at most
+    the reply timeout (the robot stands still meanwhile)."""
     rig, code, (t,) = run_with(rig_factory, lambda r: r.world.arm.mute(3.0))
     assert code == ExitCode.FAULT
     stop = the_stop(rig)
     assert stop["source"] in ("state", "arm driver"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    assert trigger - t <= 0.25 + 2 * PERIOD  # ack_timeout
+    limit = max(0.25, DRIVERS.reply_timeout) + 2 * PERIOD
+    assert trigger - t <= limit
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
 
 
