@@ -12,10 +12,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
-import signal
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -173,15 +172,21 @@ def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
     except (JointLimitError, Refused):
         raise  # refused before anything was sent
     except BaseException as e:
-        if _stop_arm(arm):
-            _say(args, f"arm stopped after {_cause(e)} (feed hold, then soft reset); if the "
-                 f"axes are locked, {UNLOCK_HINT}")
-        else:
-            _say(args, f"the stop could NOT be sent after {_cause(e)} (port {arm.port} lost): "
-                 "the arm may still be moving; use its emergency stop or power switch")
+        cause = _cause(e)
+        _stop_arm(arm, lambda sent: _report_stop(args, arm.port, cause, sent))
         raise
     finally:
         arm.close()
+
+
+def _report_stop(args: argparse.Namespace, port: str, cause: str, sent: bool) -> None:
+    """Say whether the arm was stopped after `cause`, or that the stop could not be sent."""
+    if sent:
+        _say(args, f"arm stopped after {cause} (feed hold, then soft reset); if the axes are "
+             f"locked, {UNLOCK_HINT}")
+    else:
+        _say(args, f"the stop could NOT be sent after {cause} (port {port} lost): the arm may "
+             "still be moving; use its emergency stop or power switch")
 
 
 class Refused(RuntimeError):
@@ -199,21 +204,22 @@ def _cause(e: BaseException) -> str:
     return "the output closed (broken pipe)" if isinstance(e, BrokenPipeError) else "an error"
 
 
-def _stop_arm(arm: MirobotDriver) -> bool:
-    """Feed hold, then the driver's stop sequence, with the interrupting signals held
-    meanwhile; whether the stop bytes were written."""
+def _stop_arm(arm: MirobotDriver, report: Callable[[bool], None] | None = None) -> bool:
+    """Feed hold, then the driver's stop sequence, and `report(sent)`, with the interrupting
+    signals deferred meanwhile (a second Ctrl-C fires after the report, not instead of it);
+    whether the stop bytes were written."""
     from drivers.errors import DriverError
-    from mobile_arm.cli.common import INTERRUPTS
+    from mobile_arm.cli.common import signals_deferred
 
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)
-    try:
+    with signals_deferred():
         with contextlib.suppress(DriverError):
             arm.hold()
         stops = arm.stats["stops"]
         arm.stop()
-        return arm.stats["stops"] > stops
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        sent = arm.stats["stops"] > stops
+        if report is not None:
+            report(sent)
+    return sent
 
 
 def _print_status(st: ArmStatus) -> None:

@@ -9,7 +9,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +17,7 @@ import pytest
 import serial
 
 import drivers.cli
+from drivers import gcode
 from drivers.config import DriversConfig
 from drivers.mirobot import MirobotDriver
 from drivers.sim.mecanum import MecanumSim
@@ -100,12 +101,17 @@ def test_sim_hw_removes_its_links_when_the_terminal_closes(tmp_path: Path) -> No
 
 
 def test_sim_hw_removes_its_links_when_its_output_closes(tmp_path: Path) -> None:
+    import os
+
     arm, base = _links(tmp_path)
-    shell = " ".join([*CLI, "sim-hw", "--arm-link", str(arm), "--base-link", str(base)])
-    proc = subprocess.run(["bash", "-c", f"{shell} | head -n 1"], capture_output=True,
-                          text=True, timeout=30)
-    assert proc.stdout.strip() == f"mirobot: {arm}"
-    assert "Traceback" not in proc.stderr
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before the paths are printed
+    try:
+        proc = subprocess.run([*CLI, "sim-hw", "--arm-link", str(arm), "--base-link", str(base)],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=30)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141 and "Traceback" not in proc.stderr
     assert not arm.is_symlink() and not base.is_symlink()
 
 
@@ -182,7 +188,7 @@ def test_zero_defaults_are_shown() -> None:
     parser = build_parser()
     perceive = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)
                     ).choices["perceive"]
-    assert "synthetic scene seed (default: 0)" in " ".join(perceive.format_help().split())
+    assert "synthetic scene seed, ≥ 0 (default: 0)" in " ".join(perceive.format_help().split())
 
 
 # -- check never says ok on a margin it could not compute --------------------------------------
@@ -261,13 +267,19 @@ def test_move_of_a_locked_arm_is_one_line_and_sends_nothing(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.count("mobile-arm arm home") == 1, err
     assert "the axes are locked (Alarm), nothing sent" in err and "arm stopped" not in err
-    assert not arm_sim.event_times("line") and not arm_sim.event_times("rt", "reset")
+    lines = {text for _, kind, text in arm_sim.events if kind == "line"}
+    assert lines <= {gcode.LINE_DISCARD} and not arm_sim.event_times("rt", "reset")
 
 
 def test_arm_stop_never_claims_a_stop_it_could_not_send(
         arm_sim: MirobotSim, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
-    monkeypatch.setattr(drivers.cli, "_stop_arm", lambda arm: False)  # the write failed
+    def write_fails(arm: MirobotDriver, report: Callable[[bool], None] | None = None) -> bool:
+        if report is not None:
+            report(False)
+        return False
+
+    monkeypatch.setattr(drivers.cli, "_stop_arm", write_fails)
     assert main(["arm", "--port", arm_sim.path, "stop"]) == 1
     out, err = capsys.readouterr()
     assert "arm stopped" not in out + err
@@ -348,7 +360,37 @@ def test_a_half_typed_line_is_refused_not_run(homed_sim: MirobotSim, partial: by
 
 
 def test_flush_line_alone_is_refused(raw_arm: serial.Serial) -> None:
-    from drivers import gcode
     from tests.drivers_fixtures import ask
 
     assert ask(raw_arm, gcode.LINE_DISCARD + "\n").startswith("Error")
+
+
+def test_second_ctrl_c_during_the_stop_keeps_the_message(homed_sim: MirobotSim) -> None:
+    proc = _moving_arm(homed_sim)
+    homed_sim.delay = 0.5  # the reset banner comes late: the stop waits for it
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.15)
+    proc.send_signal(signal.SIGINT)  # the operator presses Ctrl-C again meanwhile
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 130
+    assert "arm stopped after Ctrl-C (feed hold, then soft reset)" in err, err
+    assert "Traceback" not in err
+    assert homed_sim.event_times("rt", "!") and homed_sim.event_times("rt", "reset")
+
+
+def test_signals_are_deferred_whichever_thread_gets_them() -> None:
+    import os
+
+    from mobile_arm.cli.common import signals_deferred
+
+    def kill() -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+
+    reached = False
+    with signals_as_exceptions(), pytest.raises(KeyboardInterrupt), signals_deferred():
+        t = threading.Thread(target=kill)
+        t.start()
+        t.join()
+        time.sleep(0.05)  # the handler has had its chance to run
+        reached = True
+    assert reached

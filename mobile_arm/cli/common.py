@@ -135,6 +135,31 @@ def signals_as_exceptions() -> Iterator[None]:
             signal.signal(s, handler)
 
 
+@contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Within the block, the interrupting signals (`INTERRUPTS`) are recorded, not raised, so a
+    second Ctrl-C cannot cut a robot's stop short; after it, the first one recorded is raised
+    as usual. Python runs signal handlers in the main thread whichever thread the OS delivers
+    to, so this holds with driver threads running (a `pthread_sigmask` of the main thread does
+    not: the OS hands the signal to another thread). Elsewhere than in the main thread, a
+    no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = {s: signal.getsignal(s) for s in INTERRUPTS}
+    for s, handler in old.items():
+        if handler is not signal.SIG_IGN:
+            signal.signal(s, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if pending and callable(handler := old[pending[0]]):
+            handler(pending[0], None)
+
+
 _API_HINTS = (  # Python API advice in library messages → what an operator types
     (re.compile(r"call recover\(\), then home\(\) or unlock\(\)"),
      "run `mobile-arm arm home` (or `mobile-arm arm unlock`)"),
