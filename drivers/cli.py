@@ -371,13 +371,22 @@ def _arm_tool(args: argparse.Namespace) -> int:
 def _base_session(args: argparse.Namespace) -> Iterator[MecanumDriver]:
     """The open base driver; zero velocity on every exit (close), said when interrupted."""
     from drivers.mecanum import MecanumDriver
+    from mobile_arm.cli.common import signals_deferred
 
     base = MecanumDriver(args.port, baud=args.baud, config=_drivers_config(args))
     try:
         yield base
     except BaseException as e:
-        base.close()
-        _say(args, f"base stopped after {_cause(e)} (zero velocity sent)")
+        cause = _cause(e)
+        with signals_deferred():
+            before = base.last_stop
+            base.close()
+            if base.last_stop != before:
+                _say(args, f"base stopped after {cause} (zero velocity sent)")
+            else:
+                _say(args, f"zero velocity could NOT be sent after {cause} (port {base.port} "
+                     "lost): the controller's watchdog stops the base within ~1 s; use its "
+                     "emergency stop if it does not")
         raise
     finally:
         base.close()

@@ -394,3 +394,17 @@ def test_signals_are_deferred_whichever_thread_gets_them() -> None:
         time.sleep(0.05)  # the handler has had its chance to run
         reached = True
     assert reached
+
+
+def test_lost_base_port_does_not_claim_zero_was_sent(
+        base_sim: MecanumSim, capsys: pytest.CaptureFixture[str]) -> None:
+    def unplug() -> None:
+        wait_for(lambda: base_sim.body_velocity[0] > 0.1, 10.0)
+        base_sim.disconnect()
+
+    threading.Thread(target=unplug, daemon=True).start()
+    assert main(["base", "--port", base_sim.path, "drive", "0.3", "0", "0",
+                 "--duration", "5"]) == 1
+    err = capsys.readouterr().err
+    assert "zero velocity sent" not in err
+    assert "zero velocity could NOT be sent" in err and "watchdog stops the base" in err
