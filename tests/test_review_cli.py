@@ -408,3 +408,16 @@ def test_lost_base_port_does_not_claim_zero_was_sent(
     err = capsys.readouterr().err
     assert "zero velocity sent" not in err
     assert "zero velocity could NOT be sent" in err and "watchdog stops the base" in err
+
+
+def test_every_config_section_is_validated() -> None:
+    """A section whose schema cannot be found would be skipped, not checked: none may be."""
+    import dataclasses
+
+    from mobile_arm.cli.common import SECTION_SCHEMAS, _schema
+    from mobile_arm.config import SECTIONS, Config
+
+    core = {f.name for f in dataclasses.fields(Config)}  # robot, limits, filter, mecanum
+    assert set(SECTIONS) - core == set(SECTION_SCHEMAS)
+    for name in SECTION_SCHEMAS:
+        assert dataclasses.is_dataclass(_schema(name, missing_ok=True)), name
