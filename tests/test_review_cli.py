@@ -421,3 +421,19 @@ def test_every_config_section_is_validated() -> None:
     assert set(SECTIONS) - core == set(SECTION_SCHEMAS)
     for name in SECTION_SCHEMAS:
         assert dataclasses.is_dataclass(_schema(name, missing_ok=True)), name
+
+
+@pytest.mark.parametrize(("content", "expected"), [
+    (b"\xff\xfe[drivers]", "is not UTF-8 text (a TOML file is)"),
+    (None, "is a folder, expected a TOML file"),
+])
+def test_unreadable_config_names_the_file(tmp_path: Path, content: bytes | None, expected: str,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.toml"
+    if content is None:
+        cfg.mkdir()
+    else:
+        cfg.write_bytes(content)
+    assert main(["arm", "status", "--config", str(cfg)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"config file {cfg} {expected}" in err, err

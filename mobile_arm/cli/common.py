@@ -61,9 +61,14 @@ class ConfigFile:
 def load_config_file(path: str | Path | None) -> ConfigFile:
     """Read `path` (None: defaults) and validate every section in it; ConfigError names the
     first bad key and value. Nothing is printed and no port is opened before this passes."""
-    from mobile_arm.config import Config, build_section, read_toml
+    from mobile_arm.config import Config, ConfigError, build_section, read_toml
 
-    data = read_toml(path)
+    try:
+        data = read_toml(path)
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is not UTF-8 text (a TOML file is)") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {path} is a folder, expected a TOML file") from None
     core = Config.load(path)
     sections = {}
     for name, values in data.items():
