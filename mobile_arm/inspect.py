@@ -59,6 +59,7 @@ class _Recording:
     ticks: list[np.ndarray] = field(default_factory=list)
     time_range: tuple[float, float] = (math.inf, -math.inf)
     complete: bool = True  # False: the file has no footer (a run cut short, or a live capture)
+    recordings: int = 1  # recordings in the file (merged files): the first one is read
 
 
 def read_recording(path: str | Path) -> _Recording:
@@ -73,10 +74,13 @@ def read_recording(path: str | Path) -> _Recording:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            chunks = rr.chunk.RrdReader(str(p)).stream().to_chunks()
-    except (RuntimeError, ValueError) as e:
+            reader = rr.chunk.RrdReader(str(p))
+            stores = reader.recordings()
+            chunks = reader.stream(store=stores[0] if stores else None).to_chunks()
+    except (RuntimeError, ValueError, IndexError) as e:
         raise OSError(f"{p} is not a readable Rerun recording: {e}") from None
-    out = _Recording(complete=not any("footer" in str(w.message) for w in caught))
+    out = _Recording(complete=not any("footer" in str(w.message) for w in caught),
+                     recordings=len(stores))
     for chunk in chunks:
         _add_chunk(out, str(chunk.entity_path), chunk.to_record_batch(), chunk.is_static)
     return out
@@ -142,6 +146,7 @@ def inspect_recording(path: str | Path) -> dict[str, Any]:
     return {
         "path": str(path),
         "complete": rec.complete,
+        "recordings": rec.recordings,
         "ticks": len(ticks),
         "first_tick": int(ticks[0]) if len(ticks) else None,
         "last_tick": int(ticks[-1]) if len(ticks) else None,
@@ -237,7 +242,9 @@ def _timing(rec: _Recording) -> dict[str, dict[str, float]]:
 def format_text(report: dict[str, Any]) -> str:
     """The report as lines for a terminal."""
     lines = [f"recording {report['path']}"
-             + ("" if report["complete"] else " (no footer: cut short or captured live)"),
+             + ("" if report["complete"] else " (no footer: cut short or captured live)")
+             + ("" if report["recordings"] <= 1
+                else f" (the first of {report['recordings']} recordings)"),
              f"  ticks {report['ticks']} ({report['first_tick']}..{report['last_tick']}), "
              f"duration {report['duration_s']:.3f} s"]
     outcome = report["outcome"] or "(none recorded)"

@@ -226,3 +226,21 @@ def test_nan_margins_foreign_entities_and_stray_events(tmp_path: Path) -> None:
     assert report["duration_s"] == pytest.approx(1.5)
     assert report["timing_ms"]["x"]["max"] == 3.0 and report["timing_ms"]["x"]["count"] == 4
     format_text(report)  # renders without the optional parts
+
+
+def test_a_merged_file_reads_its_first_recording(tmp_path: Path, robot: MobileArm) -> None:
+    import rerun_cli
+
+    first, second, merged = tmp_path / "a.rrd", tmp_path / "b.rrd", tmp_path / "ab.rrd"
+    braking_run(first, robot)
+    with Recorder(second) as rec:
+        rec.set_time(0, 0.0)
+        rec.log_text("another run")
+    rerun = str(Path(rerun_cli.__file__).with_name("rerun"))
+    subprocess.run([rerun, "rrd", "merge", str(first), str(second), "-o", str(merged)],
+                   capture_output=True, timeout=120, check=True)
+    report = inspect_recording(merged)
+    assert report["recordings"] == 2 and "the first of 2 recordings" in format_text(report)
+    assert report["ticks"] in (40, 1)  # one of the two, not a mix
+    assert report == {**inspect_recording(first if report["ticks"] == 40 else second),
+                      "path": str(merged), "recordings": 2}
