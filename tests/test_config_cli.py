@@ -73,6 +73,7 @@ def test_check_accepts_the_default_file(tmp_path: Path, capsys) -> None:
     ("[daemon]\nrate = 50\n", "unknown key(s) ['rate'] in [daemon]"),
     ("[daemon]\nhome = 'yes'\n", "daemon.home must be a bool"),
     ("[daemon]\nsupervisor_period = 0.01\n", "daemon.supervisor_period = 0.01"),
+    ("[daemon]\nrealtime_priority = 120\n", "daemon.realtime_priority = 120"),
     ("[filter]\ndt = 0.2\n", "filter.dt = 0.2"),
     ("[drivers]\nmax_unacked = 0\n", "max_unacked"),
     ("[perception]\nmin_depth = 9.0\n", "min_depth"),

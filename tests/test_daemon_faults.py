@@ -87,10 +87,12 @@ def test_corrupted_arm_replies_stop_both(rig_factory) -> None:  # noqa: F811
     assert code == ExitCode.FAULT
     stop = the_stop(rig)
     # An unreadable reply to a streamed line is a driver fault (a protocol error, or a line
-    # left unacknowledged); unreadable status replies leave the state stale.
+    # left unacknowledged); unreadable status replies leave the state stale (a braked
+    # replan's status query waits at most the reply timeout, the robot standing still).
     assert stop["source"] in ("arm driver", "state"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    assert trigger - t <= 0.25 + 2 * PERIOD, "the fault was noticed late"  # state_timeout
+    limit = max(0.25, DRIVERS.reply_timeout) + 2 * PERIOD
+    assert trigger - t <= limit, "the fault was noticed late"
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
     assert arm_holds(rig, t), "the arm got no feed hold"
 

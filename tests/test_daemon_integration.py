@@ -24,7 +24,7 @@ def settings():
     s = load_settings(None)
     # Shared CI machines: a loop overrun is 5 periods here (the fault tests check 1.5), and a
     # frame may take a while.
-    return replace(s, daemon=replace(s.daemon, overrun=5.0, run_timeout=40.0,
+    return replace(s, daemon=replace(s.daemon, overrun=5.0, run_timeout=40.0, realtime_priority=10,
                                      perception_timeout=1.5, sim_camera_width=240,
                                      sim_camera_height=180))
 

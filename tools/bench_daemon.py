@@ -82,10 +82,12 @@ def stats(xs: list[float]) -> dict[str, float]:
             "max": float(a.max()), "mean": float(a.mean())}
 
 
-def run(seconds: float, overrun: float, width: int, height: int) -> dict[str, Any]:
+def run(seconds: float, overrun: float, width: int, height: int, priority: int
+        ) -> dict[str, Any]:
     settings = load_settings(None)
     settings = replace(settings, daemon=replace(settings.daemon, overrun=overrun,
-                                                run_timeout=seconds + 30.0))
+                                                run_timeout=seconds + 30.0,
+                                                realtime_priority=priority))
     robot = MobileArm.load(config=settings.core)
     dt = settings.core.filter.dt
     with SimWorld(robot, robot.neutral(), OBSTACLES, drivers=settings.drivers) as world:
@@ -106,8 +108,9 @@ def run(seconds: float, overrun: float, width: int, height: int) -> dict[str, An
     cpu_tick = float(np.sum([np.mean(v) for v in st.cpu_ms.values() if v]))
     frames = daemon.camera.frame_ms if daemon.camera is not None else []
     out = {
-        "seconds": seconds, "exit_code": code, "outcome": daemon.outcome,
-        "reason": daemon.reason, "ticks": st.ticks, "late_ticks": st.late_ticks,
+        "seconds": seconds, "realtime_priority": priority, "exit_code": code,
+        "outcome": daemon.outcome, "reason": daemon.reason, "ticks": st.ticks,
+        "late_ticks": st.late_ticks,
         "period_ms": 1e3 * dt, "jitter_ms": stats(st.jitter_ms), "tick_ms": stats(st.tick_ms),
         "wall_ms": {k: stats(v) for k, v in st.wall_ms.items()},
         "cpu_ms": {k: stats(v) for k, v in st.cpu_ms.items()},
@@ -134,7 +137,7 @@ def report(r: dict[str, Any]) -> str:
     tx = r["tx2_estimate"]
     lines = [f"daemon on simulated hardware: {r['seconds']:.0f} s, {r['ticks']} ticks at "
              f"{r['period_ms']:.0f} ms, {r['late_ticks']} late; exit {r['exit_code']} "
-             f"({r['outcome']}: {r['reason']})",
+             f"({r['outcome']}: {r['reason']}); loop SCHED_FIFO {r['realtime_priority']}",
              f"  tick start jitter  {ms(r['jitter_ms'])}",
              f"  tick time          {ms(r['tick_ms'])}"]
     for k in r["wall_ms"]:
@@ -162,10 +165,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--overrun", type=float, default=3.0,
                    help="loop overrun fault after this many periods (default config: 1.5)")
     p.add_argument("--camera", default="320x240", help="synthetic camera WxH")
+    p.add_argument("--realtime", type=int, default=10,
+                   help="SCHED_FIFO priority of the loop and watchdog threads (0: off)")
     p.add_argument("--json", help="also write the numbers to this file")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.camera.lower().split("x"))
-    r = run(60.0 * args.minutes, args.overrun, w, h)
+    r = run(60.0 * args.minutes, args.overrun, w, h, args.realtime)
     print(report(r))
     if args.json:
         with open(args.json, "w") as f:

@@ -44,6 +44,9 @@ class DaemonConfig:
     perceive_timeout: float = 5.0  # wait for the first fresh obstacle map (and target) (s)
     run_timeout: float = 120.0  # navigate + grasp must be done within this (s)
     supervisor_period: float = 0.002  # watchdog thread poll period (s)
+    # 1-99: SCHED_FIFO priority of the control loop and the watchdog thread (needs root or
+    # CAP_SYS_NICE; the systemd unit grants it); 0: normal scheduling.
+    realtime_priority: int = 0
     record: str = ""  # Rerun recording of the run (.rrd); empty: none (or --record)
     live: str = ""  # stream the recording to a viewer at this URL; empty: none (or --live)
 
@@ -53,6 +56,8 @@ class DaemonConfig:
             v = getattr(self, key)
             require("daemon", key, v, v > 0, "a positive number")
         require("daemon", "overrun", self.overrun, self.overrun >= 1.0, "≥ 1 period")
+        require("daemon", "realtime_priority", self.realtime_priority,
+                0 <= self.realtime_priority <= 99, "0 (off) or a priority 1 … 99")
         require("daemon", "camera", self.camera, self.camera in CAMERAS, f"one of {CAMERAS}")
         require("daemon", "camera_file", self.camera_file,
                 self.camera != "file" or bool(self.camera_file), "a path when camera = 'file'")

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import math
+import os
 import signal
 import sys
 import threading
@@ -34,7 +35,7 @@ from mobile_arm.cbf import SafetyFilter
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.camera import CameraSpec, CameraThread, MapSnapshot
 from mobile_arm.runtime.config import Settings
-from mobile_arm.runtime.safety import ARM_JOINTS, Actuators, Supervisor
+from mobile_arm.runtime.safety import ARM_JOINTS, Actuators, Supervisor, realtime
 from mobile_arm.runtime.states import EventLog, ExitCode, Fault, State, StateMachine
 
 STAGES = ("state", "controller", "filter", "send", "record")
@@ -174,6 +175,10 @@ class Daemon:
                       period_s=self.period)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL)
+        policy = os.sched_getscheduler(0), os.sched_getparam(0)
+        refused = realtime(self.cfg.realtime_priority)
+        if refused:
+            self.log.emit("realtime", "WARN", thread="control loop", refused=refused)
         gc_was_enabled = gc.isenabled()
         gc.freeze()  # what exists now is never scanned again
         gc.disable()  # young generations are collected between ticks (`_drive`)
@@ -197,6 +202,8 @@ class Daemon:
         finally:
             self._shutdown()
             sys.setswitchinterval(switch)
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, *policy)
             gc.unfreeze()
             if gc_was_enabled:
                 gc.enable()

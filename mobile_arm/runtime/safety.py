@@ -14,6 +14,7 @@ reading no state from the hardware for `daemon.state_timeout` while moving.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -174,6 +175,9 @@ class Supervisor:
             self._thread.join(timeout=1.0)
 
     def _run(self) -> None:
+        refused = realtime(self.cfg.realtime_priority)
+        if refused:
+            self.log.emit("realtime", "WARN", thread="supervisor", refused=refused)
         while self._running and not self.tripped:
             try:
                 found = self.check(self.clock())
@@ -215,3 +219,16 @@ class Supervisor:
                         min(trigger, now), None)
         return None
 
+
+
+def realtime(priority: int) -> str | None:
+    """Give the calling thread SCHED_FIFO `priority` (0: leave it); threads and processes it
+    starts later get normal scheduling. Returns why it was refused, or None."""
+    if priority <= 0:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
+                              os.sched_param(priority))
+    except (OSError, AttributeError) as e:
+        return f"{type(e).__name__}: {e}"
+    return None
