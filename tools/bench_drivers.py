@@ -87,6 +87,7 @@ def main() -> int:
     args = p.parse_args()
     if not args.seconds > 0:  # NaN too
         p.error(f"--seconds must be a positive number, got {args.seconds}")
+    from drivers.errors import DriverError
     from drivers.mecanum import MecanumDriver
     from drivers.mirobot import MirobotDriver
 
@@ -99,7 +100,11 @@ def main() -> int:
             for name, us in bench_codec().items():
                 print(f"{name:16s} {us:7.2f} µs per frame")
             base.wait_feedback()
-            cpu = bench_cpu(arm, base, args.seconds)
+            try:
+                cpu = bench_cpu(arm, base, args.seconds)
+            except DriverError as e:  # e.g. an ack timeout on an overloaded machine
+                print(f"driver fault during the CPU run: {e}")
+                cpu = float("nan")
             print(f"arm stats {arm.stats}\nbase stats {base.stats}")
     finally:
         proc.terminate()
