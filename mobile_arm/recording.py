@@ -185,6 +185,7 @@ class Recorder:
         """The gRPC sink of a live mode (spawning the viewer first), or None if it fails."""
         try:
             if kind == SERVE:
+                where = where or _free_port()  # Rerun would not say which port 0 became
                 sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=where,
                                          server_memory_limit=f"{self.config.serve_memory_mb}MiB")
                 self.live_uri = sink.uri
@@ -522,6 +523,13 @@ class _CameraWriter:
         rerun_log.log_camera_pose(stream, f.pose, f.intrinsics)
         rerun_log.log_camera_images(stream, f.color_bgr, f.depth_m, f.mask,
                                     config.depth_decimation, config.jpeg_quality)
+
+
+def _free_port() -> int:
+    """A TCP port free on 127.0.0.1 right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def _listening(url: str, wait_s: float) -> bool:
