@@ -337,6 +337,9 @@ def _arm_move(args: argparse.Namespace) -> int:
         status = arm.status()
         if status.state is ArmState.ALARM:
             raise Refused(f"the axes are locked (Alarm), nothing sent: {UNLOCK_HINT}")
+        if status.state is not ArmState.IDLE:  # the firmware would queue it after the motion
+            raise Refused(f"the arm is not idle (state {status.state.value}), nothing sent: "
+                          "wait for its motion to end, or run `mobile-arm arm stop`")
         start = np.degrees(status.joints)
         if args.relative:
             target = start + target
