@@ -44,7 +44,7 @@ import numpy as np
 
 from mobile_arm.config import Config
 from mobile_arm.mecanum import MecanumKinematics
-from mobile_arm.qp import QP2Solver
+from mobile_arm.qp import NO_BOUND, QP2Solver
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import SafeSet
 
@@ -52,6 +52,7 @@ ROW_NOISE = 1e-12  # m/s: rounding level of a barrier row's value; reach below i
 JOINT_TOL = 1e-9  # rad or m: a joint this close past a limit is at the limit (rounding)
 MAX_NOMINAL = 1e3  # |u_p| beyond this many velocity limits is rejected as bad input
 NO_JOINT_MOVES_IT = " is within the margin and no joint moves it"
+_min, _max = np.minimum.reduce, np.maximum.reduce
 
 
 class Status(enum.Enum):
@@ -69,21 +70,50 @@ class Status(enum.Enum):
         return self.name.startswith("BRAKE")
 
 
-@dataclass(frozen=True)
 class _Rows:
-    """The barrier rows of one solve (unit norm), kept to name the active ones on request."""
+    """The barrier rows of one solve, kept to name the active ones on request: rows C (n, nv)
+    and bounds d (n,) as built, with their norms (n,) (the solver sees C/norm ≤ d/norm)."""
 
-    edge_names: tuple[str, ...]
-    n_faces: int
-    flat: np.ndarray  # (n,) edge point · n_faces + face
-    C: np.ndarray  # (n, nv) rows, unit norm
-    d: np.ndarray  # (n,)
+    __slots__ = ("C", "d", "edge_names", "flat", "n_faces", "norm")
+
+    def __init__(self, edge_names, n_faces, flat, C, d, norm) -> None:
+        self.edge_names: tuple[str, ...] = edge_names
+        self.n_faces: int = n_faces
+        self.flat: np.ndarray = flat  # (n,) edge point · n_faces + face
+        self.C, self.d, self.norm = C, d, norm
 
     def at_bound(self, u: np.ndarray, tol: float = 1e-7) -> list[tuple[str, int]]:
         """Rows within `tol` (distance in u-space) of their bound at u."""
-        hit = self.C.dot(u) >= self.d - tol
+        hit = self.C.dot(u) >= self.d - tol * self.norm
         points, faces = divmod(self.flat[hit], self.n_faces)
         return [(self.edge_names[k], int(j)) for k, j in zip(points, faces, strict=True)]
+
+
+class _Buffers:
+    """Preallocated stacks for one number of faces, shared by the NOMINAL test and the solver:
+    rows (nv + n_rows, nv) = [I; barrier rows; wheel rows], upper = [ub; their bounds],
+    lower = [lb; −NO_BOUND], and the per-face support mask (k·m, nv) of the barrier rows."""
+
+    __slots__ = ("lower", "ok", "rows", "support", "upper", "value")
+
+    def __init__(self, nv: int, n_rows: int, support: np.ndarray) -> None:
+        self.rows = np.zeros((nv + n_rows, nv))
+        self.rows[:nv] = np.eye(nv)
+        self.upper = np.empty(nv + n_rows)
+        self.lower = np.full(nv + n_rows, -NO_BOUND)
+        self.value, self.ok = np.empty(nv + n_rows), np.empty(nv + n_rows, dtype=bool)
+        self.support = support
+
+    def holds(self, u: np.ndarray, r: int) -> bool:
+        """True when u satisfies the first r stacked rows and the lower bounds."""
+        nv = len(u)
+        value, ok = self.value[:r], self.ok[:r]
+        np.dot(self.rows[:r], u, out=value)
+        np.less_equal(value, self.upper[:r], out=ok)
+        if np.count_nonzero(ok) < r:
+            return False
+        np.less_equal(self.lower[:nv], u, out=ok[:nv])
+        return np.count_nonzero(ok[:nv]) == nv
 
 
 @dataclass
@@ -164,14 +194,18 @@ class SafetyFilter:
         #: Inter-tick bound (m): the margin that keeps every edge point inside mid-tick.
         self.tick_margin = float((self.dt * self.accel_bound / (2.0 * self.gamma)).max())
         self.margin = max(cfg.margin, self.tick_margin)  # δ (m), used in every barrier row
-        self._eroded = robot.edge_radii + self.margin
         self._reach_h = (self.speed_bound / self.gamma)[:, None]  # γ h ≥ V_k: cannot bind
+        self._eroded = robot.edge_radii + self.margin
         self._support = robot.support[:, 0]  # (k, nv)
         self._wheels, self._wheel_up = self._wheel_terms()
+        self._neg_v_max = -self.v_max
+        self._zero, self._ones = np.zeros(robot.nv), np.ones(robot.nv)
+        self._inv_max_nominal = 1.0 / self._max_nominal
+        self._stacks: dict[int, _Buffers] = {}
 
     def _wheel_terms(self) -> tuple[np.ndarray | None, np.ndarray]:
-        """(8, nv, 3) unit rows ±W M(yaw) / ‖·‖ = terms @ (cos yaw, sin yaw, 1), and (8,) their
-        bounds w_max / ‖·‖ (a row's norm does not depend on the yaw)."""
+        """(3, 8·nv) the 8 unit rows ±W M(yaw) / ‖·‖ = (cos yaw, sin yaw, 1) @ terms, and (8,)
+        their bounds w_max / ‖·‖ (a row's norm does not depend on the yaw)."""
         terms = self.robot.base_velocity_terms()
         if terms is None:
             return None, np.zeros(0)
@@ -179,7 +213,8 @@ class SafetyFilter:
         norm = np.linalg.norm(W[:, :, 0] + W[:, :, 2], axis=1)  # yaw = 0
         W = W / norm[:, None, None]
         up = self.mecanum.max_wheel_speed / norm
-        return np.concatenate((W, -W)), np.concatenate((up, up))
+        W = np.concatenate((W, -W))  # (8, nv, 3)
+        return np.ascontiguousarray(W.transpose(2, 0, 1).reshape(3, -1)), np.concatenate((up, up))
 
     # -- public ------------------------------------------------------------------------------
     def filter(self, q: np.ndarray, u_nominal: np.ndarray, safe_set: SafeSet) -> FilterResult:
@@ -190,80 +225,98 @@ class SafetyFilter:
         P, J = robot.motion(q)
         h = safe_set.barrier_values(P, self._eroded)  # (k, m): h − δ
         sets = (safe_set, radii, P, P)
-        if not h.min() >= 0:  # NaN-safe; some point is inside its margin or outside
+        if not _min(h, None) >= 0:  # NaN-safe; some point is inside its margin or outside
             h_r = safe_set.barrier_values(P, radii)
-            if not h_r.min() >= 0:
+            if not _min(h_r, None) >= 0:
                 return self._brake(Status.BRAKE_OUTSIDE, sets, self._worst_face(h_r, "is outside"))
-        lb, ub = self._bounds(q)
-        if lb.max() > self._joint_slack or ub.min() < -self._joint_slack:  # q < lo or q > hi
+        buf = self._buffers(h.shape[1])
+        nv = robot.nv
+        lb, ub = self._bounds(q, buf.lower[:nv], buf.upper[:nv])
+        if _max(lb) > self._joint_slack or _min(ub) < -self._joint_slack:  # q < lo or q > hi
             return self._brake(Status.BRAKE_OUTSIDE, sets, self._joint_outside(q, lb, ub))
 
-        rows = self._rows(safe_set, P, J, h, q)
+        rows = self._rows(safe_set, P, J, h, q, buf)
         if isinstance(rows, str):
             return self._brake(Status.BRAKE_INFEASIBLE, sets, rows)
-        flat, C, d = rows  # barrier rows first, then the 8 wheel rows
-        n = len(flat)
-        if (u_p >= lb).all() and (u_p <= ub).all() and (C.dot(u_p) <= d).all():
+        kept, r = rows  # the stacked buffers hold [bounds; barrier rows; wheel rows] up to r
+        if buf.holds(u_p, r):
             u, status, solver, note = u_p.copy(), Status.NOMINAL, "", ""
         else:
-            sol = self.solver.project(u_p, C, d, lb, ub)
+            sol = self.solver.project_stacked(
+                u_p, buf.rows[nv:r], buf.upper[:r], buf.lower[:r], nv
+            )
             solver, note = sol.solver, sol.note
             if sol.status == "infeasible":
-                msg = self._conflict(flat, h.shape[1], C, d, sol.x, sol.violation)
+                msg = self._conflict(kept.flat, kept.n_faces, buf.rows[nv:r], buf.upper[nv:r],
+                                     sol.x, sol.violation)
                 return self._brake(Status.BRAKE_INFEASIBLE, sets, msg, solver, note)
             if sol.status != "optimal":
-                msg = f"no backend solved QP2 with {len(d)} rows: {note}"
+                msg = f"no backend solved QP2 with {r - nv} rows: {note}"
                 return self._brake(Status.BRAKE_SOLVER, sets, msg, solver, note)
             u, status = sol.x, Status.FILTERED
-        P_next = robot.positions(q + u * self.dt)
+        q_next = u * self.dt
+        q_next += q
+        P_next = robot.positions(q_next)
         next_h = safe_set.barrier_values(P_next, radii)
         sets = (safe_set, radii, P, P_next)
-        if not next_h.min() >= 0:  # NaN-safe
+        if not _min(next_h, None) >= 0:  # NaN-safe
             msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
             return self._brake(Status.BRAKE_POSTCHECK, sets, msg, solver, note)
-        kept = _Rows(robot.edge_names, h.shape[1], flat, C[:n], d[:n])
-        return FilterResult(u, status, None, n, solver, note, kept, sets)
+        return FilterResult(u, status, None, len(kept.flat), solver, note, kept, sets)
 
     def _check_input(self, q: np.ndarray, u_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q, u_p) as float arrays; ValueError on a wrong shape or a NaN/inf entry."""
+        """(q, u_p) as float arrays; ValueError on a wrong shape, a NaN/inf entry or a nominal
+        command beyond MAX_NOMINAL times the velocity limits."""
         q = np.asarray(q, dtype=float)
         u_p = np.asarray(u_nominal, dtype=float)
-        nv = self.robot.nv
+        shape = (self.robot.nv,)
         if (
-            q.shape == u_p.shape == (nv,)
-            and np.isfinite(q).all()
-            and (np.abs(u_p) <= self._max_nominal).all()  # False for NaN too
+            q.shape == u_p.shape == shape
+            and q.dot(self._zero) == 0.0  # NaN for a NaN or inf entry
+            and _max(np.abs(u_p) * self._inv_max_nominal) <= 1.0  # False for NaN too
         ):
             return q, u_p
         self.robot.check_configuration(q)
-        if u_p.shape != (nv,) or not np.isfinite(u_p).all():
-            raise ValueError(f"u_nominal must be finite with shape ({nv},), got {u_p!r}")
-        raise ValueError(
-            f"u_nominal {u_p} exceeds {MAX_NOMINAL:g} times the velocity limits {self.v_max}"
-        )
+        if u_p.shape != shape or not np.isfinite(u_p).all():
+            raise ValueError(f"u_nominal must be finite with shape {shape}, got {u_p!r}")
+        if not (np.abs(u_p) <= self._max_nominal).all():
+            raise ValueError(
+                f"u_nominal {u_p} exceeds {MAX_NOMINAL:g} times the velocity limits {self.v_max}"
+            )
+        return q, u_p
 
     # -- constraints ------------------------------------------------------------------------
+    def _buffers(self, n_faces: int) -> _Buffers:
+        """The stacked row and bound buffers for safe sets of `n_faces` faces (made once)."""
+        buf = self._stacks.get(n_faces)
+        if buf is None:
+            k, nv = len(self.robot.edge_names), self.robot.nv
+            buf = self._stacks[n_faces] = _Buffers(
+                nv, k * n_faces + len(self._wheel_up), np.repeat(self._support, n_faces, axis=0)
+            )
+        return buf
+
     def _rows(
-        self, safe_set: SafeSet, P: np.ndarray, J: np.ndarray, h: np.ndarray, q: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
-        """Barrier rows n·J_k u ≤ γ h that can bind, as (flat (edge point, face) indices (n,),
-        unit rows C, bounds d) with the wheel rows after the n barrier rows, or the message of
-        a row that cannot hold.
+        self, safe_set: SafeSet, P: np.ndarray, J: np.ndarray, h: np.ndarray, q: np.ndarray,
+        buf: _Buffers,
+    ) -> tuple[_Rows, int] | str:
+        """Write the barrier rows n·J_k u ≤ γ h that can bind, unit norm, into `buf` after the
+        bounds, and the wheel rows after them; return (the rows as built, the stacked length r)
+        or the message of a row that cannot hold.
 
         A row's normal speed is at most the point's speed bound V_k (‖n‖ ≤ 1), so only rows
         with γ h < V_k are built (by the safe set, from Pinocchio's joint Jacobian), masked by
         the joints that move the point, then judged by their exact reach (module docstring).
         """
         m = h.shape[1]
-        flat = np.flatnonzero(h < self._reach_h)
+        flat = (h < self._reach_h).reshape(-1).nonzero()[0]
         C = safe_set.cbf_rows(P, J, flat)
-        points = flat // m
-        C *= self._support.take(points, axis=0)
+        C *= buf.support.take(flat, axis=0)
         d = h.take(flat)
         d *= self.gamma
         reach = np.abs(C).dot(self.v_max)
         slack = reach + d
-        if len(flat) and slack.min() < -ROW_NOISE:
+        if len(flat) and _min(slack) < -ROW_NOISE:
             i = int(np.argmin(slack))
             name = self._row_name(flat[i], m)
             if reach[i] <= ROW_NOISE:
@@ -272,24 +325,32 @@ class SafetyFilter:
                 f"{name} is within the margin and must move back at {-d[i]:.3g} m/s, faster "
                 f"than the velocity limits allow ({reach[i]:.3g} m/s)"
             )
-        keep = np.flatnonzero(reach > np.maximum(d, ROW_NOISE))
+        np.maximum(d, ROW_NOISE, out=slack)
+        keep = (reach > slack).nonzero()[0]
         if len(keep) < len(flat):
             flat, C, d = flat.take(keep), C.take(keep, axis=0), d.take(keep)
-        n, n_wheel = len(flat), len(self._wheel_up)
-        C_all, d_all = np.empty((n + n_wheel, C.shape[1])), np.empty(n + n_wheel)
-        norm = np.sqrt(np.einsum("ij,ij->i", C, C))
-        np.divide(C, norm[:, None], out=C_all[:n])
-        np.divide(d, norm, out=d_all[:n])
+        nv = len(self.v_max)
+        n, r = nv + len(flat), nv + len(flat) + len(self._wheel_up)
+        norm = C * C
+        norm = np.sqrt(norm.dot(self._ones))
+        np.divide(C, norm[:, None], out=buf.rows[nv:n])
+        np.divide(d, norm, out=buf.upper[nv:n])
         if self._wheels is not None:  # |W M(yaw) u| ≤ w_max as unit rows +W and −W
             yaw = self.robot.base_yaw(q)
-            np.dot(self._wheels, np.array((math.cos(yaw), math.sin(yaw), 1.0)), out=C_all[n:])
-            d_all[n:] = self._wheel_up
-        return flat, C_all, d_all
+            trig = np.array((math.cos(yaw), math.sin(yaw), 1.0))
+            np.dot(trig, self._wheels, out=buf.rows[n:r].reshape(-1))
+            buf.upper[n:r] = self._wheel_up
+        return _Rows(self.robot.edge_names, m, flat, C, d, norm), r
 
-    def _bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Velocity bounds ∩ joint-limit barriers: −γ_j (q − lo) ≤ u ≤ γ_j (hi − q)."""
+    def _bounds(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Velocity bounds ∩ joint-limit barriers, −γ_j (q − lo) ≤ u ≤ γ_j (hi − q), written
+        into lb and ub (nv,)."""
         gq = self.joint_gamma * q
-        return np.maximum(-self.v_max, self._g_lo - gq), np.minimum(self.v_max, self._g_hi - gq)
+        np.subtract(self._g_lo, gq, out=lb)
+        np.maximum(lb, self._neg_v_max, out=lb)
+        np.subtract(self._g_hi, gq, out=ub)
+        np.minimum(ub, self.v_max, out=ub)
+        return lb, ub
 
     def _joint_outside(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> str:
         i = int(np.argmax((lb > self._joint_slack) | (ub < -self._joint_slack)))

@@ -20,7 +20,7 @@ measures both against quadprog on the filter's own QPs.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import daqp
 import numpy as np
@@ -29,6 +29,7 @@ import proxsuite
 from mobile_arm.config import QP_SOLVERS
 
 NO_BOUND = 1e30  # daqp's infinity
+_max = np.maximum.reduce
 OPTIMAL, SOFT_OPTIMAL, INFEASIBLE = 1, 2, -1
 BACKENDS = QP_SOLVERS
 PRIMAL_TOL = 1e-9  # daqp's primal tolerance on normalised rows (its default 1e-6 is too loose)
@@ -74,8 +75,7 @@ def project(
     return solve_qp(_identity(n), -target, C, upper, lower, start, primal_tol=PRIMAL_TOL)
 
 
-@dataclass(frozen=True)
-class Projection:
+class Projection(NamedTuple):
     """Answer of `QP2Solver.project`.
 
     `status` is "optimal" (`x` the exact optimum, inside the bounds), "infeasible" (`x` the
@@ -104,11 +104,25 @@ class QP2Solver:
         self, target: np.ndarray, C: np.ndarray, d: np.ndarray, lb: np.ndarray, ub: np.ndarray
     ) -> Projection:
         """min ‖x − target‖² s.t. C x ≤ d (rows of unit norm), lb ≤ x ≤ ub."""
+        n, m = len(target), len(d)
+        return self.project_stacked(
+            target, np.ascontiguousarray(C, dtype=float),
+            np.concatenate((ub, d)), np.concatenate((lb, _no_bound(m))), n,
+        )
+
+    def project_stacked(
+        self, target: np.ndarray, C: np.ndarray, upper: np.ndarray, lower: np.ndarray, n: int
+    ) -> Projection:
+        """`project` with the bounds stacked as daqp takes them: upper = [ub (n,); d (m,)],
+        lower = [lb (n,); −NO_BOUND (m,)], C (m, n) C-contiguous (views of the caller's
+        buffers are fine; nothing is written to them)."""
         notes: list[str] = []
+        lb, ub, d = lower[:n], upper[:n], upper[n:]
         for name in self._order:
-            x, why = _SOLVE[name](target, C, d, lb, ub)
+            x, why = _SOLVE[name](target, C, upper, lower, n)
             if x is not None:
-                x = np.minimum(np.maximum(x, lb), ub)  # a clip of rounding size (checked next)
+                np.maximum(x, lb, out=x)  # a clip of rounding size (checked next)
+                np.minimum(x, ub, out=x)
                 excess = _excess(C, d, x)
                 if excess <= FEASIBLE_TOL:
                     return Projection("optimal", x, name, "; ".join(notes))
@@ -123,22 +137,29 @@ class QP2Solver:
 
 
 def _excess(C: np.ndarray, d: np.ndarray, x: np.ndarray) -> float:
-    return float((C.dot(x) - d).max()) if len(d) else 0.0
+    if not len(d):
+        return 0.0
+    r = C.dot(x)
+    r -= d
+    return float(_max(r))
 
 
-def _daqp(target, C, d, lb, ub) -> tuple[np.ndarray | None, str]:
-    x, flag = project(target, C, d, lb, ub)
+def _daqp(target, C, upper, lower, n) -> tuple[np.ndarray | None, str]:
+    x, _, flag, _ = daqp.solve(_identity(n), -target, C, upper, lower, _zeros(len(upper)),
+                               primal_tol=PRIMAL_TOL)
     if flag == OPTIMAL:
+        return np.asarray(x, dtype=float), ""
         return x, ""
     return None, "infeasible" if flag == INFEASIBLE else f"failed (exit flag {flag})"
 
 
-def _proxqp(target, C, d, lb, ub) -> tuple[np.ndarray | None, str]:
+def _proxqp(target, C, upper, lower, n) -> tuple[np.ndarray | None, str]:
     """ProxQP's answer, polished to the exact optimum; (None, why) if that fails. The polish
     starts from ProxQP's multipliers, or from no active row where ProxQP did not solve (it
     calls some feasible, degenerate problems infeasible): a KKT point it reaches is the
     optimum either way."""
-    n, m = len(target), len(d)
+    lb, ub, d = lower[:n], upper[:n], upper[n:]
+    m = len(d)
     qp = proxsuite.proxqp.dense.QP(n, 0, m, True)
     s = qp.settings
     s.eps_abs, s.eps_rel, s.verbose = PROXQP_EPS, 0.0, False

@@ -27,9 +27,10 @@ class SafeSet(Protocol):
         radii (k,): ≥ 0 exactly where the point's ball lies inside the set."""
         ...
 
-    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
-        """(n, nv) rows −∇h_kj · (J_lin + J_ang × p_k) for flat = k·m + j, J (6, nv) the world
-        joint Jacobian (linear rows first); the caller masks the joints that do not move p_k."""
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray | None) -> np.ndarray:
+        """(n, nv) rows −∇h_kj · (J_lin + J_ang × p_k) for flat = k·m + j (None: all k·m rows,
+        a fresh array), J (6, nv) the world joint Jacobian (linear rows first); the caller
+        masks the joints that do not move p_k."""
         ...
 
     def contains(self, P: np.ndarray) -> np.ndarray: ...
@@ -88,7 +89,8 @@ class Polytope:
             object.__setattr__(self, name, value)
         object.__setattr__(self, "_At", np.ascontiguousarray(A.T))
         # Row (k, j) at joint v is a_j·J_lin + p_k·(a_j × J_ang): with Z = K J, rows i·m + j of
-        # Z (i < 3) hold (a_j × J_ang)_i and rows 3m + j hold a_j·J_lin.
+        # Z (i < 3) hold (a_j × J_ang)_i and rows 3m + j hold a_j·J_lin, so [p_k 1] · Z
+        # reshaped (4, m·nv) is row (k, j).
         K = np.zeros((4, len(b), 6))
         K[3, :, :3] = A
         K[:3, :, 3:] = np.stack([_skew(a) for a in A], axis=1)
@@ -133,14 +135,16 @@ class Polytope:
         h -= radii[:, None]
         return h
 
-    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
-        """Rows from two matmuls, Z = K J and P Z[:3m] (every point and face), of which the
-        chosen ones get their linear part Z[3m + j]."""
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray | None) -> np.ndarray:
+        """Rows from two matmuls: Z = K J, whose (4, m·nv) reshape holds every face's angular
+        parts then its linear part, and [P 1] Z (every point and face); the chosen rows (None:
+        all) are taken out."""
         m, nv = len(self.b), J.shape[1]
         Z = self._K.dot(J)
-        rows = P.dot(Z[: 3 * m].reshape(3, m * nv)).reshape(-1, nv).take(flat, axis=0)
-        rows += Z[3 * m :].take(flat % m, axis=0)
-        return rows
+        P1 = np.ones((len(P), 4))
+        P1[:, :3] = P
+        rows = P1.dot(Z.reshape(4, m * nv)).reshape(-1, nv)
+        return rows if flat is None else rows.take(flat, axis=0)
 
     def vertices(self) -> np.ndarray:
         """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""
@@ -256,10 +260,11 @@ class Ellipsoid:
         w = (_points(P) - self.center) @ self._inv
         return (self._sigma_min * (1.0 - np.linalg.norm(w, axis=1)) - radii)[:, None]
 
-    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray | None) -> np.ndarray:
         """n·(J_lin + J_ang × p) = n·J_lin + (p × n)·J_ang with the outward normal
-        n = −∇h = σ_min S⁻¹ ŵ, ŵ = w/‖w‖, w = S⁻¹(p − c) (0 at the centre; ‖n‖ ≤ 1)."""
-        Pk = _points(P)[flat]
+        n = −∇h = σ_min S⁻¹ ŵ, ŵ = w/‖w‖, w = S⁻¹(p − c) (0 at the centre; ‖n‖ ≤ 1); the
+        rows of the points `flat` (m = 1; None: all)."""
+        Pk = _points(P) if flat is None else _points(P)[flat]
         w = (Pk - self.center) @ self._inv
         norm = np.linalg.norm(w, axis=1, keepdims=True)
         unit = np.divide(w, norm, out=np.zeros_like(w), where=norm > 0)
