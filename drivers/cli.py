@@ -256,6 +256,17 @@ class _Progress:
               flush=True)
 
 
+def _require_still(status: ArmStatus) -> None:
+    """`Refused` unless the arm is Idle or Alarm: the firmware would run a command only after
+    the motion (a `$`/M-code past the reply timeout: a fault), and a relative move from where
+    the motion ends, not from where the limits were checked."""
+    from drivers.contracts import ArmState
+
+    if status.state not in (ArmState.IDLE, ArmState.ALARM):
+        raise Refused(f"the arm is not idle (state {status.state.value}), nothing sent: wait "
+                      "for its motion to end, or run `mobile-arm arm stop`")
+
+
 def _arm_status(args: argparse.Namespace) -> int:
     with _arm_session(args) as arm:
         _print_status(arm.status())
@@ -264,6 +275,7 @@ def _arm_status(args: argparse.Namespace) -> int:
 
 def _arm_home(args: argparse.Namespace) -> int:
     with _arm_session(args) as arm:
+        _require_still(arm.status())
         t0 = time.monotonic()
         print(f"homing (up to {arm.cfg.homing_timeout:g} s) ...", flush=True)
         arm.home(progress=_Progress("homing"))
@@ -274,6 +286,7 @@ def _arm_home(args: argparse.Namespace) -> int:
 
 def _arm_unlock(args: argparse.Namespace) -> int:
     with _arm_session(args) as arm:
+        _require_still(arm.status())
         arm.unlock()
         print("axes unlocked (not homed: positions are as the firmware last knew them)")
         _print_status(arm.status())
@@ -337,9 +350,7 @@ def _arm_move(args: argparse.Namespace) -> int:
         status = arm.status()
         if status.state is ArmState.ALARM:
             raise Refused(f"the axes are locked (Alarm), nothing sent: {UNLOCK_HINT}")
-        if status.state is not ArmState.IDLE:  # the firmware would queue it after the motion
-            raise Refused(f"the arm is not idle (state {status.state.value}), nothing sent: "
-                          "wait for its motion to end, or run `mobile-arm arm stop`")
+        _require_still(status)
         start = np.degrees(status.joints)
         if args.relative:
             target = start + target
@@ -361,6 +372,7 @@ def _arm_tool(args: argparse.Namespace) -> int:
 
     with _arm_session(args) as arm:
         tool = Tool(args.state)
+        _require_still(arm.status())
         arm.set_tool(tool)
         st = arm.status()
         print(f"tool {tool.value.replace('_', ' ')} ({gcode.TOOL_COMMANDS[tool]} sent): pump "

@@ -439,16 +439,19 @@ def test_unreadable_config_names_the_file(tmp_path: Path, content: bytes | None,
     assert err.count("\n") == 1 and f"config file {cfg} {expected}" in err, err
 
 
-def test_move_while_the_arm_moves_is_refused(homed_sim: MirobotSim,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("action", [["move", "--relative", "50", "0", "0", "0", "0", "0"],
+                                    ["tool", "suction"], ["unlock"], ["home"]])
+def test_command_while_the_arm_moves_is_refused(homed_sim: MirobotSim, action: list[str],
+                                                capsys: pytest.CaptureFixture[str]) -> None:
     """A relative move queued behind a running one would be checked against the limits from
-    where the arm is now, not from where the firmware adds it: refused, nothing sent."""
+    where the arm is now, not from where the firmware adds it; an M-code or `$` line would
+    wait for the motion past the reply timeout (a fault that stops the arm): refused."""
     assert main(["arm", "--port", homed_sim.path, "move", "90", "0", "0", "0", "0", "0",
                  "--no-wait"]) == 0
     assert homed_sim.state == "Run"
-    assert main(["arm", "--port", homed_sim.path, "move", "--relative", "50", "0", "0", "0",
-                 "0", "0"]) == 1
+    assert main(["arm", "--port", homed_sim.path, *action]) == 1
     err = capsys.readouterr().err
     assert "the arm is not idle (state Run), nothing sent" in err and "arm stopped" not in err
     assert wait_for(lambda: homed_sim.state == "Idle", 10.0)
     assert np.isclose(homed_sim.joints_deg()[0], 90.0, atol=1e-3)  # never beyond J1's 100°
+    assert homed_sim.pump == 0
