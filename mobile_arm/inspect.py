@@ -1,11 +1,11 @@
 """Read a run's recording back with Rerun's own reader and summarise it for a person or a script.
 
 `inspect_recording(path)` gives a JSON-ready dict: ticks and duration, the outcome and reason
-(``run/summary``), whether the file is complete (has its footer), the smallest margin of each
-edge point with the tick, time and position where it happened, every braking event with its
-conflict (``log``), the filter statuses, per-stage timing statistics (``timing/<stage>_ms``)
-and the count of log entries per level. `format_text` renders it for a terminal. Nothing here
-needs a display.
+(``run/summary``), whether the file is complete (has its footer) and holds what the summary
+says was recorded (``consistent``), the smallest margin of each edge point with the tick, time
+and position where it happened, every braking event with its conflict (``log``), the filter
+statuses, per-stage timing statistics (``timing/<stage>_ms``) and the count of log entries per
+level. `format_text` renders it for a terminal. Nothing here needs a display.
 """
 
 from __future__ import annotations
@@ -143,6 +143,7 @@ def inspect_recording(path: str | Path) -> dict[str, Any]:
     summary = _run_summary(rec)
     ticks = np.unique(np.concatenate(rec.ticks)) if rec.ticks else np.zeros(0, dtype=int)
     lo, hi = rec.time_range
+    margins, events = _min_margins(rec), _braking_events(rec)
     return {
         "path": str(path),
         "complete": rec.complete,
@@ -154,8 +155,9 @@ def inspect_recording(path: str | Path) -> dict[str, Any]:
         "outcome": summary.get("outcome"),
         "reason": summary.get("reason"),
         "summary": summary,
-        "min_margin": _min_margins(rec),
-        "braking_events": _braking_events(rec),
+        "min_margin": margins,
+        "braking_events": events,
+        "consistent": _consistent(summary, margins, events),
         "statuses": _statuses(rec),
         "timing_ms": _timing(rec),
         "log_levels": dict(Counter(r.get("TextLog:level") or "INFO" for r in rec.log)),
@@ -195,6 +197,18 @@ def _min_margins(rec: _Recording) -> dict[str, dict[str, Any]]:
             entry["position"] = [float(x) for x in P[names.index(point)]]
         out[point] = entry
     return out
+
+
+def _consistent(summary: dict[str, Any], margins: dict[str, dict[str, Any]],
+                events: list[dict[str, Any]]) -> bool | None:
+    """Whether the per-tick data holds what the run's summary says it logged (``recorded``:
+    each point's smallest margin and its tick, the braking events); None without one."""
+    recorded = summary.get("recorded")
+    if not isinstance(recorded, dict):
+        return None
+    found = {p: {"margin_m": e["margin_m"], "tick": e["tick"]} for p, e in margins.items()}
+    braked = [{k: e[k] for k in ("tick", "status", "conflict")} for e in events]
+    return recorded.get("min_margin") == found and recorded.get("braking_events") == braked
 
 
 def _braking_events(rec: _Recording) -> list[dict[str, Any]]:
@@ -249,6 +263,11 @@ def format_text(report: dict[str, Any]) -> str:
              f"duration {report['duration_s']:.3f} s"]
     outcome = report["outcome"] or "(none recorded)"
     lines.append(f"  outcome {outcome}" + (f": {report['reason']}" if report["reason"] else ""))
+    if report["consistent"] is not None:
+        lines.append("  the data holds what the run's summary says it recorded" if
+                     report["consistent"] else
+                     "  MISMATCH: the data does not hold what the run's summary says it recorded "
+                     "(data lost on the way?)")
     if report["statuses"]:
         lines.append("  filter statuses " + ", ".join(f"{k} {v}"
                                                       for k, v in report["statuses"].items()))

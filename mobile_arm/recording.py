@@ -123,6 +123,7 @@ class Recorder:
         self._tick, self._time = 0, 0.0
         self._last_camera = -math.inf
         self._camera: _CameraWriter | None = None
+        self._tally = _Tally()
         if self.path is None and live is None:
             return
         mode = parse_live(live) if live is not None else None  # bad input raises here
@@ -268,6 +269,7 @@ class Recorder:
         from mobile_arm import rerun_log
 
         rerun_log.filter_rows(self._cols, robot, u_nominal, res, step_ms)
+        self._tally.margins(tuple(robot.edge_names), res.margins, self._tick)
         self._braking_event(res)
 
     def _braking_event(self, res: Any) -> None:
@@ -278,6 +280,8 @@ class Recorder:
             self._brake = None
         if state is not None and self._brake is None:
             self._brake = (*state, self._tick)
+            self._tally.brakes.append({"tick": self._tick, "status": state[0],
+                                       "conflict": state[1]})
             self._text(f"{res.status.value}: {res.conflict}", "WARN", event="brake",
                        status=state[0], conflict=state[1])
 
@@ -405,14 +409,17 @@ class Recorder:
         rerun_log.log_text(self._timed(), message, level, **fields)
 
     def log_outcome(self, outcome: str, reason: str, summary: dict[str, Any]) -> None:
-        """The run's outcome as a ``log`` entry and its JSON `summary` at ``run/summary``."""
+        """The run's outcome as a ``log`` entry and its JSON `summary` at ``run/summary``, with
+        ``recorded``: the smallest margin of each edge point and the braking events of every
+        filter step the recorder was given (what `mobile_arm.inspect` finds again in the file)."""
         if self.stream is None:
             return
         from mobile_arm import rerun_log
 
         level = "INFO" if outcome in ("reached", "grasped", "ok") else "WARN"
         self.log_text(f"outcome: {outcome}: {reason}", level)
-        rerun_log.log_summary(self.stream, {**summary, "outcome": outcome, "reason": reason})
+        rerun_log.log_summary(self.stream, {**summary, "outcome": outcome, "reason": reason,
+                                            "recorded": self._tally.summary()})
 
     def flush(self) -> None:
         """Send what is buffered now (the per-tick series go out every ``batch_ticks``; camera
@@ -446,6 +453,32 @@ class Recorder:
             where = self.path if self.path is not None else self.live_uri
             self._warn("flush", f"the recording to {where} failed on the way ({e}); "
                                 "what was written is incomplete")
+
+
+class _Tally:
+    """The run as the recorder saw it, summed up on the way: each edge point's smallest margin
+    (m) and its first tick, and the braking events."""
+
+    def __init__(self) -> None:
+        self._min: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self.brakes: list[dict[str, Any]] = []
+
+    def margins(self, names: tuple[str, ...], margins: np.ndarray, tick: int) -> None:
+        m = np.asarray(margins, dtype=float)
+        if names not in self._min:
+            self._min[names] = (np.full(len(m), np.inf), np.zeros(len(m), dtype=int))
+        low, at = self._min[names]
+        better = m < low  # NaN is never better
+        low[better], at[better] = m[better], tick
+
+    def summary(self) -> dict[str, Any]:
+        points: dict[str, dict[str, Any]] = {}
+        for names, (low, at) in self._min.items():
+            for name, v, t in zip(names, low, at, strict=True):
+                best = points.get(name)
+                if np.isfinite(v) and (best is None or v < best["margin_m"]):
+                    points[name] = {"margin_m": float(v), "tick": int(t)}
+        return {"min_margin": points, "braking_events": list(self.brakes)}
 
 
 @dataclass(frozen=True)

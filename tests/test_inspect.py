@@ -44,6 +44,7 @@ def test_inspect_reports_the_simulations_own_margins(sim_run) -> None:
         assert got["margin_m"] == result.margins[k, j]  # exactly: float64 all the way
         assert got["tick"] == k + 1 and got["time_s"] == pytest.approx((k + 1) * 0.02)
     assert report["summary"]["ticks"] == result.ticks
+    assert report["consistent"] is True  # the file holds what the run says it recorded
     assert report["statuses"] and sum(report["statuses"].values()) == result.ticks
 
 
@@ -114,6 +115,7 @@ def test_inspect_reports_every_braking_event_with_its_conflict(tmp_path: Path,
     assert lasted == [7, None]  # released after 7 ticks; the second lasts until the end
     assert report["statuses"]["BRAKE_OUTSIDE"] == 7 + 10
     assert report["outcome"] == "infeasible" and report["log_levels"]["WARN"] == 3
+    assert report["consistent"] is True
     text = format_text(report)
     assert "braking events: 2" in text and events[0][2] in text and "until the end" in text
 
@@ -244,3 +246,23 @@ def test_a_merged_file_reads_its_first_recording(tmp_path: Path, robot: MobileAr
     assert report["ticks"] in (40, 1)  # one of the two, not a mix
     assert report == {**inspect_recording(first if report["ticks"] == 40 else second),
                       "path": str(merged), "recordings": 2}
+
+
+def test_data_lost_on_the_way_is_a_mismatch(tmp_path: Path, robot: MobileArm, monkeypatch) -> None:
+    """Per-tick batches that never reach the file (here: every other one dropped) leave the
+    data short of what the summary says was recorded: inspect says so."""
+    import rerun as rr
+
+    send, calls = rr.send_record_batch, []
+
+    def lossy(batch, **kwargs):
+        calls.append(1)
+        if len(calls) % 2:
+            send(batch, **kwargs)
+
+    monkeypatch.setattr(rr, "send_record_batch", lossy)
+    path = tmp_path / "lossy.rrd"
+    braking_run(path, robot)
+    report = inspect_recording(path)
+    assert report["consistent"] is False
+    assert "MISMATCH" in format_text(report)

@@ -209,10 +209,16 @@ def test_safe_set_is_a_mesh_with_its_edges(run) -> None:
     assert len(T) == 12 and V.min(axis=0).tolist() == pytest.approx([-0.5, -0.5, -0.02])
 
 
-def test_run_summary_and_outcome_are_recorded(run) -> None:
+def test_run_summary_and_outcome_are_recorded(run, robot: MobileArm) -> None:
     _, data, _, _ = run
     summary = json.loads(column(data["/run/summary"], "TextDocument:text")[0][0])
+    recorded = summary.pop("recorded")
     assert summary == {"ticks": 60, "outcome": "ok", "reason": "the check ran"}
+    M = np.array([res.margins for _, _, res in run[2]])  # (ticks, k) as the run computed them
+    assert recorded["braking_events"] == []
+    assert recorded["min_margin"] == {
+        name: {"margin_m": float(M[:, j].min()), "tick": int(np.argmin(M[:, j]))}
+        for j, name in enumerate(robot.edge_names)}
     texts = [t[0] for t in column(data["/log"], "TextLog:text")]
     assert "outcome: ok: the check ran" in texts
 
@@ -817,7 +823,7 @@ def test_the_summary_is_strict_json(tmp_path: Path) -> None:
     assert json.loads(text, parse_constant=lambda c: pytest.fail(c)) == {
         "min_clearance_m": None, "x": None, "q": [0.0, 1.0, 2.0], "n": 4,
         "where": str(tmp_path), "nested": {"t": [1.5, None]}, "outcome": "timeout",
-        "reason": "slow"}
+        "reason": "slow", "recorded": {"min_margin": {}, "braking_events": []}}
 
 
 def test_an_entity_whose_components_change_keeps_every_row(tmp_path: Path) -> None:
