@@ -268,8 +268,8 @@ class Recorder:
             return
         from mobile_arm import rerun_log
 
-        rerun_log.filter_rows(self._cols, robot, u_nominal, res, step_ms)
-        self._tally.margins(tuple(robot.edge_names), res.margins, self._tick)
+        margins = rerun_log.filter_rows(self._cols, robot, u_nominal, res, step_ms)
+        self._tally.margins(tuple(robot.edge_names), margins, self._tick)
         self._braking_event(res)
 
     def _braking_event(self, res: Any) -> None:

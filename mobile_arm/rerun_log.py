@@ -372,18 +372,20 @@ def _margin_paths(edge_names: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def filter_rows(cols: TickColumns, robot: MobileArm, u_nominal: np.ndarray, res: FilterResult,
-                step_ms: float) -> None:
+                step_ms: float) -> np.ndarray:
     """u_nominal and u_safe (nv,) as named series, the margin of each edge point (m), the
-    status, the active constraints and the filter's solve time (ms)."""
+    status, the active constraints and the filter's solve time (ms); returns the margins (k,)."""
     names = list(robot.joint_names)
     for path, u in (("control/u_nominal", u_nominal), ("control/u_safe", res.u)):
         values = {"Scalars:scalars": np.asarray(u, dtype=float), "SeriesLines:names": names}
         cols.row(path, values, robot.nv)
-    cols.scalars(_margin_paths(tuple(robot.edge_names)), res.margins)
+    margins = np.asarray(res.margins, dtype=float)  # computed once: a property of the result
+    cols.scalars(_margin_paths(tuple(robot.edge_names)), margins)
     status = np.array([STATUS_CODES[res.status.name]], dtype=float)
     cols.row("control/status", {"Scalars:scalars": status})
     cols.row("control/active", {"active": [",".join(f"{p}:{j}" for p, j in res.active)]})
     cols.row("timing/filter_ms", {"Scalars:scalars": np.array([step_ms], dtype=float)})
+    return margins
 
 
 def timing_rows(cols: TickColumns, timing_ms: dict[str, float]) -> None:
