@@ -165,9 +165,9 @@ def test_a_recording_without_ticks(tmp_path: Path) -> None:
 
 
 def test_inspect_runs_headless_in_a_fresh_process(sim_run) -> None:
+    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(Path(__file__).parents[1])}  # no DISPLAY
     done = subprocess.run([sys.executable, "-m", "mobile_arm.cli", "inspect", str(sim_run[0])],
-                          capture_output=True, text=True, timeout=120,
-                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(Path.cwd())})
+                          capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr
     assert "smallest margin per edge point" in done.stdout
 
