@@ -81,8 +81,16 @@ def verify(path: Path) -> None:
 def viewer(args: list[str]) -> Iterator[subprocess.Popen]:
     """A Rerun process (server or viewer client) on loopback, always ended afterwards."""
     proc = subprocess.Popen([RERUN, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    port = int(args[args.index("--port") + 1])
     try:
-        time.sleep(1.5)  # let it bind its port
+        deadline = time.monotonic() + 30
+        while True:  # until it listens on its --port
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None, "rerun did not start"
+                time.sleep(0.1)
         yield proc
     finally:
         if proc.poll() is None:
