@@ -82,12 +82,14 @@ def stats(xs: list[float]) -> dict[str, float]:
             "max": float(a.max()), "mean": float(a.mean())}
 
 
-def run(seconds: float, overrun: float, width: int, height: int, priority: int
-        ) -> dict[str, Any]:
+def run(seconds: float, overrun: float, width: int, height: int, priority: int,
+        loose: bool = False) -> dict[str, Any]:
     settings = load_settings(None)
-    settings = replace(settings, daemon=replace(settings.daemon, overrun=overrun,
-                                                run_timeout=seconds + 30.0,
-                                                realtime_priority=priority))
+    daemon_cfg = replace(settings.daemon, overrun=overrun, run_timeout=seconds + 30.0,
+                         realtime_priority=priority)
+    if loose:  # measure through stalls of the machine instead of stopping at the first
+        daemon_cfg = replace(daemon_cfg, state_timeout=1.0, perception_timeout=2.0)
+    settings = replace(settings, daemon=daemon_cfg)
     robot = MobileArm.load(config=settings.core)
     dt = settings.core.filter.dt
     with SimWorld(robot, robot.neutral(), OBSTACLES, drivers=settings.drivers) as world:
@@ -108,7 +110,8 @@ def run(seconds: float, overrun: float, width: int, height: int, priority: int
     cpu_tick = float(np.sum([np.mean(v) for v in st.cpu_ms.values() if v]))
     frames = daemon.camera.frame_ms if daemon.camera is not None else []
     out = {
-        "seconds": seconds, "realtime_priority": priority, "exit_code": code,
+        "seconds": seconds, "realtime_priority": priority, "loose_watchdogs": loose,
+        "exit_code": code,
         "outcome": daemon.outcome, "reason": daemon.reason, "ticks": st.ticks,
         "late_ticks": st.late_ticks,
         "period_ms": 1e3 * dt, "jitter_ms": stats(st.jitter_ms), "tick_ms": stats(st.tick_ms),
@@ -167,10 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--camera", default="320x240", help="synthetic camera WxH")
     p.add_argument("--realtime", type=int, default=10,
                    help="SCHED_FIFO priority of the loop and watchdog threads (0: off)")
+    p.add_argument("--loose", action="store_true",
+                   help="stale state after 1 s and stale map after 2 s (default 0.25, 0.5 s): "
+                   "keep measuring through stalls of a shared machine")
     p.add_argument("--json", help="also write the numbers to this file")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.camera.lower().split("x"))
-    r = run(60.0 * args.minutes, args.overrun, w, h, args.realtime)
+    r = run(60.0 * args.minutes, args.overrun, w, h, args.realtime, args.loose)
     print(report(r))
     if args.json:
         with open(args.json, "w") as f:
