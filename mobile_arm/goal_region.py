@@ -24,6 +24,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import coal
 import numpy as np
 
 from mobile_arm.box import Box
@@ -35,7 +36,7 @@ GRID = 0.02  # m: spacing of the base-position samples
 CLEARANCE = 0.005  # m: clearance of the robot from obstacles in the goal postures
 BOUNDS_TOL = 1e-9
 WARM_ITERATIONS = 15  # LM iterations from a neighbouring sample's posture
-FORMAT = 1  # bump when the construction changes: cached regions are then ignored
+FORMAT = 2  # bump when the construction changes: cached regions are then ignored
 MEMO_SIZE = 32  # goal regions kept in memory
 _MEMO: dict[str, dict[str, np.ndarray]] = {}
 MAX_COLD = 24  # cold IK solves (every seed) looking for a first grasp posture
@@ -119,14 +120,35 @@ class _Checker:
         self.nearest_miss = (-math.inf, "")  # (clearance, what) of the best blocked sample
 
     def in_workspace(self, xy: np.ndarray, yaw: float) -> np.ndarray:
-        """(n,) bool: target ∈ W(x) for base positions xy (n, 2) at `yaw`."""
+        """(n,) bool: target and pre-grasp point ∈ W(x) for base positions xy (n, 2) at `yaw`."""
         c, s = math.cos(yaw), math.sin(yaw)
         M = self.ws.arm_mount
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         arm = np.column_stack([xy, np.zeros(len(xy))]) + (R @ M[:3, 3])
         Ra = R @ M[:3, :3]
-        local = (self.target - arm) @ Ra
-        return self.ws.contains(local)
+        return self.ws.contains((self.target - arm) @ Ra) & self.ws.contains(
+            (self.pregrasp - arm) @ Ra)
+
+    def base_clear(self, xy: np.ndarray, yaw: float) -> np.ndarray:
+        """(n,) bool: the base box at base positions xy (n, 2), `yaw`, is CLEARANCE clear of
+        every obstacle and the target's box (coal); a cheap test before any IK."""
+        lx, ly, h = self.robot.config.robot.base_size
+        shape = coal.Box(lx, ly, h)
+        R = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0],
+                      [0.0, 0.0, 1.0]])
+        boxes = [*self.obstacles, *([self.target_box] if self.target_box is not None else [])]
+        geoms = [(coal.Box(*(2.0 * b.half_sizes)), coal.Transform3s(b.rotation, b.center))
+                 for b in boxes]
+        req, res = coal.DistanceRequest(), coal.DistanceResult()
+        out = np.ones(len(xy), dtype=bool)
+        for i, (x, y) in enumerate(xy):
+            tf = coal.Transform3s(R, np.array([x, y, h / 2.0]))
+            for g, gtf in geoms:
+                res.clear()
+                if coal.distance(shape, tf, g, gtf, req, res) < CLEARANCE:
+                    out[i] = False
+                    break
+        return out
 
     def check(self, pose: np.ndarray, seed: np.ndarray | None) -> tuple[np.ndarray, float] | None:
         """(grasp posture, clearance) when pose (x, y, yaw) is in X_goal, else None (the cause
@@ -299,12 +321,23 @@ def _sample(checker: _Checker, yaw: float, spacing: float) -> GoalRegion:
     xy = np.column_stack([gx.ravel(), gy.ravel()])
     inside = checker.in_workspace(xy, yaw)
     counts = {"samples": len(xy), "in_workspace": int(inside.sum()), "free": 0}
+    if inside.any():
+        idx = np.flatnonzero(inside)
+        inside[idx] = checker.base_clear(xy[idx], yaw)
+    counts["base_clear"] = int(inside.sum())
     checker.stats = dict.fromkeys(checker.stats, 0)
     checker.nearest_miss = (-math.inf, "")
-    if not inside.any():
+    if not counts["in_workspace"]:
         return GoalRegion(t, yaw, False,
                           f"the target {t.round(3).tolist()} is out of the arm's reach from every "
-                          f"base pose at yaw {yaw:.2f} (not in W(x) for any x)", counts=counts)
+                          f"base pose at yaw {yaw:.2f} (it or its pre-grasp point is not in W(x) "
+                          "for any x)", counts=counts)
+    if not inside.any():
+        return GoalRegion(t, yaw, False,
+                          f"the target {t.round(3).tolist()} is in the workspace from "
+                          f"{counts['in_workspace']} base positions at yaw {yaw:.2f}, but at every "
+                          f"one the base comes within {CLEARANCE} m of an obstacle or the "
+                          "target's box (walled in)", counts=counts)
     idx = np.flatnonzero(inside)
     ok = np.zeros(len(xy), dtype=bool)
     q_all = np.zeros((len(xy), checker.robot.nq))
