@@ -348,13 +348,13 @@ def _arm_move(args: argparse.Namespace) -> int:
     with _arm_session(args) as arm:
         target = np.array(joints)
         status = arm.status()
-        if status.state is ArmState.ALARM:
-            raise Refused(f"the axes are locked (Alarm), nothing sent: {UNLOCK_HINT}")
-        _require_still(status)
         start = np.degrees(status.joints)
         if args.relative:
             target = start + target
-        arm.check_limits(np.radians(target))
+        arm.check_limits(np.radians(target))  # the operator's own mistake first
+        if status.state is ArmState.ALARM:
+            raise Refused(f"the axes are locked (Alarm), nothing sent: {UNLOCK_HINT}")
+        _require_still(status)
         if speed is not None:
             speed = _capped_speed(args, arm, target - start, speed)
         arm.move_joints(np.radians(joints), relative=args.relative,

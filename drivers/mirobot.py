@@ -310,7 +310,7 @@ class MirobotDriver(SerialLink):
     # -- internals: sending --------------------------------------------------------------------
 
     def _limit_message(self, q_deg: np.ndarray) -> str:
-        bad = [f"J{i + 1}={v:.2f}° not in [{lo:.0f}, {hi:.0f}]°"
+        bad = [f"J{i + 1}={v:.6g}° not in [{lo:.6g}, {hi:.6g}]°"  # no rounding into range
                for i, (v, lo, hi) in enumerate(zip(q_deg, self.lo_deg, self.hi_deg, strict=True))
                if not lo - 1e-9 <= v <= hi + 1e-9]
         return "joint target outside limits, nothing sent: " + "; ".join(bad)

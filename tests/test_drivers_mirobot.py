@@ -59,7 +59,7 @@ def test_status_during_motion(homed_arm: MirobotDriver) -> None:
 def test_client_limits_checked_before_sending(homed_arm: MirobotDriver,
                                               arm_sim: MirobotSim) -> None:
     lines_before = len(arm_sim.event_times("line"))
-    with pytest.raises(JointLimitError, match=r"J2=80\.00"):
+    with pytest.raises(JointLimitError, match=r"J2=80° not in \[-30, 70\]°"):
         homed_arm.move_joints(np.radians([0, 80, 0, 0, 0, 0]))
     with pytest.raises(JointLimitError, match="J5"):  # the datasheet allows 40°, the firmware 36°
         homed_arm.move_joints(np.radians([0, 0, 0, 0, 38, 0]))

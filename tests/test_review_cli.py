@@ -455,3 +455,17 @@ def test_command_while_the_arm_moves_is_refused(homed_sim: MirobotSim, action: l
     assert wait_for(lambda: homed_sim.state == "Idle", 10.0)
     assert np.isclose(homed_sim.joints_deg()[0], 90.0, atol=1e-3)  # never beyond J1's 100°
     assert homed_sim.pump == 0
+
+
+@pytest.mark.parametrize(("limits", "joint", "expected"), [
+    ("", "100.001", "J1=100.001° not in [-100, 100]°"),
+    ("joint_max_deg = [99.5, 70, 50, 180, 36, 180]\n", "99.7", "J1=99.7° not in [-100, 99.5]°"),
+])
+def test_limit_error_never_rounds_into_range(arm_sim: MirobotSim, tmp_path: Path, limits: str,
+                                             joint: str, expected: str,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f"[drivers]\n{limits}")
+    assert main(["arm", "--port", arm_sim.path, "--config", str(cfg), "move", joint, "0", "0",
+                 "0", "0", "0"]) == 1
+    assert expected in capsys.readouterr().err
