@@ -199,7 +199,7 @@ class SafetyFilter:
         self._support = robot.support[:, 0]  # (k, nv)
         self._wheels, self._wheel_up = self._wheel_terms()
         self._neg_v_max = -self.v_max
-        self._zero, self._ones = np.zeros(robot.nv), np.ones(robot.nv)
+        self._ones = np.ones(robot.nv)
         self._inv_max_nominal = 1.0 / self._max_nominal
         self._stacks: dict[int, _Buffers] = {}
 
@@ -272,7 +272,7 @@ class SafetyFilter:
         shape = (self.robot.nv,)
         if (
             q.shape == u_p.shape == shape
-            and q.dot(self._zero) == 0.0  # NaN for a NaN or inf entry
+            and np.count_nonzero(np.isfinite(q)) == shape[0]
             and _max(np.abs(u_p) * self._inv_max_nominal) <= 1.0  # False for NaN too
         ):
             return q, u_p
