@@ -108,11 +108,10 @@ def test_rerun_recording_reads_back(tmp_path):
         assert entity in chunks, (entity, sorted(chunks))
     truth = [c for b in chunks["/world/truth/obstacles"] for c in b.schema.names]
     assert any("Boxes3D:centers" in n for n in truth), truth
-    # the mask has both classes and its annotation context names them
+    # the mask has both classes and the annotation context at world (the Recorder's) names them
     ids = np.unique(mask)
     assert {0, recording.OBSTACLE_ID, recording.TARGET_ID} <= set(ids.tolist())
-    assert any("AnnotationContext" in n for b in chunks["/world/camera/mask"]
-               for n in b.schema.names)
+    assert any("AnnotationContext" in n for b in chunks["/world"] for n in b.schema.names)
 
 
 def test_class_mask_matches_the_synthetic_ground_truth():
