@@ -89,3 +89,14 @@ def test_sigterm_mid_run_is_a_safe_stop_with_exit_143(tmp_path: Path) -> None:
     assert "mobile-arm run: stopped" in err and "true trajectory" in err
     safety = [x for x in lines if x["event"] == "safety"][-1]
     assert safety["collisions"] == 0
+
+
+def test_a_rod_scene_is_refused_before_anything_connects(tmp_path: Path) -> None:
+    rod = tmp_path / "rod.toml"
+    rod.write_text('[robot]\nkind = "rod"\nlength = 1.4\n[workspace]\nlower = [0, 0]\n'
+                   'upper = [5, 5]\n[start]\nq = [1, 1, 0]\n[goal]\n'
+                   'region = { lower = [3, 3], upper = [4, 4] }\n')
+    p = mobile_arm("run", "--sim", "--scene", str(rod))
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 1 and out == ""
+    assert "drives the mobile arm" in err and "'rod'" in err, err

@@ -69,6 +69,7 @@ def launch(robot: MobileArm, scene: Scene, settings: Settings, *, sim: bool, see
     from mobile_arm.recording import Recorder, RecordingConfig
 
     cfg = settings.daemon
+    mission = scene_mission(robot, scene, settings, grasp=grasp)  # checks the scene first
     recorder = Recorder(record, live, config=load_section("recording", RecordingConfig,
                                                           settings.source))
     world = None
@@ -85,7 +86,6 @@ def launch(robot: MobileArm, scene: Scene, settings: Settings, *, sim: bool, see
         else:
             ports = (settings.drivers.arm_port, settings.drivers.base_port)
             spec, truth = camera_spec(settings), None
-        mission = scene_mission(robot, scene, settings, grasp=grasp)
         daemon = Daemon(settings, robot, mission, lambda: connect(robot, settings, *ports),
                         spec, truth=truth, recorder=recorder, log=EventLog(stream))
         code = daemon.run()
