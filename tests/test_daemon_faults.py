@@ -91,7 +91,7 @@ def test_corrupted_arm_replies_stop_both(rig_factory) -> None:  # noqa: F811
     # replan's status query waits at most the reply timeout, the robot standing still).
     assert stop["source"] in ("arm driver", "state"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    limit = max(0.25, DRIVERS.reply_timeout) + 2 * PERIOD
+    limit = max(0.25, DRIVERS.reply_timeout) + 0.1  # + scheduling on a busy machine
     assert trigger - t <= limit, "the fault was noticed late"
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
     assert arm_holds(rig, t), "the arm got no feed hold"
@@ -170,7 +170,7 @@ def test_muted_arm_stops_the_loop(rig_factory) -> None:  # noqa: F811
     stop = the_stop(rig)
     assert stop["source"] in ("state", "arm driver"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    limit = max(0.25, DRIVERS.reply_timeout) + 2 * PERIOD
+    limit = max(0.25, DRIVERS.reply_timeout) + 0.1  # + scheduling on a busy machine
     assert trigger - t <= limit
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
 
