@@ -26,6 +26,7 @@ import pytest
 import quadprog
 
 from mobile_arm import Ellipsoid, MobileArm, Polytope, SafetyFilter, Status
+from mobile_arm.cbf import ROW_NOISE
 from mobile_arm.mecanum import MecanumKinematics
 
 SUBSTEPS = (0.25, 0.5, 0.75)
@@ -92,11 +93,14 @@ class Checker:
             n = sigma * (w / np.linalg.norm(w, axis=1, keepdims=True)) @ Sinv  # −∇h
             G = np.einsum("kd,kdn->kn", n, J)
         g = self.f.gamma * h.reshape(-1)
-        norm = np.linalg.norm(G, axis=1)
-        if np.any((norm < 1e-14) & (g < -1e-14)):
+        # The documented rounding rule: a row whose reach |C|·v_max is ≤ ROW_NOISE moves
+        # nothing (its value is rounding) and is dropped, unless it needs more than that.
+        reach = np.abs(G) @ self.robot.velocity_limit
+        if np.any(g < -reach - ROW_NOISE):
             return None
-        ok = norm >= 1e-14
-        G, g = G[ok] / norm[ok, None], g[ok] / norm[ok]
+        ok = reach > ROW_NOISE
+        norm = np.linalg.norm(G[ok], axis=1)
+        G, g = G[ok] / norm[:, None], g[ok] / norm
         lo, hi = self.bounds(q)
         nv = self.robot.nv
         rows, ups = [G, np.eye(nv), -np.eye(nv)], [g, hi, -lo]
