@@ -87,9 +87,11 @@ def run(seconds: float, overrun: float, width: int, height: int, priority: int,
     settings = load_settings(None)
     daemon_cfg = replace(settings.daemon, overrun=overrun, run_timeout=seconds + 30.0,
                          realtime_priority=priority)
+    drivers_cfg = settings.drivers
     if loose:  # measure through stalls of the machine instead of stopping at the first
         daemon_cfg = replace(daemon_cfg, state_timeout=1.0, perception_timeout=2.0)
-    settings = replace(settings, daemon=daemon_cfg)
+        drivers_cfg = replace(drivers_cfg, ack_timeout=1.0, feedback_timeout=1.0)
+    settings = replace(settings, daemon=daemon_cfg, drivers=drivers_cfg)
     robot = MobileArm.load(config=settings.core)
     dt = settings.core.filter.dt
     with SimWorld(robot, robot.neutral(), OBSTACLES, drivers=settings.drivers) as world:
@@ -171,8 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime", type=int, default=10,
                    help="SCHED_FIFO priority of the loop and watchdog threads (0: off)")
     p.add_argument("--loose", action="store_true",
-                   help="stale state after 1 s and stale map after 2 s (default 0.25, 0.5 s): "
-                   "keep measuring through stalls of a shared machine")
+                   help="stale state after 1 s, stale map after 2 s, drivers' acknowledgement "
+                   "and feedback timeouts 1 s (defaults 0.25, 0.5, 0.25, 0.3 s): keep "
+                   "measuring through stalls of a shared machine")
     p.add_argument("--json", help="also write the numbers to this file")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.camera.lower().split("x"))
