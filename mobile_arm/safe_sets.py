@@ -131,7 +131,8 @@ class Polytope:
 
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """(k, m) b − r_k − a_j·p_k: the distance of point k's ball to face j's plane."""
-        h = self.b - P.dot(self._At)
+        h = P.dot(self._At)
+        np.subtract(self.b, h, out=h)
         h -= radii[:, None]
         return h
 
