@@ -469,3 +469,13 @@ def test_limit_error_never_rounds_into_range(arm_sim: MirobotSim, tmp_path: Path
     assert main(["arm", "--port", arm_sim.path, "--config", str(cfg), "move", joint, "0", "0",
                  "0", "0", "0"]) == 1
     assert expected in capsys.readouterr().err
+
+
+def test_arm_status_loads_no_heavy_module(arm_sim: MirobotSim) -> None:
+    code = ("import sys; from mobile_arm.cli import main; "
+            f"rc = main(['arm', '--port', {arm_sim.path!r}, 'status']); "
+            "print(rc, sorted(k for k in ('pinocchio', 'coal', 'rerun', 'cv2') if k in "
+            "sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60).stdout
+    assert out.splitlines()[-1] == "0 []", out
