@@ -27,10 +27,10 @@ class SafeSet(Protocol):
         radii (k,): ≥ 0 exactly where the point's ball lies inside the set."""
         ...
 
-    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray | None) -> np.ndarray:
-        """(n, nv) rows −∇h_kj · (J_lin + J_ang × p_k) for flat = k·m + j (None: all k·m rows,
-        a fresh array), J (6, nv) the world joint Jacobian (linear rows first); the caller
-        masks the joints that do not move p_k."""
+    def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray) -> np.ndarray:
+        """(n, nv) rows −∇h_kj · (J_lin + J_ang × p_k) for flat = k·m + j (a fresh array),
+        J (6, nv) the world joint Jacobian (linear rows first); the caller masks the joints
+        that do not move p_k."""
         ...
 
     def contains(self, P: np.ndarray) -> np.ndarray: ...

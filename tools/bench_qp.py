@@ -35,13 +35,14 @@ def record_qps(n_problems: int, seed: int) -> list[tuple[np.ndarray, ...]]:
     f = SafetyFilter(robot)
     rng = np.random.default_rng(seed)
     recorded: list[tuple[np.ndarray, ...]] = []
-    solve = f.solver.project
+    solve = f.solver.project_stacked
 
-    def spy(u_p, C, d, lb, ub):
-        recorded.append(tuple(np.array(a, dtype=float) for a in (u_p, C, d, lb, ub)))
-        return solve(u_p, C, d, lb, ub)
+    def spy(u_p, C, upper, lower, n):
+        parts = (u_p, C, upper[n:], lower[:n], upper[:n])  # (u_p, C, d, lb, ub)
+        recorded.append(tuple(np.array(a, dtype=float) for a in parts))
+        return solve(u_p, C, upper, lower, n)
 
-    f.solver.project = spy
+    f.solver.project_stacked = spy
     for _ in range(n_problems):
         q = robot.random_configuration(rng, base_range=0.5)
         P, r = robot.edge_points(q), robot.edge_radii
