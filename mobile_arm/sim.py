@@ -176,11 +176,11 @@ def simulate(
             outcome = "infeasible"
             reason = f"the filter braked for {BRAKE_TIME:g} s: {res.conflict}"
             break
+        run.record(tick, tick * dt, q, plan, res, t2 - t1)
         q = q + res.u * dt
         c = clearance(robot, q, scene.obstacles)
         t3 = time.perf_counter()
-        run.tick(tick + 1, (tick + 1) * dt, q, plan, res, c,
-                 {"planner": t1 - t0, "filter": t2 - t1, "check": t3 - t2})
+        run.tick(q, res, c, {"planner": t1 - t0, "filter": t2 - t1, "check": t3 - t2})
         if progress is not None:
             progress(tick + 1, run.full(q), plan)
         if c < 0:
@@ -218,7 +218,6 @@ class _Run:
         rec.log_goal_region(goal)
         if self.scene.goal_target is not None:
             rec.log_target(self.scene.goal_target)
-        rec.log_robot(self.robot, self.scene.start_q[self.idx])
 
     def corridor(self, planner: ReachAvoidPlanner) -> None:
         """Record the corridor when it is rebuilt and the current set when it switches."""
@@ -234,8 +233,17 @@ class _Run:
             self._region = planner.index
             self.recorder.log_safe_set(regions[planner.index].safe_set)
 
-    def tick(self, tick: int, t: float, q: np.ndarray, plan: PlanStep, res: Any, c: float,
-             seconds: dict[str, float]) -> None:
+    def record(self, tick: int, t: float, q: np.ndarray, plan: PlanStep, res: Any,
+               filter_s: float) -> None:
+        """Record tick `tick` (time t, s): the pose q it starts from with that pose's margins,
+        and the command the filter chose there in `filter_s` s (colours match the pose)."""
+        if self.recorder is not None:
+            self.recorder.set_time(tick, t)
+            self.recorder.log_robot(self.robot, q, res.margins)
+            self.recorder.log_filter(self.robot, plan.u_nominal, res, 1e3 * filter_s)
+
+    def tick(self, q: np.ndarray, res: Any, c: float, seconds: dict[str, float]) -> None:
+        """Keep the tick's outcome: the pose q after the step, its clearance c (m), timings."""
         self.trajectory.append(self.full(q))
         self.margins.append(res.margins)
         self.clearance.append(c)
@@ -244,9 +252,6 @@ class _Run:
         for k, v in ms.items():
             self.times[k].append(v)
         if self.recorder is not None:
-            self.recorder.set_time(tick, t)
-            self.recorder.log_robot(self.robot, q, res.margins)
-            self.recorder.log_filter(self.robot, plan.u_nominal, res, ms["filter"])
             self.recorder.log_timing(ms)
 
     def finish(self, result: SimResult, outcome: str, reason: str, planner: ReachAvoidPlanner,
@@ -265,6 +270,8 @@ class _Run:
         result.samples_ms = {k: np.array(v) for k, v in stages.items()}
         result.timing_ms = {k: _stats(v) for k, v in stages.items() if v}
         if self.recorder is not None:
+            self.recorder.set_time(result.ticks, result.time_s)
+            self.recorder.log_robot(self.robot, result.trajectory[-1][self.idx])
             self.recorder.log_outcome(outcome, reason, result.to_json())
         return result
 

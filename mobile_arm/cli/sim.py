@@ -16,11 +16,22 @@ from typing import Any
 
 DEMO_SEED = 1  # the built-in demo room: random_room(DEMO_SEED)
 EXIT_NOT_REACHED = 2
+LIVE_SPAWN = "spawn"  # mobile_arm.recording.SPAWN: --live alone spawns a viewer
+
+
+def add_recording_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--record OUT.rrd`` and ``--live [URL]`` exactly as `mobile_arm.recording.add_arguments`
+    adds them, without importing the recorder (and numpy) when the parser is built."""
+    parser.add_argument("--record", metavar="OUT.rrd", help="write the run as a Rerun recording")
+    parser.add_argument(
+        "--live", nargs="?", const=LIVE_SPAWN, metavar="URL",
+        help="stream the run to a Rerun viewer: alone, spawn one; with a "
+        "rerun+http://HOST:PORT/proxy URL, connect to a running viewer; with serve[:PORT], "
+        "serve on 127.0.0.1 for a viewer to connect to (rerun --connect URL)",
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from mobile_arm.recording import add_arguments
-
     sim = sub.add_parser("sim", help="kinematic reach-avoid simulation (rod maze, mobile arm)",
                          description="Kinematic reach-avoid runs (q ← q + u dt) with the IRIS "
                          "corridor planner and the CBF safety filter; clearance to every obstacle "
@@ -35,21 +46,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     arm.add_argument("--seed", type=int, default=0, help="random room seed (default 0)")
     for p in (maze, arm):
         p.add_argument("--scene", metavar="FILE", help="run this scene file (TOML) instead")
-        _common(p, add_arguments)
+        _common(p)
         p.set_defaults(run=run_sim)
     demo = sub.add_parser("demo", help="a full 9-DOF reach-avoid run among boxes",
                           description="The full mobile arm (base x, y, yaw and six arm joints) "
                           "drives from its start into the goal region of a built-in box room, "
                           "safety-filtered every tick; --task grasp then grasps a target cube.")
-    demo.add_argument("--task", choices=("reach", "grasp"), default="reach")
-    _common(demo, add_arguments)
+    demo.add_argument("--task", choices=("reach", "grasp"), default="reach",
+                      help="reach: drive the base into the goal region (default); grasp: "
+                      "then pick up the target cube")
+    _common(demo)
     demo.set_defaults(run=run_demo)
 
 
-def _common(p: argparse.ArgumentParser, add_arguments: Any) -> None:
+def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--trajectory", metavar="OUT.csv", help="write the joint trajectory as CSV")
-    add_arguments(p)
+    add_recording_arguments(p)
 
 
 def run_sim(args: argparse.Namespace) -> int:
