@@ -17,6 +17,7 @@ recorder warns once (logger ``mobile_arm.recording``) and goes on without it.
 from __future__ import annotations
 
 import argparse
+import atexit
 import collections
 import logging
 import math
@@ -153,6 +154,7 @@ class Recorder:
         self.stream = stream
         self._cols = rerun_log.TickColumns(stream, self.config.batch_ticks)
         rerun_log.log_mask_classes(stream)
+        atexit.register(self.close)  # a run cut short (Ctrl-C) still sends and closes its file
 
     def _attach(self, stream: Any, file: Any, live: Any) -> bool:
         """Attach the file and live sinks; a sink that fails is dropped with a warning naming
@@ -433,9 +435,11 @@ class Recorder:
 
     def close(self) -> None:
         """Send what is buffered, flush the sinks (at most ``flush_timeout_s``) and close them;
-        warns if a sink failed on the way (the file is then incomplete). Idempotent."""
+        warns if a sink failed on the way (the file is then incomplete). Idempotent; runs by
+        itself when the interpreter exits before it was called (e.g. after Ctrl-C)."""
         if self.stream is None:
             return
+        atexit.unregister(self.close)
         if self._camera is not None:
             self._camera.close(self.config.flush_timeout_s)
         stream, self.stream = self.stream, None
@@ -553,7 +557,7 @@ class _CameraWriter:
         stream, config = self._stream, self._config
         stream.set_time("tick", sequence=f.tick)  # this thread's timelines
         stream.set_time("time", duration=f.time)
-        rerun_log.log_camera_pose(stream, f.pose, f.intrinsics)
+        rerun_log.log_camera_pose(stream, f.pose, f.intrinsics, config.depth_decimation)
         rerun_log.log_camera_images(stream, f.color_bgr, f.depth_m, f.mask,
                                     config.depth_decimation, config.jpeg_quality)
 

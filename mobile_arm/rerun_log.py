@@ -15,7 +15,8 @@ Entity paths (DESIGN.md "Recording"; a path that changes is a breaking change):
   (static); ``world/workspace`` Points3D (static);
 - ``world/camera`` Transform3D + Pinhole, ``world/camera/rgb`` (JPEG), ``world/camera/depth``
   (decimated, uint16 mm), ``world/camera/mask`` SegmentationImage (decimated; its classes
-  in the annotation context at ``world``);
+  in the annotation context at ``world``); ``world/camera_decimated`` the same pose with the
+  pinhole of the decimated images, whose frame the depth and the mask are in (CoordinateFrame);
 - ``control/u_nominal``, ``control/u_safe`` (one named series per joint), ``control/margin/<edge
   point>`` (m), ``control/status`` (index into `STATUS_CODES`), ``control/active`` (the active
   constraints as "point:face" text), ``timing/<stage>_ms`` Scalars; ``log`` TextLog;
@@ -530,22 +531,43 @@ def log_goal_region(stream: rr.RecordingStream, A: np.ndarray, b: np.ndarray,
 
 
 # -- camera -------------------------------------------------------------------------------------
+#: The camera at the decimated depth's and mask's resolution (`log_camera_pose`).
+DECIMATED_CAMERA = "world/camera_decimated"
+
+
 def log_camera_pose(stream: rr.RecordingStream, world_T_camera: np.ndarray,
-                    intrinsics: Sequence[float]) -> None:
-    """``world/camera``: pose (4, 4) and pinhole (fx, fy, ppx, ppy, width, height; px)."""
+                    intrinsics: Sequence[float], depth_decimation: int = 4) -> None:
+    """``world/camera``: pose (4, 4) and pinhole (fx, fy, ppx, ppy, width, height; px);
+    `DECIMATED_CAMERA`: the same pose and the pinhole of images decimated by
+    `depth_decimation` (``[::n, ::n]``), so the depth and the mask are drawn to scale."""
     fx, fy, ppx, ppy, width, height = (float(v) for v in intrinsics)
     T = np.asarray(world_T_camera, dtype=float)
-    stream.log("world/camera", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
-    stream.log("world/camera", rr.Pinhole(focal_length=[fx, fy], principal_point=[ppx, ppy],
-                                          width=int(width), height=int(height),
-                                          camera_xyz=rr.ViewCoordinates.RDF))
+    pose = rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3])
+    stream.log("world/camera", pose, _pinhole(fx, fy, ppx, ppy, width, height))
+    stream.log(DECIMATED_CAMERA, pose, _pinhole(*_decimated(fx, fy, ppx, ppy, width, height,
+                                                            max(1, int(depth_decimation)))))
+
+
+def _decimated(fx: float, fy: float, ppx: float, ppy: float, width: float, height: float,
+               n: int) -> tuple[float, ...]:
+    """The pinhole of an image sampled ``[::n, ::n]``: its pixel i is the full image's pixel
+    n i (Rerun draws pixel i's centre at i + 0.5, hence the half-pixel shifts)."""
+    return (fx / n, fy / n, (ppx - 0.5) / n + 0.5, (ppy - 0.5) / n + 0.5,
+            len(range(0, int(width), n)), len(range(0, int(height), n)))
+
+
+def _pinhole(fx: float, fy: float, ppx: float, ppy: float, width: float, height: float
+             ) -> rr.Pinhole:
+    return rr.Pinhole(focal_length=[fx, fy], principal_point=[ppx, ppy], width=int(width),
+                      height=int(height), camera_xyz=rr.ViewCoordinates.RDF)
 
 
 def log_camera_images(stream: rr.RecordingStream, color_bgr: np.ndarray | None = None,
                       depth_m: np.ndarray | None = None, mask: np.ndarray | None = None,
                       depth_decimation: int = 4, jpeg_quality: int = 80) -> None:
     """Colour (H, W, 3) BGR uint8 as JPEG; depth (H, W) m and the class mask (H, W) (ids of
-    `MASK_CLASSES`), both decimated by `depth_decimation`."""
+    `MASK_CLASSES`), both decimated by `depth_decimation` and placed in the frame of
+    `DECIMATED_CAMERA` (log its pinhole with the same decimation: `log_camera_pose`)."""
     import cv2
 
     if color_bgr is not None:
@@ -554,13 +576,14 @@ def log_camera_images(stream: rr.RecordingStream, color_bgr: np.ndarray | None =
             stream.log("world/camera/rgb",
                        rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
     d = max(1, int(depth_decimation))
+    frame = rr.CoordinateFrame(f"tf#/{DECIMATED_CAMERA}")
     if depth_m is not None:  # millimetres as uint16 (the D435's own format), 0 = no data
         mm = np.nan_to_num(np.asarray(depth_m, dtype=float)[::d, ::d] * 1000.0, posinf=0.0)
         depth = np.clip(np.round(mm), 0, np.iinfo(np.uint16).max).astype(np.uint16)
-        stream.log("world/camera/depth", rr.DepthImage(depth, meter=1000.0))
+        stream.log("world/camera/depth", rr.DepthImage(depth, meter=1000.0), frame)
     if mask is not None:
         mask = np.asarray(mask, dtype=np.uint8)[::d, ::d]
-        stream.log("world/camera/mask", rr.SegmentationImage(mask))
+        stream.log("world/camera/mask", rr.SegmentationImage(mask), frame)
 
 
 def log_mask_classes(stream: rr.RecordingStream) -> None:
@@ -604,12 +627,17 @@ def jsonable(value: Any) -> Any:
 
 
 def default_blueprint() -> rrb.Blueprint:
-    """3-D view, camera view, margin plot, timing plot and the text log."""
+    """3-D view, camera view, decimated depth and mask, margin plot, timing plot and the
+    text log."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(name="world", origin="world"),
             rrb.Vertical(
-                rrb.Spatial2DView(name="camera", origin="world/camera"),
+                rrb.Spatial2DView(name="camera", origin="world/camera",
+                                  contents=["+ $origin/**", "- /world/camera/depth",
+                                            "- /world/camera/mask"]),
+                rrb.Spatial2DView(name="depth and mask (decimated)", origin=DECIMATED_CAMERA,
+                                  contents=["+ /world/camera/depth", "+ /world/camera/mask"]),
                 rrb.TimeSeriesView(name="margins (m)", origin="control/margin"),
                 rrb.TimeSeriesView(name="timing (ms)", origin="timing"),
                 rrb.TextLogView(name="log", origin="log"),

@@ -34,7 +34,7 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory):
 
 def test_inspect_reports_the_simulations_own_margins(sim_run) -> None:
     _, result, report = sim_run
-    assert report["ticks"] == result.ticks + 1  # tick 0 is the start pose
+    assert report["ticks"] == result.ticks + 1  # tick k starts at trajectory[k]; the last pose
     assert report["outcome"] == result.outcome and report["reason"] == result.reason
     assert report["complete"]
     assert report["duration_s"] == pytest.approx(result.time_s, abs=1e-9)
@@ -42,7 +42,7 @@ def test_inspect_reports_the_simulations_own_margins(sim_run) -> None:
         k = int(np.argmin(result.margins[:, j]))
         got = report["min_margin"][name]
         assert got["margin_m"] == result.margins[k, j]  # exactly: float64 all the way
-        assert got["tick"] == k + 1 and got["time_s"] == pytest.approx((k + 1) * 0.02)
+        assert got["tick"] == k and got["time_s"] == pytest.approx(k * 0.02)  # margins of q_k
     assert report["summary"]["ticks"] == result.ticks
     assert report["consistent"] is True  # the file holds what the run says it recorded
     assert report["statuses"] and sum(report["statuses"].values()) == result.ticks
@@ -191,8 +191,8 @@ def test_the_simulations_commands_and_obstacles_read_back(sim_run) -> None:
         if str(chunk.entity_path) == "/world/obstacles" and "Boxes3D:centers" in b.schema.names:
             boxes.append(b)
     dq = np.diff(result.trajectory[:, idx], axis=0) / 0.02
-    assert sorted(u_safe) == list(range(1, result.ticks + 1))
-    np.testing.assert_allclose([u_safe[k + 1] for k in range(result.ticks)], dq, atol=1e-9)
+    assert sorted(u_safe) == list(range(result.ticks))  # tick k: the command from q_k to q_k+1
+    np.testing.assert_allclose([u_safe[k] for k in range(result.ticks)], dq, atol=1e-9)
     centers = boxes[0].column("Boxes3D:centers").to_pylist()[0]
     half = boxes[0].column("Boxes3D:half_sizes").to_pylist()[0]
     np.testing.assert_allclose(centers, [o.center for o in scene.obstacles], atol=1e-6)

@@ -759,8 +759,8 @@ def test_the_default_blueprint_goes_with_the_recording(run) -> None:
         if "ViewBlueprint:class_identifier" in b.schema.names:
             kind = b.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
             views[b.column("ViewBlueprint:display_name").to_pylist()[0][0]] = kind
-    assert views == {"world": "3D", "camera": "2D", "margins (m)": "TimeSeries",
-                     "timing (ms)": "TimeSeries", "log": "TextLog"}
+    assert views == {"world": "3D", "camera": "2D", "depth and mask (decimated)": "2D",
+                     "margins (m)": "TimeSeries", "timing (ms)": "TimeSeries", "log": "TextLog"}
 
 
 def test_entries_from_another_thread_land_on_the_current_tick(tmp_path: Path, robot, res) -> None:

@@ -1,0 +1,122 @@
+"""Adversarial review of the recording (issue 11): regression tests for the defects found.
+
+Written from DESIGN.md "Recording" and the docstrings, read back with Rerun's own reader."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+import rerun_cli
+
+from mobile_arm.recording import Recorder, RecordingConfig
+from mobile_arm.rerun_log import DECIMATED_CAMERA
+
+RERUN = str(Path(rerun_cli.__file__).with_name("rerun"))
+
+
+def read(path: Path) -> tuple[dict[str, list], list[str]]:
+    """entity path -> record batches, and the reader's warnings (a missing footer is one)."""
+    out: dict[str, list] = {}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        chunks = rr.chunk.RrdReader(str(path)).stream().to_chunks()
+    for chunk in chunks:
+        out.setdefault(str(chunk.entity_path), []).append(chunk.to_record_batch())
+    return out, [str(w.message) for w in caught]
+
+
+def first(batches: list, name: str) -> object:
+    return next(v for b in batches if name in b.schema.names for v in b.column(name).to_pylist()
+                if v is not None)
+
+
+def ray(pixel: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Unit ray (3,) in the camera frame through pixel index (col, row), whose centre Rerun
+    draws at index + 0.5 (pixel (0, 0) covers [0, 1] × [0, 1])."""
+    v = np.linalg.solve(K, np.array([pixel[0] + 0.5, pixel[1] + 0.5, 1.0]))
+    return v / np.linalg.norm(v)
+
+
+@pytest.mark.parametrize("decimation", [1, 3, 4])
+def test_decimated_depth_and_mask_have_a_pinhole_at_their_own_scale(tmp_path: Path,
+                                                                    decimation: int) -> None:
+    """Defect: the depth and mask, decimated to 1/n, were drawn in the full-resolution pinhole's
+    image space (a quarter-size image in a corner, a point cloud squeezed towards it). Each
+    decimated pixel must now lie on the ray of the full-resolution pixel it was sampled from."""
+    W, H, d = 64, 50, decimation
+    K_full = np.array([[60.0, 0.0, 31.3], [0.0, 61.0, 24.6], [0.0, 0.0, 1.0]])
+    T = np.eye(4)
+    T[:3, 3] = [0.4, -0.2, 0.5]
+    depth = np.full((H, W), 1.5)
+    mask = np.zeros((H, W), np.uint8)
+    path = tmp_path / "cam.rrd"
+    with Recorder(path, config=RecordingConfig(depth_decimation=d)) as rec:
+        rec.set_time(0, 0.0)
+        rec.log_camera(T, (K_full[0, 0], K_full[1, 1], K_full[0, 2], K_full[1, 2], W, H),
+                       np.zeros((H, W, 3), np.uint8), depth, mask)
+    data, _ = read(path)
+    small = f"/{DECIMATED_CAMERA}"
+    K = np.array(first(data[small], "Pinhole:image_from_camera")).reshape(3, 3).T
+    resolution = first(data[small], "Pinhole:resolution")[0]
+    fmt = first(data["/world/camera/depth"], "DepthImage:format")[0]
+    assert resolution == [fmt["width"], fmt["height"]] == [len(range(0, W, d)), len(range(0, H, d))]
+    np.testing.assert_allclose(first(data[small], "Transform3D:translation")[0], T[:3, 3])
+    np.testing.assert_allclose(first(data[small], "Transform3D:mat3x3")[0], T[:3, :3].T.ravel())
+    for entity in ("/world/camera/depth", "/world/camera/mask"):
+        assert first(data[entity], "CoordinateFrame:frame") == [f"tf#{small}"], entity
+    for i, j in [(0, 0), (fmt["width"] - 1, 0), (3, fmt["height"] - 1), (7, 5)]:
+        np.testing.assert_allclose(ray(np.array([i, j]), K), ray(np.array([d * i, d * j]),
+                                                                 K_full), atol=1e-6)
+
+
+CUT_SHORT = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from mobile_arm import MobileArm
+    from mobile_arm.recording import Recorder
+
+    robot = MobileArm.load()
+    rec = Recorder(sys.argv[1])
+    for k in range(200):
+        rec.set_time(k, 0.02 * k)
+        rec.log_robot(robot, robot.neutral())
+    raise KeyboardInterrupt  # Ctrl-C mid-run: no close(), no with-block
+""")
+
+
+def test_a_run_cut_short_by_ctrl_c_still_leaves_a_complete_file(tmp_path: Path) -> None:
+    """Defect: a command interrupted by Ctrl-C (``mobile-arm check --steps 50000 --record`` and
+    a SIGINT) left a file without its footer: ``rerun rrd verify`` failed and the buffered
+    ticks were lost. The recorder now closes itself when the interpreter exits."""
+    path = tmp_path / "cut.rrd"
+    done = subprocess.run([sys.executable, "-c", CUT_SHORT, str(path)], capture_output=True,
+                          text=True, timeout=120)
+    assert "KeyboardInterrupt" in done.stderr
+    data, caught = read(path)
+    assert not [w for w in caught if "footer" in w], caught
+    ticks = {t for b in data["/world/robot/edge_points"] for t in b.column("tick").to_pylist()}
+    assert ticks == set(range(200))  # the per-tick series still buffered were sent too
+    verified = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True,
+                              text=True, timeout=120)
+    assert verified.returncode == 0, verified.stderr[-2000:]
+
+
+def test_a_closed_recorder_is_not_kept_alive_by_its_exit_hook(tmp_path: Path) -> None:
+    """close() takes the recorder off the exit hooks (nothing kept alive, nothing closed
+    twice)."""
+    import gc
+    import weakref
+
+    rec = Recorder(tmp_path / "a.rrd")
+    rec.close()
+    ref = weakref.ref(rec)
+    del rec
+    gc.collect()
+    assert ref() is None
