@@ -21,6 +21,7 @@ import atexit
 import collections
 import logging
 import math
+import os
 import socket
 import sys
 import threading
@@ -139,6 +140,7 @@ class Recorder:
 
     # -- sinks ------------------------------------------------------------------------------
     def _open(self, application_id: str, mode: tuple[str, Any] | None) -> None:
+        quiet_rerun_log()
         import rerun as rr
 
         from mobile_arm import rerun_log
@@ -562,6 +564,14 @@ class _CameraWriter:
                                     config.depth_decimation, config.jpeg_quality)
 
 
+def quiet_rerun_log() -> None:
+    """Keep Rerun's own log (coloured lines on stderr, e.g. "Dropping data in MemorySink") to
+    errors, so a failing sink is the recorder's one warning. Rerun reads ``RUST_LOG`` when it
+    is first imported: call this before that; a ``RUST_LOG`` the user set is kept."""
+    if "rerun" not in sys.modules:
+        os.environ.setdefault("RUST_LOG", "error")
+
+
 def _free_port() -> int:
     """A TCP port free on 127.0.0.1 right now."""
     with socket.socket() as s:
@@ -599,4 +609,4 @@ def _set_sinks(stream: Any, sinks: list[Any]) -> str | None:
     return None
 
 
-__all__ = ["Recorder", "RecordingConfig", "add_arguments", "parse_live"]
+__all__ = ["Recorder", "RecordingConfig", "add_arguments", "parse_live", "quiet_rerun_log"]

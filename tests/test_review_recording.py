@@ -120,3 +120,35 @@ def test_a_closed_recorder_is_not_kept_alive_by_its_exit_hook(tmp_path: Path) ->
     del rec
     gc.collect()
     assert ref() is None
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in __import__("os").environ.items() if k != "RUST_LOG"}
+    return subprocess.run([sys.executable, "-m", "mobile_arm.cli", *args], capture_output=True,
+                          text=True, timeout=300, env=env)
+
+
+def test_a_full_disk_is_one_warning_line_not_rerun_s_own_log(tmp_path: Path) -> None:
+    """Defect: ``--record /dev/full`` printed Rerun's own log line (ANSI colours, "Dropping data
+    in MemorySink") before the recorder's warning: the warning must be the only line."""
+    done = _cli("sim", "maze", "--record", "/dev/full", "--json")
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot write the recording to /dev/full" in lines[0], lines
+
+
+def test_inspect_of_a_truncated_file_prints_no_rerun_log_lines(tmp_path: Path) -> None:
+    """Defect: inspecting a file cut off mid-message (a run killed with SIGKILL) printed Rerun's
+    coloured WARN lines on stderr; the report itself says the file has no footer."""
+    path = tmp_path / "run.rrd"
+    with Recorder(path) as rec:
+        for k in range(300):
+            rec.set_time(k, 0.02 * k)
+            rec.log_text(f"tick {k} " + "x" * 200)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[: len(data) // 2])  # mid-message
+    done = _cli("inspect", str(cut))
+    assert done.returncode == 0, done.stderr
+    assert "no footer" in done.stdout
+    assert done.stderr == "", done.stderr

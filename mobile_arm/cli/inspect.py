@@ -22,6 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
+    from mobile_arm.recording import quiet_rerun_log
+
+    quiet_rerun_log()  # the report says what is wrong with a file, not Rerun's log lines
     from mobile_arm.inspect import format_text, inspect_recording
     from mobile_arm.rerun_log import jsonable
 
