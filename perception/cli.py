@@ -154,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
                 _record(rec, i, step, config, line)
             if step.frame is None and args.source != "realsense":
                 break  # a recorded source has ended
+        rec.log_outcome("ok", _summary(steps, _totals(steps)), {"frames": len(steps)})
     except KeyboardInterrupt:  # Ctrl-C / SIGTERM: what was seen so far, then the exit code
         print(_summary(steps, _totals(steps)) + " (interrupted)", flush=True)
         raise
