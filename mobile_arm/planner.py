@@ -197,8 +197,11 @@ def travel_path(
                           min(robot.upper[j], q[j] + math.pi), cfg.heading_step))
         sweep += reach * cfg.heading_step
     clearance = body.radius + cfg.margin + sweep / 2  # beyond the box, which holds the radii
-    free = _free_poses(axes, center, half + clearance, (z_lo, z_hi), clearance, obstacles,
-                       lower, upper)
+    # The workspace is convex: a translation between two poses inside it stays inside, so only
+    # a turn (the rod's heading steps) needs room beyond `margin` at the bounds.
+    room = cfg.margin + (0.0 if body.heading is None else reach * cfg.heading_step / 2)
+    free = _free_poses(axes, center, half, (z_lo, z_hi), clearance, room, obstacles, lower,
+                       upper)
     here = [q[i] for i in body.xy] + [body.yaw(q)]
     start = tuple(int(np.argmin(np.abs(a - x))) for a, x in zip(axes, here, strict=True))
     cramped = "" if free[start] else (
@@ -212,9 +215,10 @@ def travel_path(
                           "lies in the goal region: it is outside the workspace or too small")
     goal_nodes = free & in_goal
     if not goal_nodes.any():
-        return TravelPath(False, "the goal region is blocked: no pose of the robot (in its "
-                          "travel posture) with its base inside it is collision-free and inside "
-                          "the workspace")
+        return TravelPath(False, f"the goal region is blocked: no base position of the "
+                          f"{step:.3g} m grid in it keeps the robot (in its travel posture) "
+                          f"{clearance:.3f} m beyond its bounding box clear of every obstacle and "
+                          f"{room:.3f} m inside the workspace")
     dist = _wavefront(free, goal_nodes)
     if not np.isfinite(dist[start]):
         return TravelPath(False, "no collision-free path for the robot (in its travel posture) "
@@ -268,16 +272,18 @@ def _footprints(obstacles: Sequence[Box]) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def _free_poses(axes: list[np.ndarray], center: np.ndarray, half: np.ndarray,
-                z_range: tuple[float, float], clearance: float, obstacles: Sequence[Box],
-                lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+                z_range: tuple[float, float], clearance: float, room: float,
+                obstacles: Sequence[Box], lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Bool grid (nx, ny, nh) over axes x (nx,), y (ny,), heading (nh,): the rectangle
-    (`center`, `half` in the body frame) at that pose inside the workspace and disjoint from
-    every obstacle footprint it meets in height (separating axes, exact)."""
+    (`center`, `half` in the body frame) at that pose grown by `room` inside the workspace, and
+    grown by `clearance` disjoint from every obstacle footprint it meets in height (separating
+    axes, exact)."""
     x, y = axes[0][:, None, None], axes[1][None, :, None]
     c, s = np.cos(axes[2]), np.sin(axes[2])
     R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (nh, 2, 2)
     offset = R @ center  # (nh, 2)
-    extent = np.abs(R) @ half  # (nh, 2) half widths along x, y
+    extent = np.abs(R) @ (half + room)  # (nh, 2) half widths along x, y
+    half = half + clearance
     free = ((x + offset[:, 0] - extent[:, 0] >= lower[0]) & (x + offset[:, 0] + extent[:, 0]
             <= upper[0]) & (y + offset[:, 1] - extent[:, 1] >= lower[1])
             & (y + offset[:, 1] + extent[:, 1] <= upper[1]))

@@ -102,3 +102,241 @@ def test_demo_task_has_help(capsys) -> None:
     out = capsys.readouterr().out
     line = out[out.index("--task"):]
     assert "reach" in line and "grasp" in line and "goal region" in line
+
+
+# -- an independent checker: DH product from dh.py's table, own capsules and boxes, coal --------
+def _rot(axis: int, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def _homogeneous(R: np.ndarray, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def _dh(alpha: float, a: float, theta: float, d: float) -> np.ndarray:
+    """Craig: RotX(α) TransX(a) RotZ(θ) TransZ(d), composed from elementary transforms."""
+    return (_homogeneous(_rot(0, alpha), [0, 0, 0]) @ _homogeneous(np.eye(3), [a, 0, 0])
+            @ _homogeneous(_rot(2, theta), [0, 0, 0]) @ _homogeneous(np.eye(3), [0, 0, d]))
+
+
+def _box_geom(T: np.ndarray, lo, hi):
+    import coal
+
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    centre = T[:3, :3] @ ((lo + hi) / 2) + T[:3, 3]
+    return coal.Box(*(hi - lo)), coal.Transform3s(T[:3, :3], centre)
+
+
+def _capsule_geom(a: np.ndarray, b: np.ndarray, r: float):
+    import coal
+
+    d = b - a
+    z = d / np.linalg.norm(d)
+    x = np.cross(z, [1.0, 0, 0] if abs(z[0]) < 0.9 else [0, 1.0, 0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, np.cross(z, x), z])
+    return coal.Capsule(r, float(np.linalg.norm(d))), coal.Transform3s(R, (a + b) / 2)
+
+
+def arm_bodies(q: np.ndarray) -> list:
+    """coal bodies of the mobile arm at full q (9,): 4 link capsules, base, camera, gripper."""
+    from mobile_arm.config import RobotConfig
+    from mobile_arm.dh import MIROBOT_DH
+
+    cfg = RobotConfig()
+    base = _homogeneous(_rot(2, q[2]), [q[0], q[1], 0.0])
+    T = base @ _homogeneous(np.eye(3), cfg.arm_mount)
+    frames = []
+    for row, theta in zip(MIROBOT_DH, q[3:], strict=True):
+        T = T @ _dh(row.alpha, row.a, theta + row.theta_offset, row.b)
+        frames.append(T)
+    joints = [frames[i][:3, 3] for i in (0, 1, 2, 4, 5)]  # J1 J2 J3 J5 J6
+    bodies = [_capsule_geom(a, b, r) for a, b, r in
+              zip(joints[:-1], joints[1:], cfg.capsule_radii, strict=True)]
+    lx, ly, h = cfg.base_size
+    bodies.append(_box_geom(base, [-lx / 2, -ly / 2, 0], [lx / 2, ly / 2, h]))
+    r, p, y = cfg.camera_rpy
+    cam = frames[2] @ _homogeneous(_rot(2, y) @ _rot(1, p) @ _rot(0, r), cfg.camera_xyz)
+    wx, wy, depth = cfg.camera_size
+    bodies.append(_box_geom(cam, [-wx / 2, -wy / 2, -depth], [wx / 2, wy / 2, 0]))
+    tx, ty, length = cfg.tool_size
+    bodies.append(_box_geom(frames[5], [-tx / 2, -ty / 2, -length], [tx / 2, ty / 2, 0]))
+    return bodies
+
+
+def rod_bodies(q: np.ndarray, length: float, radius: float = 0.02) -> list:
+    """The rod at (x, y, θ) of its midpoint: one capsule between its ends, in z = 0."""
+    d = np.array([np.cos(q[2]), np.sin(q[2]), 0.0]) * length / 2
+    m = np.array([q[0], q[1], 0.0])
+    return [_capsule_geom(m - d, m + d, radius)]
+
+
+def obstacle_geom(o: dict):
+    """coal box of a scene-file obstacle table (2-D: a tall prism)."""
+    import coal
+
+    c = np.array(o["center"], float)
+    h = np.array(o["half_sizes"], float)
+    n = len(c)
+    R = np.array(o["rotation"], float) if "rotation" in o else _rot(2, o.get("yaw", 0.0))[:n, :n]
+    if n == 2:
+        R3 = np.eye(3)
+        R3[:2, :2] = R
+        c, h, R = np.r_[c, 0.0], np.r_[h, 10.0], R3
+    return coal.Box(*(2 * h)), coal.Transform3s(R, c)
+
+
+def csv_clearance(csv: Path, obstacles: list[dict], rod_length: float | None = None
+                  ) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(header, rows (T, 1 + nq), clearance (T,)) recomputed from the CSV alone."""
+    import coal
+
+    lines = csv.read_text().splitlines()
+    header = lines[0].split(",")
+    rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    obs = [obstacle_geom(o) for o in obstacles]
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    out = []
+    for row in rows:
+        q = row[1:]
+        bodies = rod_bodies(q, rod_length) if rod_length else arm_bodies(q)
+        d = np.inf
+        for g, tf in bodies:
+            for s, stf in obs:
+                res.clear()
+                d = min(d, coal.distance(g, tf, s, stf, req, res))
+        out.append(d)
+    return header, rows, np.array(out)
+
+
+def test_independent_checker_agrees_with_the_model() -> None:
+    """The checker's bodies give the library's coal distances on random poses (so a
+    disagreement on a CSV is the simulator's, not the checker's)."""
+    import coal
+
+    from mobile_arm.box import Box
+    from mobile_arm.robot import MobileArm
+
+    robot = MobileArm.load()
+    rng = np.random.default_rng(3)
+    boxes = [Box.from_yaw(rng.uniform(-1, 1, 3) + np.array([0, 0, 0.4]), rng.uniform(0.05, 0.3, 3),
+                          rng.uniform(-3, 3)) for _ in range(6)]
+    tables = [{"center": b.center.tolist(), "half_sizes": b.half_sizes.tolist(),
+               "rotation": b.rotation.tolist()} for b in boxes]
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    for _ in range(20):
+        q = rng.uniform(robot.lower.clip(-3), robot.upper.clip(max=3))
+        mine = np.empty((7, len(boxes)))
+        for i, (g, tf) in enumerate(arm_bodies(q)):
+            for j, t in enumerate(tables):
+                res.clear()
+                mine[i, j] = coal.distance(g, tf, *obstacle_geom(t), req, res)
+        np.testing.assert_allclose(mine, robot.distances(q, boxes), atol=1e-6)
+
+
+# -- scenes written from DESIGN.md, run through the CLI, re-checked from the CSV -------------------
+ROOM = """
+[robot]
+joints = ["J1", "J2", "J3", "J5"]
+[workspace]
+lower = [-0.5, -0.5, -0.01]
+upper = [4.0, 3.0, 1.2]
+[start]
+q = [0, 0, 0, 0, 0, 0, 0, 0, 0]
+[goal]
+region = { lower = [3.5, 2.5], upper = [3.75, 2.75] }
+[[obstacles]]
+center = [1.5, 1.0, 0.25]
+half_sizes = [0.2, 0.3, 0.25]
+yaw = 0.3
+[[obstacles]]
+center = [2.5, 2.0, 0.4]
+half_sizes = [0.1, 0.5, 0.4]
+rotation = [[0.8, -0.6, 0], [0.6, 0.8, 0], [0, 0, 1]]
+[[obstacles]]
+center = [1.0, 2.2, 0.9]
+half_sizes = [0.4, 0.3, 0.05]
+"""
+
+
+def run_scene(capsys, tmp_path: Path, text: str, world: str = "arm") -> tuple[int, dict, Path]:
+    scene, csv = tmp_path / "scene.toml", tmp_path / "run.csv"
+    scene.write_text(text)
+    rc, out, _ = run_cli(capsys, "sim", world, "--scene", str(scene), "--json",
+                         "--trajectory", str(csv))
+    return rc, json.loads(out), csv
+
+
+def assert_safe_and_reached(data: dict, csv: Path, text: str) -> None:
+    """The JSON agrees with the checker's clearance from the CSV; the base ends in the goal."""
+    import tomllib
+
+    scene = tomllib.loads(text)
+    rod = scene.get("robot", {}).get("kind") == "rod"
+    length = scene["robot"].get("length", 1.4) if rod else None
+    header, rows, c = csv_clearance(csv, scene["obstacles"], length)
+    assert header[0] == "t" and len(header) == (4 if rod else 10)
+    assert data["outcome"] == "reached", data["reason"]
+    assert data["collisions"] == int((c[1:] < 0).sum()) == 0
+    assert data["min_clearance_m"] == pytest.approx(c[1:].min(), abs=1e-5)
+    lo, hi = scene["goal"]["region"]["lower"], scene["goal"]["region"]["upper"]
+    x, y = rows[-1, 1:3]
+    assert lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]
+
+
+def test_goal_near_a_wall_is_reached(capsys, tmp_path: Path) -> None:
+    """Regression: a goal region 0.25 m from the workspace's walls, where the robot fits with
+    5 cm to spare, was "blocked: no pose ... is collision-free and inside the workspace" — the
+    travel grid padded the bounds by the obstacles' sweep allowance (0.12 m)."""
+    rc, data, csv = run_scene(capsys, tmp_path, ROOM)
+    assert rc == 0
+    assert_safe_and_reached(data, csv, ROOM)
+
+
+def test_blocked_goal_reason_names_the_grid_and_clearance(capsys, tmp_path: Path) -> None:
+    """Regression: a goal the planner's grid cannot use was reported as one where no pose is
+    collision-free, though one is (base at (3.6, 2.78): 0.08 m from the box, inside the walls).
+    The reason must say what was checked: the grid and the clearance."""
+    text = ROOM.replace("lower = [3.5, 2.5], upper = [3.75, 2.75]",
+                        "lower = [3.2, 2.2], upper = [3.8, 2.8]") + """
+[[obstacles]]
+center = [3.3, 2.3, 0.3]
+half_sizes = [0.2, 0.2, 0.3]
+"""
+    rc, data, _ = run_scene(capsys, tmp_path, text)
+    assert rc == 2 and data["outcome"] == "no_corridor"
+    assert "grid" in data["reason"] and "clear of every obstacle" in data["reason"]
+
+
+def test_rod_fits_its_corner_goal_diagonally(capsys, tmp_path: Path) -> None:
+    """Regression: a 4 m rod whose corner goal it only fits turned diagonally was refused as
+    "blocked" (the bounds were padded by the grid's sweep allowance); its ends stay inside."""
+    text = """
+[robot]
+kind = "rod"
+length = 4.0
+[workspace]
+lower = [0, 0]
+upper = [10, 10]
+[start]
+q = [5, 1.5, 0]
+[goal]
+region = { lower = [8, 8], upper = [9.5, 9.5] }
+[[obstacles]]
+center = [2.0, 6.0]
+half_sizes = [0.5, 0.5]
+yaw = 0.4
+"""
+    rc, data, csv = run_scene(capsys, tmp_path, text, world="maze")
+    assert rc == 0
+    assert_safe_and_reached(data, csv, text)
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    heading = np.c_[np.cos(rows[:, 3]), np.sin(rows[:, 3])] * 2.0
+    ends = np.concatenate([rows[:, 1:3] + heading, rows[:, 1:3] - heading])
+    assert ends.min() >= 0.02 and ends.max() <= 10 - 0.02

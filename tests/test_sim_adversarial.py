@@ -63,7 +63,7 @@ def test_edge_outcomes(tmp_path: Path) -> None:
     rod = load(tmp_path, """
 [robot]
 kind = "rod"
-length = 4.0
+length = 7.0
 [workspace]
 lower = [0, 0]
 upper = [10, 10]
