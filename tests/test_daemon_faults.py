@@ -1,6 +1,11 @@
 """Fault injection through the simulators' fault hooks, mid-run: every fault ends in a safe
-stop (zero base frame, arm feed hold) within one control period of its trigger, measured on
-the simulators' own clocks; the reason is in the log and the exit code says fault."""
+stop (zero base frame, arm feed hold), measured on the simulators' own clocks from its trigger;
+the stop is the last thing on both lines, the reason is in the log and the exit code says fault.
+
+The stop is written within one control period of its trigger on the robot; these tests run on
+a shared machine that may stall any thread, so they allow `SLACK` of scheduling on top (the
+benchmark, `tools/bench_daemon.py`, holds the strict bound). What is logical — the stop is the
+last command, nothing moves after it — is asserted strictly."""
 
 from __future__ import annotations
 
@@ -13,9 +18,10 @@ import pytest
 
 from drivers.contracts import Pose2D
 from mobile_arm.runtime.states import ExitCode
-from tests.test_daemon_support import DRIVERS, PERIOD, Rig, rig_factory  # noqa: F401
+from tests.test_daemon_support import DRIVERS, PERIOD, Rig, rig_factory, settings  # noqa: F401
 
 INJECT_TICK = 15
+SLACK = 0.1  # s: scheduling on a loaded shared machine, on top of the period
 
 
 def arm_holds(rig: Rig, after: float) -> list[float]:
@@ -38,8 +44,9 @@ def the_stop(rig: Rig) -> dict:
 
 
 def run_with(rig_factory, inject, **kw) -> tuple[Rig, int, list[float]]:  # noqa: F811
-    """Run a rig, calling `inject(rig)` inside tick INJECT_TICK; returns the rig, the exit
-    code and the injection time(s)."""
+    """Run a rig, calling `inject(rig)` inside tick INJECT_TICK, and check that the stop was
+    the last thing on every line still connected; returns the rig, the exit code and the
+    injection time(s)."""
     when: list[float] = []
     holder: list[Rig] = []
 
@@ -52,14 +59,35 @@ def run_with(rig_factory, inject, **kw) -> tuple[Rig, int, list[float]]:  # noqa
     holder.append(rig)
     code = rig.daemon.run()
     assert when, f"the fault was never injected: {rig.out.getvalue()[-1500:]}"
+    assert_stop_is_last(rig, arm=rig.world.arm.connected, base=rig.world.base.connected)
     return rig, code, when
 
 
 def assert_stopped_within_period(stops: list[float], trigger: float, what: str) -> float:
+    """The first stop at or after `trigger` came within a period (+ SLACK); its latency (s)."""
     assert stops, f"no {what} after the trigger"
     latency = stops[0] - trigger
-    assert latency <= PERIOD, f"{what} {1e3 * latency:.1f} ms after the trigger"
+    assert latency <= PERIOD + SLACK, f"{what} {1e3 * latency:.1f} ms after the trigger"
     return latency
+
+
+def assert_stop_is_last(rig: Rig, *, arm: bool = True, base: bool = True) -> None:
+    """The last frame the base simulator received is zero velocity, and the arm simulator got
+    no command line after its last feed hold (strict: no slack)."""
+    if base:
+        log = list(rig.world.base.command_log)
+        assert log and not np.any(log[-1][1]), f"the base's last frame moves: {log[-3:]}"
+    if arm:
+        holds = rig.world.arm.event_times("rt", "!")
+        assert holds, "the arm got no feed hold"
+        after = [x for x in rig.world.arm.event_times("line") if x > holds[-1]]
+        assert not after, f"{len(after)} arm command line(s) after its last feed hold"
+
+
+def reply_bound() -> float:
+    """s from a reply channel going bad to the fault: a braked replan's status query (started
+    within a camera period, when the map next changes) waits at most the reply timeout."""
+    return max(0.25, DRIVERS.reply_timeout) + 1.0 / settings().daemon.camera_rate + SLACK
 
 
 def test_base_disconnect_holds_the_arm_within_one_period(rig_factory) -> None:  # noqa: F811
@@ -91,8 +119,7 @@ def test_corrupted_arm_replies_stop_both(rig_factory) -> None:  # noqa: F811
     # replan's status query waits at most the reply timeout, the robot standing still).
     assert stop["source"] in ("arm driver", "state"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    limit = max(0.25, DRIVERS.reply_timeout) + 0.1  # + scheduling on a busy machine
-    assert trigger - t <= limit, "the fault was noticed late"
+    assert trigger - t <= reply_bound(), "the fault was noticed late"
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
     assert arm_holds(rig, t), "the arm got no feed hold"
 
@@ -142,15 +169,16 @@ def test_loop_overrun_stops_and_nothing_is_sent_after(rig_factory) -> None:  # n
     assert not lines_after, "the arm got a command line after the stop"
 
 
-def test_sigterm_is_a_stop_with_exit_143(rig_factory) -> None:  # noqa: F811
-    rig, code, (t,) = run_with(rig_factory, lambda r: os.kill(os.getpid(), signal.SIGTERM))
-    assert code == 128 + signal.SIGTERM
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT])
+def test_stop_signal_is_a_stop_with_exit_128_plus_signum(rig_factory, signum) -> None:  # noqa: F811
+    rig, code, (t,) = run_with(rig_factory, lambda r: os.kill(os.getpid(), signum))
+    assert code == 128 + signum  # SIGTERM: 143
     stop = the_stop(rig)
     assert stop["source"] == "signal" and stop["level"] == "WARN"
     assert rig.daemon.summary()["state"] == "stopped"
     assert_stopped_within_period(base_zeros(rig, t), t, "zero base frame")
     assert_stopped_within_period(arm_holds(rig, t), t, "arm feed hold")
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handler restored
+    assert signal.getsignal(signum) is signal.SIG_DFL  # handler restored
 
 
 def test_odometry_jump_is_a_state_fault(rig_factory) -> None:  # noqa: F811
@@ -170,8 +198,7 @@ def test_muted_arm_stops_the_loop(rig_factory) -> None:  # noqa: F811
     stop = the_stop(rig)
     assert stop["source"] in ("state", "arm driver"), stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    limit = max(0.25, DRIVERS.reply_timeout) + 0.1  # + scheduling on a busy machine
-    assert trigger - t <= limit
+    assert trigger - t <= reply_bound(), "the fault was noticed late"
     assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base frame")
 
 

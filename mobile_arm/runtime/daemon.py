@@ -8,7 +8,8 @@ to the controller between ticks with the robot braked, so a rebuild of the regio
 loop overrun. The state machine (`states.py`) logs every transition; the watchdogs
 (`safety.Supervisor` and the per-tick checks here: stale or jumping state, a filter braking
 without recovering, the run's time) turn every fault into a safe stop. `Daemon.run()` returns
-the process exit code (`states.ExitCode`, or 128 + the signal number after SIGTERM / SIGINT).
+the process exit code (`states.ExitCode`, or 128 + the signal number after a stop signal:
+`STOP_SIGNALS`).
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ TARGET_SHIFT = 0.05  # m: a measured target farther than this from the expected 
 GC_SLACK = 0.5
 GC_OLD_EVERY = 50
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
+# Signals that are a graceful stop (a safe stop, exit 128 + signum): the service manager's
+# SIGTERM, Ctrl-C, the terminal hanging up, Ctrl-\.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT)
 
 
 class Controller(Protocol):
@@ -555,7 +559,7 @@ class Daemon:
 
     @contextlib.contextmanager
     def _signals(self, enabled: bool) -> Iterator[None]:
-        """SIGTERM / SIGINT request a stop (the supervisor acts on it within its period)."""
+        """`STOP_SIGNALS` request a stop (the supervisor acts on it within its period)."""
         if not enabled or threading.current_thread() is not threading.main_thread():
             yield
             return
@@ -566,7 +570,7 @@ class Daemon:
             else:
                 raise _SignalStop(signum)
 
-        old = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGINT)}
+        old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
         try:
             yield
         finally:

@@ -5,8 +5,8 @@ command leaves that the SafetyFilter did not check) and it owns the safe stop (z
 velocity frame, arm feed hold). Once stopped it sends nothing else; a command that raced the
 stop is followed by the stop bytes again, so a stop is always the last thing on both lines.
 
-`Supervisor` is a thread polling at `daemon.supervisor_period`: a stop request (SIGTERM /
-SIGINT), a driver's sticky fault (lost serial line, alarm, timeout, unreadable reply), a tick
+`Supervisor` is a thread polling at `daemon.supervisor_period`: a stop request (a stop
+signal), a driver's sticky fault (lost serial line, alarm, timeout, unreadable reply), a tick
 overrunning `daemon.overrun` periods and a stale obstacle map while moving each trip the safe
 stop at once, from this thread, whatever the control loop is doing; so does the control loop
 reading no state from the hardware for `daemon.state_timeout` while moving.
