@@ -340,3 +340,18 @@ yaw = 0.4
     heading = np.c_[np.cos(rows[:, 3]), np.sin(rows[:, 3])] * 2.0
     ends = np.concatenate([rows[:, 1:3] + heading, rows[:, 1:3] - heading])
     assert ends.min() >= 0.02 and ends.max() <= 10 - 0.02
+
+
+@pytest.mark.parametrize("command", [("sim", "maze"), ("demo",)])
+def test_trajectory_path_is_checked_before_the_run(capsys, monkeypatch, tmp_path: Path,
+                                                   command: tuple[str, ...]) -> None:
+    """Regression: `--trajectory` into a missing folder failed only after the whole run."""
+    import mobile_arm.sim
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("the run started before --trajectory was checked")
+
+    monkeypatch.setattr(mobile_arm.sim, "simulate", must_not_run)
+    for bad in (tmp_path / "missing" / "out.csv", tmp_path):
+        rc, out, err = run_cli(capsys, *command, "--trajectory", str(bad))
+        assert rc == 1 and out == "" and "--trajectory" in err and len(err.splitlines()) == 1

@@ -71,6 +71,7 @@ def run_sim(args: argparse.Namespace) -> int:
     from mobile_arm.scene import JOINT_CASES, load_scene, maze_scene, random_room
 
     config = args.config_file.core
+    _check_outputs(args)
     if args.scene:
         scene = load_scene(args.scene)
         if args.world == "maze" and args.length is not None:
@@ -97,9 +98,18 @@ def run_demo(args: argparse.Namespace) -> int:
     from mobile_arm.scene import grasp_room, random_room
 
     config = args.config_file.core
+    _check_outputs(args)
     if args.task == "grasp":
         return _grasp(args, grasp_room(DEMO_SEED, config), "demo --task grasp")
     return _reach(args, random_room(DEMO_SEED, "full", config), "demo", progress=True)
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """OSError before the run, not after it, when the trajectory cannot be written."""
+    from mobile_arm.cli.common import check_output_path
+
+    if args.trajectory:
+        check_output_path("--trajectory", args.trajectory)
 
 
 def _length(value: float) -> float:
