@@ -305,7 +305,8 @@ class Recorder:
             return
         from mobile_arm import rerun_log
 
-        rerun_log.log_safe_set(self._timed(), safe_set, path)
+        self._draw(f"the safe set at {path}", rerun_log.log_safe_set, self._timed(), safe_set,
+                   path)
 
     def log_corridor(self, regions: Sequence[Any]) -> None:
         """The corridor C_0..C_N at ``world/safe_set/corridor/<i>`` (replacing the last one)."""
@@ -313,7 +314,8 @@ class Recorder:
             return
         from mobile_arm import rerun_log
 
-        rerun_log.log_corridor(self._timed(), regions, previous=self._corridor_size)
+        self._draw("a corridor region", rerun_log.log_corridor, self._timed(), regions,
+                   previous=self._corridor_size)
         self._corridor_size = len(regions)
 
     def log_obstacles(self, boxes: Sequence[Any], path: str = "world/obstacles") -> None:
@@ -350,7 +352,16 @@ class Recorder:
         if len(np.reshape(b, -1)) == 0:
             self.log_text(f"goal region is empty: {getattr(goal, 'reason', '')}".strip(), "WARN")
             return
-        rerun_log.log_goal_region(self.stream, A, b, poses=poses)
+        self._draw("the goal region", rerun_log.log_goal_region, self.stream, A, b,
+                   poses=poses)
+
+    def _draw(self, what: str, log: Any, *args: Any, **kwargs: Any) -> None:
+        """Run `log`; a set it cannot draw (empty, flat, unbounded: ValueError) is a WARN entry
+        saying why, never an exception in the run."""
+        try:
+            log(*args, **kwargs)
+        except ValueError as e:
+            self._text(f"{what} cannot be drawn: {e}", "WARN")
 
     def log_target(self, point: np.ndarray) -> None:
         """The grasp target (3,) m at ``world/target``."""

@@ -349,6 +349,8 @@ def robot_rows(cols: TickColumns, robot: MobileArm, q: np.ndarray,
     d = _drawing(robot)
     P = robot.positions(robot.check_configuration(q))
     k = len(P)
+    if margins is not None:  # checked before any row is buffered (a bad row spoils its batch)
+        margins = _shaped("margins", margins, k)
     colors = margin_colors(margins) if margins is not None else np.full((k, 3), 230, np.uint8)
     cols.row("world/robot/edge_points", {"Points3D:positions": P, "Points3D:colors": colors}, k)
     if len(d.links):
@@ -377,16 +379,25 @@ def filter_rows(cols: TickColumns, robot: MobileArm, u_nominal: np.ndarray, res:
     """u_nominal and u_safe (nv,) as named series, the margin of each edge point (m), the
     status, the active constraints and the filter's solve time (ms); returns the margins (k,)."""
     names = list(robot.joint_names)
-    for path, u in (("control/u_nominal", u_nominal), ("control/u_safe", res.u)):
-        values = {"Scalars:scalars": np.asarray(u, dtype=float), "SeriesLines:names": names}
-        cols.row(path, values, robot.nv)
-    margins = np.asarray(res.margins, dtype=float)  # computed once: a property of the result
+    commands = {"control/u_nominal": _shaped("u_nominal", u_nominal, robot.nv),
+                "control/u_safe": _shaped("u_safe", res.u, robot.nv)}
+    margins = _shaped("margins", res.margins, len(robot.edge_names))  # a property: read once
+    for path, u in commands.items():
+        cols.row(path, {"Scalars:scalars": u, "SeriesLines:names": names}, robot.nv)
     cols.scalars(_margin_paths(tuple(robot.edge_names)), margins)
     status = np.array([STATUS_CODES[res.status.name]], dtype=float)
     cols.row("control/status", {"Scalars:scalars": status})
     cols.row("control/active", {"active": [",".join(f"{p}:{j}" for p, j in res.active)]})
     cols.row("timing/filter_ms", {"Scalars:scalars": np.array([step_ms], dtype=float)})
     return margins
+
+
+def _shaped(name: str, values: Any, n: int) -> np.ndarray:
+    """`values` as a float array of shape (n,), or a ValueError naming both shapes."""
+    a = np.asarray(values, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+    return a
 
 
 def timing_rows(cols: TickColumns, timing_ms: dict[str, float]) -> None:

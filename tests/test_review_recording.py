@@ -152,3 +152,73 @@ def test_inspect_of_a_truncated_file_prints_no_rerun_log_lines(tmp_path: Path) -
     assert done.returncode == 0, done.stderr
     assert "no footer" in done.stdout
     assert done.stderr == "", done.stderr
+
+
+def _edge_point_ticks(path: Path) -> set[int]:
+    data, _ = read(path)
+    return {t for b in data["/world/robot/edge_points"] if "Points3D:positions" in b.schema.names
+            for t in b.column("tick").to_pylist()}
+
+
+def test_margins_of_the_wrong_length_are_refused_before_anything_is_buffered(
+        tmp_path: Path) -> None:
+    """Defect: margins of the wrong length (a caller's bug) raised an IndexError after the edge
+    points' row was buffered with too few colours; that row then made the whole batch fail to
+    send, and the good ticks buffered with it were lost. Now a ValueError names the shapes and
+    nothing of the bad call is kept."""
+    from mobile_arm import MobileArm
+
+    robot = MobileArm.load()
+    k = len(robot.edge_names)
+    path = tmp_path / "m.rrd"
+    with Recorder(path) as rec:
+        for tick in range(10):
+            rec.set_time(tick, 0.02 * tick)
+            rec.log_robot(robot, robot.neutral(), np.full(k, 0.1))
+        with pytest.raises(ValueError, match=rf"margins must have shape \({k},\), got \(3,\)"):
+            rec.log_robot(robot, robot.neutral(), np.zeros(3))
+    assert _edge_point_ticks(path) == set(range(10))
+
+
+def test_commands_of_the_wrong_length_are_refused_before_anything_is_buffered(
+        tmp_path: Path) -> None:
+    from mobile_arm import MobileArm, Polytope, SafetyFilter
+
+    robot = MobileArm.load()
+    f = SafetyFilter(robot)
+    box = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
+    res = f.filter(robot.neutral(), np.zeros(robot.nv), box)
+    path = tmp_path / "u.rrd"
+    with Recorder(path) as rec:
+        for tick in range(5):
+            rec.set_time(tick, 0.02 * tick)
+            rec.log_filter(robot, np.zeros(robot.nv), res, 0.1)
+        with pytest.raises(ValueError, match=rf"u_nominal must have shape \({robot.nv},\)"):
+            rec.log_filter(robot, np.zeros(2), res, 0.1)
+    data, _ = read(path)
+    ticks = {t for b in data["/control/u_safe"] for t in b.column("tick").to_pylist()}
+    assert ticks == set(range(5))
+
+
+def test_an_empty_goal_region_is_a_warn_entry_and_the_outcome_is_unchanged(
+        tmp_path: Path) -> None:
+    """Defect: a planner goal whose {A x <= b} is empty (`planner.Goal` accepts one) made the
+    recorder raise ValueError out of `simulate`: with --record the run crashed, without it the
+    run ends "no_corridor". Drawing it is the recording's business: a WARN entry says why."""
+    from mobile_arm.planner import Goal
+    from mobile_arm.scene import maze_scene
+    from mobile_arm.sim import simulate
+
+    A = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    goal = Goal(A, np.array([-9.0, 8.5, 9.5, -9.0]))  # x <= -9 and x >= 8.5
+    plain = simulate(maze_scene(1.4), goal=goal, max_ticks=20)
+    path = tmp_path / "g.rrd"
+    with Recorder(path) as rec:
+        recorded = simulate(maze_scene(1.4), goal=goal, max_ticks=20, recorder=rec)
+    assert (recorded.outcome, recorded.reason) == (plain.outcome, plain.reason)
+    data, _ = read(path)
+    rows = [(t[0], lv[0]) for b in data["/log"] for t, lv in
+            zip(b.column("TextLog:text").to_pylist(), b.column("TextLog:level").to_pylist(),
+                strict=True)]
+    assert any(lv == "WARN" and "the goal region cannot be drawn" in t and "empty" in t
+               for t, lv in rows), rows
