@@ -257,6 +257,9 @@ def _obstacle(o: Any, key: str, n: int) -> Box:
         R = np.array([_vector(r, f"{key}.rotation[{i}]", n) for i, r in enumerate(rows)])
         ok = np.allclose(R.T @ R, np.eye(n), atol=1e-6) and np.linalg.det(R) > 0
         _expect(bool(ok), f"{key}.rotation", R.tolist(), "a proper rotation matrix")
+        if np.abs(R.T @ R - np.eye(n)).max() > 1e-13:  # rows rounded in the file: the nearest
+            U, _, Vt = np.linalg.svd(R)  # rotation, so that the box is not sheared
+            R = U @ Vt
         return Box(center, half, R)
     return Box.from_yaw(center, half, _number(o.get("yaw", 0.0), f"{key}.yaw"))
 

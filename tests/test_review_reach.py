@@ -355,3 +355,20 @@ def test_trajectory_path_is_checked_before_the_run(capsys, monkeypatch, tmp_path
     for bad in (tmp_path / "missing" / "out.csv", tmp_path):
         rc, out, err = run_cli(capsys, *command, "--trajectory", str(bad))
         assert rc == 1 and out == "" and "--trajectory" in err and len(err.splitlines()) == 1
+
+
+def test_rounded_rotation_rows_become_an_exact_rotation() -> None:
+    """Regression: rotation rows accepted within 1e-6 of orthonormal were stored as given, so
+    the obstacle (coal, closest points, corners) was a slightly sheared box."""
+    from mobile_arm.scene import scene_from_dict
+
+    s = 0.6 + 5e-7
+    scene = scene_from_dict({
+        "workspace": {"lower": [-0.5, -0.5, -0.01], "upper": [4, 3, 1.2]},
+        "goal": {"region": {"lower": [3.2, 2.2], "upper": [3.8, 2.8]}},
+        "obstacles": [{"center": [1, 1, 0.2], "half_sizes": [0.1, 0.1, 0.1],
+                       "rotation": [[0.8, -s, 0], [s, 0.8, 0], [0, 0, 1]]}],
+    })
+    R = scene.obstacles[0].rotation
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-14)
+    np.testing.assert_allclose(R, [[0.8, -0.6, 0], [0.6, 0.8, 0], [0, 0, 1]], atol=1e-6)
