@@ -85,9 +85,10 @@ def assert_stop_is_last(rig: Rig, *, arm: bool = True, base: bool = True) -> Non
 
 
 def reply_bound() -> float:
-    """s from a reply channel going bad to the fault: a braked replan's status query (started
-    within a camera period, when the map next changes) waits at most the reply timeout."""
-    return max(0.25, DRIVERS.reply_timeout) + 1.0 / settings().daemon.camera_rate + SLACK
+    """s from a reply channel going bad to the fault: the ticks see a stale status within the
+    state timeout, unless a braked replan (the map changed) starts before: its status query
+    waits at most the reply timeout, the robot standing still."""
+    return settings().daemon.state_timeout + DRIVERS.reply_timeout + SLACK
 
 
 def test_base_disconnect_holds_the_arm_within_one_period(rig_factory) -> None:  # noqa: F811

@@ -17,6 +17,7 @@ from mobile_arm.runtime.config import load_settings
 from mobile_arm.runtime.launch import launch
 from mobile_arm.runtime.states import ExitCode
 from mobile_arm.scene import grasp_room, random_room
+from tests.test_daemon_recording import texts
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +30,12 @@ def settings():
                                      sim_camera_height=180))
 
 
-def test_run_sim_reaches_the_goal_region_without_collision(robot: MobileArm, settings) -> None:
+def test_run_sim_reaches_the_goal_region_without_collision(robot: MobileArm, settings,
+                                                           tmp_path) -> None:
     scene = random_room(0)
     out = io.StringIO()
-    result = launch(robot, scene, settings, sim=True, grasp=False, stream=out)
+    rrd = tmp_path / "run.rrd"
+    result = launch(robot, scene, settings, sim=True, grasp=False, stream=out, record=str(rrd))
     lines = [json.loads(x) for x in out.getvalue().splitlines()]
     assert result.exit_code == ExitCode.DONE, result.screen()
     assert [x["to"] for x in lines if x["event"] == "state"] == [
@@ -48,6 +51,10 @@ def test_run_sim_reaches_the_goal_region_without_collision(robot: MobileArm, set
     assert Goal.from_box(*scene.goal_region).contains(true_xy, margin=-0.05)
     assert result.summary["commands"] == result.summary["ticks"]  # one filtered command a tick
     assert "true trajectory" in result.screen()
+    paths, _ = texts(rrd)  # the planner's goal region and corridor, the camera, in the recording
+    paths = {f"/{p.strip('/')}" for p in paths}
+    assert {"/world/goal_region", "/world/safe_set/corridor/0", "/world/camera/rgb",
+            "/timing/controller_ms"} <= paths, sorted(paths)
 
 
 def test_run_sim_grasp_ends_safely_with_its_outcome(robot: MobileArm, settings) -> None:

@@ -1,5 +1,5 @@
-"""The run's Rerun recording, read back: the robot and filter per tick, every state transition
-and the safe stop's reason in the `log` entity."""
+"""The run's Rerun recording, read back: the robot and filter per tick, the camera frames and
+stage times, every state transition and the safe stop's reason in the `log` entity."""
 
 from __future__ import annotations
 
@@ -48,7 +48,12 @@ def test_fault_reason_and_transitions_are_in_the_recording(rig_factory, tmp_path
     assert rig.daemon.run() == ExitCode.FAULT
     rec.close()
     paths, logged = texts(path)
-    assert {"/world/robot/edge_points", "/control/u_safe"} <= {f"/{p.strip('/')}" for p in paths}
+    paths = {f"/{p.strip('/')}" for p in paths}
+    assert {"/world/robot/edge_points", "/control/u_safe"} <= paths
+    # The camera at its recording rate, with its images, and the loop's stage times.
+    assert {"/world/camera", "/world/camera/rgb", "/world/camera/depth",
+            "/world/camera/mask"} <= paths, sorted(paths)
+    assert {"/timing/filter_ms", "/timing/state_ms", "/timing/perception_ms"} <= paths
     joined = "\n".join(logged)
     assert '"to": "navigate"' in joined and '"to": "fault"' in joined, joined[-2000:]
     assert "safe_stop" in joined and "ArmAlarm" in joined

@@ -38,6 +38,20 @@ class CameraSpec:
     intrinsics: Any = None  # perception.frame.Intrinsics
     noise: Any = None  # perception.synthetic.NoiseModel
     seed: int = 0
+    image_period: float = 0.0  # s between frames whose images come back (0: none; recording)
+
+
+@dataclass(frozen=True)
+class CameraImages:
+    """A frame's images for the recording: world_T_camera (4, 4) the map used, the pinhole
+    (fx, fy, ppx, ppy, width, height; px), colour (H, W, 3) uint8 BGR, depth (H, W) float32
+    m, class mask (H, W) uint8 (`perception.recording.class_mask`)."""
+
+    world_T_camera: np.ndarray
+    intrinsics: tuple[float, ...]
+    color_bgr: np.ndarray
+    depth_m: np.ndarray
+    mask: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -54,6 +68,7 @@ class MapSnapshot:
     frames: int = 0
     status: str = "no frame yet"
     timing_ms: dict[str, float] = field(default_factory=dict)
+    images: CameraImages | None = None  # the last frame sent back with its images
 
 
 class CameraThread:
@@ -150,20 +165,21 @@ class CameraThread:
     def _set_status(self, status: str) -> None:
         old = self.latest()
         new = MapSnapshot(old.obstacles, old.target, old.updated, old.target_box, old.version,
-                          old.frames, status, old.timing_ms)
+                          old.frames, status, old.timing_ms, old.images)
         with self._lock:
             self._snapshot = new
 
     def _publish(self, obstacles: tuple[Box, ...], target: np.ndarray | None,
                  target_box: Box | None, updated: float | None, status: str,
-                 timing: dict[str, float]) -> None:
+                 timing: dict[str, float], images: CameraImages | None) -> None:
         old = self.latest()
         self.frame_ms.append(timing.get("perception", float("nan")))
         fresh = updated is not None and updated != old.updated
         new = MapSnapshot(obstacles if fresh else old.obstacles,
                           target if target is not None else old.target, updated,
                           target_box if target_box is not None else old.target_box,
-                          old.version + int(fresh), old.frames + 1, status, timing)
+                          old.version + int(fresh), old.frames + 1, status, timing,
+                          images if images is not None else old.images)
         with self._lock:
             self._snapshot = new
 
@@ -222,6 +238,7 @@ def _worker(conn: Any, spec: CameraSpec) -> None:
         conn.send((False, f"camera failed to start: {type(e).__name__}: {e}"))
         return
     conn.send((True, ""))
+    last_images = -float("inf")
     try:
         while (request := conn.recv()) is not None:
             estimate[0], source.true_pose = request
@@ -232,9 +249,26 @@ def _worker(conn: Any, spec: CameraSpec) -> None:
             status = f"{step.status}: {step.message}" if step.message else str(step.status)
             det = step.detection
             target_box = det.target_box if det is not None and det.usable else None
+            images = None
+            if spec.image_period > 0 and time.monotonic() - last_images >= spec.image_period:
+                images = _images(step, spec.perception)
+                last_images = time.monotonic() if images is not None else last_images
             conn.send((tuple(step.obstacles), step.target, target_box, loop.map.last_update,
-                       status, timing))
+                       status, timing, images))
     except (EOFError, OSError, KeyboardInterrupt):
         pass
     finally:
         loop.close()
+
+
+def _images(step: Any, config: Any) -> CameraImages | None:
+    """The step's frame as `CameraImages` (None without a frame or a pose)."""
+    frame, pose = step.frame, step.world_T_camera
+    if frame is None or pose is None or frame.problem() is not None:
+        return None
+    from perception.recording import class_mask
+
+    k = frame.intrinsics
+    return CameraImages(np.asarray(pose, float), (k.fx, k.fy, k.ppx, k.ppy, k.width, k.height),
+                        frame.color_bgr, np.asarray(frame.depth_m, np.float32),
+                        class_mask(frame.color_bgr, config))

@@ -24,7 +24,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -33,8 +33,9 @@ from drivers.contracts import ArmState, Pose2D
 from drivers.errors import DriverError, DriverTimeout
 from mobile_arm.box import Box
 from mobile_arm.cbf import SafetyFilter
+from mobile_arm.planner import Goal
 from mobile_arm.robot import MobileArm
-from mobile_arm.runtime.camera import CameraSpec, CameraThread, MapSnapshot
+from mobile_arm.runtime.camera import CameraImages, CameraSpec, CameraThread, MapSnapshot
 from mobile_arm.runtime.config import Settings
 from mobile_arm.runtime.safety import ARM_JOINTS, Actuators, Supervisor, realtime
 from mobile_arm.runtime.states import EventLog, ExitCode, Fault, State, StateMachine
@@ -171,6 +172,7 @@ class Daemon:
         self._base_idx = np.array([robot.index(n) for n in ("base_x", "base_y", "base_yaw")])
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
         self._tick = 0
+        self._logged_images: CameraImages | None = None
 
     # -- the run -------------------------------------------------------------------------------
     def run(self, *, handle_signals: bool = True) -> int:
@@ -253,8 +255,9 @@ class Daemon:
     def _navigate(self, snap: MapSnapshot) -> Any:
         """Reach-avoid into the goal; returns the planner's last step."""
         assert self.supervisor is not None
-        navigator = self.mission.navigator(snap.obstacles,
-                                           self.mission.best_target(snap.target)[0])
+        target = self.mission.best_target(snap.target)[0]
+        navigator = self.mission.navigator(snap.obstacles, target)
+        self._record_goal(navigator, target)
         self.read_state()  # building the planner may have taken a while
         self.sm.go(State.NAVIGATE, f"{len(snap.obstacles)} obstacles in the map")
         self.supervisor.moving = True
@@ -281,8 +284,12 @@ class Daemon:
 
     def _perceive(self) -> MapSnapshot:
         """Start perception; wait (robot still, state watched) for a fresh map."""
-        self.camera = CameraThread(self.camera_spec, self.cfg.camera_rate, self._camera_pose,
-                                   self.truth, self.clock)
+        spec = self.camera_spec
+        if self._recording:  # frames come back for the recording at its image rate
+            rate = float(getattr(getattr(self.recorder, "config", None), "image_rate_hz", 5.0))
+            spec = replace(spec, image_period=1.0 / rate)
+        self.camera = CameraThread(spec, self.cfg.camera_rate, self._camera_pose, self.truth,
+                                   self.clock)
         self.camera.start()
         deadline = self.clock() + self.cfg.perceive_timeout
         while True:
@@ -339,7 +346,8 @@ class Daemon:
             self.actuators.send(res, q)
             sw.lap("send")
             braking_since = self._brake_watch(res, braking_since, t0)
-            self._record(q, step, res, step.safe_set if step.safe_set is not safe_set else None)
+            self._record(q, step, res, step.safe_set if step.safe_set is not safe_set else None,
+                         snap)
             safe_set = step.safe_set
             sw.lap("record")
             self.supervisor.tick_end()
@@ -378,6 +386,7 @@ class Daemon:
             controller.update_obstacles(obstacles)
             self._record_obstacles(obstacles)
         step = controller.step(self.read_state())
+        self._record_corridor(controller)
         ms = 1e3 * (time.perf_counter() - t0)
         self.read_state()
         self.supervisor.moving = armed
@@ -543,7 +552,10 @@ class Daemon:
     def _recording(self) -> bool:
         return self.recorder is not None and bool(getattr(self.recorder, "enabled", False))
 
-    def _record(self, q: np.ndarray, step: Any, res: Any, safe_set: Any) -> None:
+    def _record(self, q: np.ndarray, step: Any, res: Any, safe_set: Any,
+                snap: MapSnapshot) -> None:
+        """One tick: the robot at q, the filter, this tick's stage times (ms; `perception` when
+        a frame came back with its images) and that frame; the safe set when it changed."""
         if not self._recording:
             return
         rec = self.recorder
@@ -552,10 +564,37 @@ class Daemon:
         rec.log_filter(self.robot, step.u_nominal, res, self.stats.wall_ms["filter"][-1])
         if safe_set is not None:
             rec.log_safe_set(safe_set)
+        timing = {s: self.stats.wall_ms[s][-1] for s in STAGES[:-1]}
+        images = snap.images
+        if images is not None and images is not self._logged_images:
+            self._logged_images = images
+            rec.log_camera(images.world_T_camera, images.intrinsics, images.color_bgr,
+                           images.depth_m, images.mask)
+            if "perception" in snap.timing_ms:
+                timing["perception"] = snap.timing_ms["perception"]
+        rec.log_timing(timing)
 
     def _record_obstacles(self, obstacles: Sequence[Box]) -> None:
         if self._recording:
+            self.recorder.set_time(self._tick, self._tick * self.period)
             self.recorder.log_obstacles(list(obstacles))
+
+    def _record_corridor(self, controller: Controller) -> None:
+        """The planner's corridor (its regions' safe sets), after a rebuild."""
+        corridor = getattr(controller, "corridor", None)
+        if self._recording and corridor is not None:
+            self.recorder.log_corridor([r.safe_set for r in corridor.regions])
+
+    def _record_goal(self, navigator: Controller, target: np.ndarray | None) -> None:
+        """The navigation's goal region (base x, y) and the grasp target, if any."""
+        if not self._recording:
+            return
+        self.recorder.set_time(self._tick, self._tick * self.period)
+        goal = getattr(navigator, "goal", None)
+        if isinstance(goal, Goal):
+            self.recorder.log_goal_region(goal)
+        if target is not None:
+            self.recorder.log_target(target)
 
     @contextlib.contextmanager
     def _signals(self, enabled: bool) -> Iterator[None]:
