@@ -222,7 +222,9 @@ def travel_path(
     dist = _wavefront(free, goal_nodes)
     if not np.isfinite(dist[start]):
         return TravelPath(False, "no collision-free path for the robot (in its travel posture) "
-                          "from the start to the goal region" + cramped)
+                          f"from the start to the goal region on the {step:.3g} m grid keeping "
+                          f"{clearance:.3f} m beyond its bounding box from every obstacle (a "
+                          "narrower passage needs a smaller [planner] grid_step)" + cramped)
     nodes = np.array(_descend(dist, start))
     Q = np.repeat(q[None], len(nodes), axis=0)
     for a, i, column in zip(axes, body.guide, nodes.T, strict=False):

@@ -372,3 +372,27 @@ def test_rounded_rotation_rows_become_an_exact_rotation() -> None:
     R = scene.obstacles[0].rotation
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-14)
     np.testing.assert_allclose(R, [[0.8, -0.6, 0], [0.6, 0.8, 0], [0, 0, 1]], atol=1e-6)
+
+
+def test_too_narrow_passage_reason_says_what_was_checked(capsys, tmp_path: Path) -> None:
+    """Regression: a 0.5 m passage the 0.4 m wide robot fits through physically was "no
+    collision-free path", which is untrue; the reason must name the grid and the clearance
+    the planner keeps, and the knob that changes them."""
+    text = """
+[robot]
+joints = ["J1", "J2"]
+[workspace]
+lower = [-0.5, -1.0, -0.01]
+upper = [4.0, 1.0, 1.0]
+[goal]
+region = { lower = [3.0, -0.3], upper = [3.6, 0.3] }
+[[obstacles]]
+center = [1.6, 0.625, 0.5]
+half_sizes = [0.3, 0.375, 0.5]
+[[obstacles]]
+center = [1.6, -0.625, 0.5]
+half_sizes = [0.3, 0.375, 0.5]
+"""
+    rc, data, _ = run_scene(capsys, tmp_path, text)
+    assert rc == 2 and data["outcome"] == "no_corridor"
+    assert "grid" in data["reason"] and "grid_step" in data["reason"]
