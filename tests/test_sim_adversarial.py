@@ -119,7 +119,7 @@ def test_tilted_and_floating_boxes_never_collide() -> None:
 @pytest.mark.parametrize("argv, message", [
     (["sim", "arm", "--seed", "-5"], "--seed must be an integer ≥ 0"),
     (["sim", "maze", "--length", "1.0", "--trajectory", "/nonexistent/dir/t.csv"],
-     "cannot write the trajectory"),
+     "--trajectory /nonexistent/dir/t.csv: folder"),
     (["sim", "maze", "--length", "0"], "--length"),
 ])
 def test_cli_errors_are_one_line(capsys, argv: list[str], message: str) -> None:
