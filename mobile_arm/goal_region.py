@@ -30,7 +30,7 @@ import numpy as np
 from mobile_arm.box import Box
 from mobile_arm.grasp import GraspConfig, GraspIK, pregrasp_point
 from mobile_arm.robot import MobileArm
-from mobile_arm.workspace import Workspace, cache_dir
+from mobile_arm.workspace import CACHE_ERRORS, Workspace, cache_dir
 
 GRID = 0.02  # m: spacing of the base-position samples
 CLEARANCE = 0.005  # m: clearance of the robot from obstacles in the goal postures
@@ -273,20 +273,24 @@ def _key(robot: MobileArm, ws: Workspace, *parts: object) -> str:
 
 
 def _load(key: str, checker: _Checker) -> GoalRegion | None:
-    """The cached region (memory, then disk), bound to this call's checker."""
+    """The cached region (memory, then disk), bound to this call's checker; None when there is
+    none or the file is damaged (it is then rebuilt)."""
     data = _MEMO.get(key)
-    if data is None:
-        try:
+    try:
+        if data is None:
             with np.load(cache_dir() / f"goal-{key}.npz") as f:
                 data = {k: f[k] for k in f.files}
-        except (OSError, ValueError, KeyError):
-            return None
-        _remember(key, data)
-    counts = json.loads(str(data["counts"]))
-    return GoalRegion(data["target"].copy(), float(data["yaw"]), bool(data["reachable"]),
-                      str(data["reason"]), data["samples"].copy(), data["q_grasp"].copy(),
-                      float(data["spacing"]), data["A"].copy(), data["b"].copy(), counts,
-                      checker if bool(data["reachable"]) else None)
+        region = GoalRegion(
+            data["target"].copy(), float(data["yaw"]), bool(data["reachable"]),
+            str(data["reason"]), data["samples"].copy(), data["q_grasp"].copy(),
+            float(data["spacing"]), data["A"].copy(), data["b"].copy(),
+            json.loads(str(data["counts"])),
+        )
+    except (*CACHE_ERRORS, TypeError):
+        return None
+    _remember(key, data)
+    region._checker = checker if region.reachable else None
+    return region
 
 
 def _store(key: str, g: GoalRegion) -> None:

@@ -37,6 +37,7 @@ from mobile_arm.box import Box
 from mobile_arm.camera import aim_camera
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import load_section, require
+from mobile_arm.qp import NO_BOUND, OPTIMAL, SOFT_OPTIMAL, solve_qp
 from mobile_arm.regions import iris
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Polytope
@@ -290,6 +291,7 @@ MAX_SHIFT = 0.05  # m: a measured target farther than this from the expected one
 WAYPOINT_STEP = 0.01  # m: spacing of the final approach's waypoints along its line
 WAYPOINT_TOL = 0.02  # rad: a waypoint before the last is passed this close
 POSTURE_TOL = 1e-3  # rad: a phase ends when every arm joint is this close to its posture
+FACE_MARGIN = 0.01  # m: a box face this close to a seed is replaced by a farther plane
 _BALL = np.vstack([np.eye(3), -np.eye(3), np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T
                    / math.sqrt(3.0)])  # (14, 3) directions sampling a ball's surface
 
@@ -374,10 +376,14 @@ def _grown(A: np.ndarray, b: np.ndarray, obstacles: Sequence[Box]) -> Polytope:
 def _box_faces(seeds: np.ndarray, obstacles: Sequence[Box], lower: np.ndarray,
                upper: np.ndarray) -> Polytope | None:
     """The bounds cut by, for each obstacle, the plane of its face that the seeds (m, 3) lie
-    farthest beyond; None when some obstacle has no face with every seed beyond it.
+    farthest beyond, or (when that face passes within FACE_MARGIN of a seed) the plane that
+    separates the seeds from the box by the most, if that is farther; None when no plane
+    separates the seeds from some obstacle.
 
     Near the block a target stands on this keeps the block's top face as the boundary, where
-    IRIS's plane through one of its corners may pass a millimetre from the gripper."""
+    IRIS's plane through one of its corners may pass a millimetre from the gripper; a face
+    that only just clears a seed (the base's top 2 mm below a cube's bottom face) would hold
+    that edge point within the filter's margin of a plane no joint moves it away from."""
     lo, hi = np.asarray(lower, float), np.asarray(upper, float)
     if np.any(seeds <= lo) or np.any(seeds >= hi):
         return None
@@ -387,11 +393,34 @@ def _box_faces(seeds: np.ndarray, obstacles: Sequence[Box], lower: np.ndarray,
         o = n @ box.center + np.tile(box.half_sizes, 2)
         margin = (seeds @ n.T - o).min(axis=0)  # (6,) how far every seed is beyond each face
         i = int(np.argmax(margin))
-        if margin[i] <= 0:
+        a, b, gap = -n[i], -o[i], margin[i]
+        if gap < FACE_MARGIN:
+            plane = _separating_plane(seeds, box)
+            if plane is not None and plane[2] > gap:
+                a, b, gap = plane
+        if gap <= 0:
             return None
-        rows.append(-n[i : i + 1])
-        offsets.append(-o[i : i + 1])
+        rows.append(a[None])
+        offsets.append(np.array([b]))
     return Polytope(np.vstack(rows), np.concatenate(offsets))
+
+
+def _separating_plane(seeds: np.ndarray, box: Box) -> tuple[np.ndarray, float, float] | None:
+    """(a (3,), b, gap): the plane a·p = b touching `box` with every seed (m, 3) in a·p ≤ b,
+    gap (m) from the nearest seed, the largest there is (a hard-margin SVM between the seeds
+    and the box's corners, by daqp); None when they cannot be separated."""
+    S, V = seeds - box.center, box.corners() - box.center
+    C = np.vstack([np.c_[-S, np.ones(len(S))], np.c_[V, -np.ones(len(V))]])
+    upper = np.full(len(C), -1.0)
+    x, flag = solve_qp(np.diag([1.0, 1.0, 1.0, 1e-6]), np.zeros(4), C, upper,
+                       np.full(len(C), -NO_BOUND))
+    w = x[:3]
+    if flag not in (OPTIMAL, SOFT_OPTIMAL) or not np.all(np.isfinite(x)) or w @ w < 1e-18:
+        return None
+    a = -w / np.linalg.norm(w)  # w·s ≥ c + 1 on the seeds: they lie on the side a·p smaller
+    b = float((V @ a).min())
+    gap = b - float((S @ a).max())
+    return (a, b + float(a @ box.center), gap) if gap > 0 else None
 
 
 def grasp_safe_set(

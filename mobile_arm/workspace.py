@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,6 +40,8 @@ WRIST_LEVER = 0.15  # m: the first joint whose origin stays this close to the to
 GRID_ERROR = 0.25  # grid error bound ε as a fraction of the voxel size
 FORMAT = 1  # bump when the construction changes: old cache files are then ignored
 CACHE_ENV = "MOBILE_ARM_CACHE_DIR"  # overrides the cache directory (tests, read-only homes)
+#: What reading a damaged cache file raises (truncated, empty, not a zip): it is then rebuilt.
+CACHE_ERRORS = (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile)
 
 _MEMORY: dict[tuple[str, str], Workspace] = {}
 
@@ -196,7 +199,7 @@ class Workspace:
                 grid = np.unpackbits(f["bits"], count=math.prod(shape)).reshape(shape)
                 return cls(grid, f["origin"], float(f["resolution"]), float(f["radius"]),
                            f["arm_mount"], key)
-        except (OSError, KeyError, ValueError):
+        except CACHE_ERRORS:
             return None
 
     def _write(self, path: Path) -> None:
