@@ -466,9 +466,13 @@ class ReachAvoidPlanner:
         regions, k, T = [], 0, len(points)
         current = self.robot.positions(q)
         dim = self.body.dim
-        # The robot where it is seeds the first region too, unless it is within rho of a box.
+        # The robot where it is seeds the first region too, unless it is within rho of a box:
+        # then the path's next poses (clear by the grid's clearance) seed it, and the safe set
+        # (faces moved back toward the obstacles by up to rho) must still hold the robot.
         near = any(np.any(b.distance(current[:, :dim]) <= self.rho) for b in self.obstacles)
         extra = np.zeros((0, dim)) if near else current[:, :dim]
+        if near and T > 2:
+            k = 1
         while True:
             if len(regions) >= self.cfg.max_regions:
                 return Corridor([], path.configurations, points,

@@ -396,3 +396,18 @@ half_sizes = [0.3, 0.375, 0.5]
     rc, data, _ = run_scene(capsys, tmp_path, text)
     assert rc == 2 and data["outcome"] == "no_corridor"
     assert "grid" in data["reason"] and "grid_step" in data["reason"]
+
+
+def test_wall_close_behind_the_start(capsys, tmp_path: Path) -> None:
+    """Regression: a wall 4 cm behind the base (closer than the regions' radius, 5 cm) ended the
+    run "no_corridor" (the start pose seeded the first region) though the way ahead is free:
+    the path's next poses seed it, and the robot must lie in its safe set."""
+    text = ROOM.replace("lower = [3.5, 2.5], upper = [3.75, 2.75]",
+                        "lower = [3.2, 2.2], upper = [3.8, 2.8]") + """
+[[obstacles]]
+center = [-0.35, 0.0, 0.3]
+half_sizes = [0.1, 0.3, 0.3]
+"""
+    rc, data, csv = run_scene(capsys, tmp_path, text)
+    assert rc == 0
+    assert_safe_and_reached(data, csv, text)
