@@ -165,7 +165,7 @@ def simulate(
         t0 = time.perf_counter()
         plan = planner.step(q)
         t1 = time.perf_counter()
-        run.corridor(planner)
+        run.corridor(tick, tick * dt, planner)
         if plan.done:
             outcome, reason = str(plan.outcome), plan.reason
             break
@@ -176,7 +176,7 @@ def simulate(
             outcome = "infeasible"
             reason = f"the filter braked for {BRAKE_TIME:g} s: {res.conflict}"
             break
-        run.record(tick, tick * dt, q, plan, res, t2 - t1)
+        run.record(q, plan, res, t2 - t1)
         q = q + res.u * dt
         c = clearance(robot, q, scene.obstacles)
         t3 = time.perf_counter()
@@ -219,9 +219,13 @@ class _Run:
         if self.scene.goal_target is not None:
             rec.log_target(self.scene.goal_target)
 
-    def corridor(self, planner: ReachAvoidPlanner) -> None:
-        """Record the corridor when it is rebuilt and the current set when it switches."""
-        if self.recorder is None or planner.corridor is None:
+    def corridor(self, tick: int, t: float, planner: ReachAvoidPlanner) -> None:
+        """Start tick `tick` (time t, s) of the recording; record the corridor when it is
+        rebuilt and the current set when it switches."""
+        if self.recorder is None:
+            return
+        self.recorder.set_time(tick, t)
+        if planner.corridor is None:
             return
         regions = planner.corridor.regions
         if planner.corridor is not self._corridor:
@@ -233,12 +237,10 @@ class _Run:
             self._region = planner.index
             self.recorder.log_safe_set(regions[planner.index].safe_set)
 
-    def record(self, tick: int, t: float, q: np.ndarray, plan: PlanStep, res: Any,
-               filter_s: float) -> None:
-        """Record tick `tick` (time t, s): the pose q it starts from with that pose's margins,
-        and the command the filter chose there in `filter_s` s (colours match the pose)."""
+    def record(self, q: np.ndarray, plan: PlanStep, res: Any, filter_s: float) -> None:
+        """Record the tick's pose q (where it starts) with that pose's margins, and the
+        command the filter chose there in `filter_s` s (colours match the pose)."""
         if self.recorder is not None:
-            self.recorder.set_time(tick, t)
             self.recorder.log_robot(self.robot, q, res.margins)
             self.recorder.log_filter(self.robot, plan.u_nominal, res, 1e3 * filter_s)
 

@@ -411,3 +411,30 @@ half_sizes = [0.1, 0.3, 0.3]
     rc, data, csv = run_scene(capsys, tmp_path, text)
     assert rc == 0
     assert_safe_and_reached(data, csv, text)
+
+
+def test_replanned_corridor_is_recorded_at_its_tick(tmp_path: Path, monkeypatch) -> None:
+    """The corridor and current set are logged at the tick that rebuilt them (a tick's time is
+    set before the planner's step, not after it)."""
+    from rerun.chunk import RrdReader
+
+    from mobile_arm.planner import ReachAvoidPlanner
+    from mobile_arm.recording import Recorder
+    from mobile_arm.scene import random_room
+    from mobile_arm.sim import simulate
+
+    step = ReachAvoidPlanner.step
+
+    def rebuild_at_tick_7(self, q):
+        if self._tick == 6:  # the 7th call (tick index 6) rebuilds
+            self._stale = True
+        return step(self, q)
+
+    monkeypatch.setattr(ReachAvoidPlanner, "step", rebuild_at_tick_7)
+    path = tmp_path / "run.rrd"
+    with Recorder(path) as rec:
+        simulate(random_room(1), recorder=rec, max_ticks=10)
+    chunks = list(RrdReader(str(path)).stream().to_chunks())
+    ticks = sorted(t for c in chunks if c.entity_path == "/log"
+                   for t in c.to_record_batch().column("tick").to_pylist())
+    assert 6 in ticks and 5 not in ticks
