@@ -6,13 +6,16 @@ W comes from the Pinocchio model's joint placements and limits (which derive fro
   away, J4 for the Mirobot) is swept over a grid of the joints between J1 and the wrist (J2, J3),
   batched; J1 is a rotation about a fixed axis, so the sweep over its range is taken exactly in
   cylindrical coordinates about that axis.
-* The tool lies within ℓ (the wrist lever, 0.02 m for the Mirobot) of the wrist point, so W is
-  contained in the wrist set grown by ℓ; with a wrist that can point the tool every way (J4
-  ±180°, J5 over 220°) the two are equal.
+* The tool lies within ℓ (the wrist lever, 0.02 m for the Mirobot, 0.07 m with a 5 cm tool
+  offset) of the wrist point, so W is contained in the wrist set grown by ℓ; the two are
+  equal only where the wrist (J4, J5 within their limits) can point the tool that way.
 * A voxel is occupied when its centre is within R = ℓ + ε + Y + h√3/2 of the swept set, where ε
   bounds the grid's error (Σ lever_i · step_i / 2 over the gridded joints), Y the wrist's largest
-  offset from the plane of J1's axis, h the voxel size. Every reachable tool point therefore
-  lies in an occupied voxel (W is never too small); it is too large by at most R − ℓ (≈ 1 cm).
+  offset from the plane of J1's axis, h the voxel size; the distance to the set swept by J1 is
+  exact (law of cosines in cylindrical coordinates, also beyond J1's range). Every reachable
+  tool point therefore lies in an occupied voxel (W is never too small); every occupied centre
+  lies within R of a reachable tool point where the wrist can point the tool toward it, within
+  R + ℓ elsewhere (a superset: the goal region's IK decides).
 
 W(x) for a base pose x = (x, y, yaw) is W moved with the base: `to_arm_frame` maps world points
 into the arm-base frame. The grid is cached on disk (``$XDG_CACHE_HOME/mobile-arm`` or
@@ -38,7 +41,7 @@ ARM_BASE = "arm_base"  # the arm-base frame (DH frame 0)
 TOOL = "tool"
 WRIST_LEVER = 0.15  # m: the first joint whose origin stays this close to the tool is the wrist
 GRID_ERROR = 0.25  # grid error bound ε as a fraction of the voxel size
-FORMAT = 1  # bump when the construction changes: old cache files are then ignored
+FORMAT = 2  # bump when the construction changes: old cache files are then ignored
 CACHE_ENV = "MOBILE_ARM_CACHE_DIR"  # overrides the cache directory (tests, read-only homes)
 #: What reading a damaged cache file raises (truncated, empty, not a zip): it is then rebuilt.
 CACHE_ERRORS = (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile)
@@ -309,14 +312,16 @@ def build(chain: _Chain, resolution: float, key: str = "") -> Workspace:
     rho = np.hypot(local[:, 0], local[:, 1])
     phi = np.arctan2(local[:, 1], local[:, 0])
     occupied = np.zeros(len(centers), dtype=bool)
-    # Wrist points behind J1's axis (u < 0) sweep the same wedge turned by π.
+    # Wrist points behind J1's axis (u < 0) sweep the same wedge turned by π. A section point
+    # (ρ_s, z_s) turned over J1's range comes within d of a centre (ρ, φ, z) at angle gap from
+    # the range when d² = (ρ sin gap)² + |(ρ cos gap, z) − (ρ_s, z_s)|² (the law of cosines).
     for side, turn in ((u >= 0, 0.0), (u < 0, math.pi)):
         if not side.any():
             continue
-        near = _near_section(np.abs(u[side]), z[side], rho, local[:, 2], radius, h / 2.0)
         gap = _angle_gap(phi, lo1 + turn, hi1 + turn)
-        wedge = np.where(gap < math.pi / 2, rho * np.sin(np.minimum(gap, math.pi / 2)), rho)
-        occupied |= near & (wedge <= radius)
+        d = _section_distance(np.abs(u[side]), z[side], rho * np.cos(gap), local[:, 2], radius,
+                              h / 2.0)
+        occupied |= d**2 + (rho * np.sin(gap)) ** 2 <= radius**2 + 1e-12
     return Workspace(occupied.reshape(shape), origin, h, radius, chain.mount, key)
 
 
@@ -329,17 +334,18 @@ def _levers(chain: _Chain) -> list[float]:
     return out
 
 
-def _near_section(
+def _section_distance(
     rho_s: np.ndarray, z_s: np.ndarray, rho: np.ndarray, z: np.ndarray, radius: float, g: float
 ) -> np.ndarray:
-    """(n,) whether (rho, z) lies within `radius` of a sample (rho_s, z_s), conservatively.
+    """(n,) a lower bound on the distance (m) from (rho, z) to the samples (rho_s, z_s); inf
+    beyond radius + 2g of them.
 
     Samples are marked on a (rho, z) raster of cell size g and the distance transform gives the
-    distance between cell centres; a point is kept when that is ≤ radius + g√2 (both the point
-    and the sample are within g√2/2 of their cell centres), so no true neighbour is missed.
+    distance between cell centres; less g√2 (both the point and the sample are within g√2/2 of
+    their cell centres) it never exceeds the true distance, so no true neighbour is missed.
     """
     pad = radius + 2 * g
-    r0, z0 = -pad, float(z_s.min()) - pad
+    r0, z0 = float(rho_s.min()) - pad, float(z_s.min()) - pad
     nr = math.ceil((float(rho_s.max()) + pad - r0) / g) + 1
     nz = math.ceil((float(z_s.max()) + pad - z0) / g) + 1
     free = np.full((nz, nr), 255, np.uint8)
@@ -347,8 +353,8 @@ def _near_section(
     dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * g
     ir, iz = np.floor((rho - r0) / g).astype(int), np.floor((z - z0) / g).astype(int)
     inside = (ir >= 0) & (ir < nr) & (iz >= 0) & (iz < nz)
-    out = np.zeros(len(rho), dtype=bool)
-    out[inside] = dist[iz[inside], ir[inside]] <= radius + g * math.sqrt(2.0) + 1e-12
+    out = np.full(len(rho), np.inf)
+    out[inside] = np.maximum(dist[iz[inside], ir[inside]] - g * math.sqrt(2.0), 0.0)
     return out
 
 

@@ -218,3 +218,40 @@ def test_jittered_room_81_is_grasped_without_collision(arm, cache):
     assert out["tool_error_m"] <= 0.005
     others = [b for b in scene.obstacles if not same_box(b, scene.target_box)]
     assert min(float(arm.distances(q, others).min()) for q in out["trajectory"]) >= 0.0
+
+
+# -- workspace W against an independent sampling --------------------------------------------
+def dh_tools_batched(theta: np.ndarray) -> np.ndarray:
+    """(N, 3) tool points (no tool offset) in the arm-base frame: the DH product, batched."""
+    n = len(theta)
+    T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    for i, row in enumerate(MIROBOT_DH):
+        t = theta[:, i] + row.theta_offset
+        ca, sa, ct, st = math.cos(row.alpha), math.sin(row.alpha), np.cos(t), np.sin(t)
+        A = np.zeros((n, 4, 4))
+        A[:, 0, 0], A[:, 0, 1], A[:, 0, 3] = ct, -st, row.a
+        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2], A[:, 1, 3] = st * ca, ct * ca, -sa, -sa * row.b
+        A[:, 2, 0], A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = st * sa, ct * sa, ca, ca * row.b
+        A[:, 3, 3] = 1.0
+        T = T @ A
+    return T[:, :3, 3]
+
+
+def test_workspace_beyond_j1_range_is_no_larger_than_its_growth(robot, tmp_path):
+    """Was: beyond J1's ±100° the wedge and the (ρ, z) section were tested apart (each within
+    R), so voxels up to √2 R from every reachable tool point were occupied (40 mm, R = 31 mm).
+    Now every occupied centre there is within R (+ the sampling's own gap) of a sampled tool
+    point, and every sampled tool point is occupied."""
+    ws = Workspace.load(robot, cache=tmp_path)
+    rng = np.random.default_rng(1)
+    lo = np.array([r.lower for r in MIROBOT_DH])
+    hi = np.array([r.upper for r in MIROBOT_DH])
+    P = dh_tools_batched(rng.uniform(lo, hi, (300_000, 6)))
+    assert ws.contains(P).all()
+    C = ws.centers()
+    beyond = (np.abs(np.arctan2(C[:, 1], C[:, 0])) > math.radians(105)) & (
+        np.hypot(C[:, 0], C[:, 1]) > 0.2)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(P).query(C[beyond])
+    assert beyond.sum() > 1000 and d.max() <= ws.radius + 0.004
