@@ -123,6 +123,8 @@ class TickColumns:
         self._rows: dict[str | tuple[str, ...], _Rows] = {}
         self._slots: dict[str | tuple[str, ...], int] = {}
         self._tick, self._time, self._count = 0, 0.0, 0
+        self._constants: dict[str, Any] = {}
+        self._retired: list[tuple[str | tuple[str, ...], _Rows]] = []  # sent with the next turn
 
     def set_time(self, tick: int, seconds: float) -> None:
         """Start a new tick, sending the entities whose turn it is."""
@@ -134,12 +136,20 @@ class TickColumns:
     def _add(self, key: str | tuple[str, ...], length: int, values: dict[str, Any]) -> None:
         rows = self._rows.get(key)
         if rows is not None and rows.values.keys() != values.keys():
-            self._send([key])  # the entity's components changed: send what it had so far
+            self._retired.append((key, self._rows.pop(key)))  # components changed: restart
             rows = None
         if rows is None:
             rows = self._rows[key] = _Rows()
             self._slots.setdefault(key, len(self._slots) % self.batch_ticks)
         rows.add(self._tick, self._time, length, values)
+
+    def changed(self, key: str, value: Any) -> bool:
+        """True when `value` differs from the last one given for `key`: a value that rarely
+        changes (series names) goes in a row only then (Rerun carries it forward)."""
+        if key in self._constants and self._constants[key] == value:
+            return False
+        self._constants[key] = value
+        return True
 
     def row(self, path: str, values: dict[str, Any], length: int = 1) -> None:
         """One row at `path`: {component name: array of `length` instances}."""
@@ -153,15 +163,14 @@ class TickColumns:
             self._add(paths[i : i + GROUP], 1, {"Scalars:scalars": values[i : i + GROUP]})
 
     def send(self) -> None:
-        """Send every buffered row."""
+        """Send every buffered row (the only calls that send: this and `set_time`)."""
         self._send(list(self._rows))
 
     def _send(self, keys: list[str | tuple[str, ...]]) -> None:
         batches: dict[tuple[int, ...], tuple[list, list, list]] = {}
-        for key in keys:
-            rows = self._rows.pop(key, None)
-            if rows is None:
-                continue
+        items = [(key, self._rows.pop(key)) for key in keys if key in self._rows]
+        items, self._retired = items + self._retired, []
+        for key, rows in items:
             _, fields, arrays = _batch_for(batches, rows)
             if isinstance(key, str):
                 for name, values in rows.values.items():
@@ -383,7 +392,10 @@ def filter_rows(cols: TickColumns, robot: MobileArm, u_nominal: np.ndarray, res:
                 "control/u_safe": _shaped("u_safe", res.u, robot.nv)}
     margins = _shaped("margins", res.margins, len(robot.edge_names))  # a property: read once
     for path, u in commands.items():
-        cols.row(path, {"Scalars:scalars": u, "SeriesLines:names": names}, robot.nv)
+        values: dict[str, Any] = {"Scalars:scalars": u}
+        if cols.changed(path, names):  # the names go with the first row only (smaller files)
+            values["SeriesLines:names"] = names
+        cols.row(path, values, robot.nv)
     cols.scalars(_margin_paths(tuple(robot.edge_names)), margins)
     status = np.array([STATUS_CODES[res.status.name]], dtype=float)
     cols.row("control/status", {"Scalars:scalars": status})

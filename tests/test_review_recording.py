@@ -222,3 +222,49 @@ def test_an_empty_goal_region_is_a_warn_entry_and_the_outcome_is_unchanged(
                 strict=True)]
     assert any(lv == "WARN" and "the goal region cannot be drawn" in t and "empty" in t
                for t, lv in rows), rows
+
+
+def test_series_names_go_with_the_first_row_and_again_when_they_change(tmp_path: Path) -> None:
+    """u_nominal / u_safe name their joints once (not on every tick: 6 % of a file), and again
+    when the model changes (an arm-only model after the full one)."""
+    from mobile_arm import MobileArm, Polytope, SafetyFilter
+
+    full = MobileArm.load()
+    arm = full.reduced(["joint1", "joint2"], full.neutral())
+    box = Polytope.from_box([-0.5, -0.5, -0.02], [0.9, 0.5, 0.6])
+    path = tmp_path / "n.rrd"
+    with Recorder(path, config=RecordingConfig(batch_ticks=7)) as rec:
+        for tick in range(40):
+            robot = full if tick < 20 else arm
+            q = robot.neutral()
+            res = SafetyFilter(robot).filter(q, np.zeros(robot.nv), box)
+            rec.set_time(tick, 0.02 * tick)
+            rec.log_filter(robot, np.zeros(robot.nv), res, 0.1)
+    data, _ = read(path)
+    for entity in ("/control/u_nominal", "/control/u_safe"):
+        named = {t: n for b in data[entity] if "SeriesLines:names" in b.schema.names
+                 for t, n in zip(b.column("tick").to_pylist(),
+                                 b.column("SeriesLines:names").to_pylist(), strict=True)
+                 if n is not None}
+        assert named == {0: list(full.joint_names), 20: list(arm.joint_names)}, named
+        ticks = sorted(t for b in data[entity] for t in b.column("tick").to_pylist())
+        assert ticks == list(range(40))
+
+
+def test_a_change_of_components_never_sends_from_inside_a_log_call(tmp_path: Path,
+                                                                  monkeypatch) -> None:
+    """Defect: an entity whose components changed was sent at once from inside `row()`, outside
+    the recorder's guard: a failing send raised out of `log_filter` into the control loop."""
+    from mobile_arm.rerun_log import TickColumns
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the encoder is gone")
+
+    cols = TickColumns(rr.RecordingStream("x"), batch_ticks=50)
+    monkeypatch.setattr(rr, "send_record_batch", broken)
+    cols.set_time(0, 0.0)
+    cols.row("a", {"Scalars:scalars": np.ones(1)})
+    cols.set_time(1, 0.02)
+    cols.row("a", {"Scalars:scalars": np.ones(1), "SeriesLines:names": ["x"]})  # no send here
+    with pytest.raises(RuntimeError, match="encoder"):
+        cols.send()  # the recorder's guarded call

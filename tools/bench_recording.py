@@ -2,7 +2,7 @@
 
 One process runs the same 50 Hz loop (safety filter, robot, commands, margins, timing, the
 obstacles) three times: recorder off (the baseline), recorder on with images off, and recorder
-on with the synthetic D435 camera's colour, depth and mask at ``[recording] image_rate_hz``.
+on with the synthetic D435 camera's colour, depth and class mask at ``[recording] image_rate_hz``.
 It reports per tick the wall time and the loop thread's CPU time (median, p99; CPU time is
 what the loop itself spends, undisturbed by other processes on a shared machine) and the
 process CPU time of all threads (Rerun encodes and writes in its own), the overhead of each
@@ -29,11 +29,16 @@ RATE_HZ = 50.0
 
 
 def camera_frames(n: int) -> list:
-    """`n` distinct synthetic RGB-D frames (the recorder logs one per camera turn)."""
+    """`n` distinct synthetic RGB-D frames with their class masks (the recorder logs one per
+    camera turn)."""
+    from perception.config import PerceptionConfig
+    from perception.recording import class_mask
     from perception.synthetic import demo_source
 
     source = demo_source(seed=0, frames=n)
-    return [f for f in (source.read() for _ in range(n)) if f is not None]
+    frames = [f for f in (source.read() for _ in range(n)) if f is not None]
+    config = PerceptionConfig()
+    return [(f, class_mask(f.color_bgr, config)) for f in frames]
 
 
 def run(rec: Recorder, ticks: int, paced: bool, frames: list) -> dict[str, np.ndarray | float]:
@@ -62,8 +67,9 @@ def run(rec: Recorder, ticks: int, paced: bool, frames: list) -> dict[str, np.nd
         rec.log_filter(robot, u_p, res, step_ms)
         rec.log_timing({"tick": step_ms})
         if frames and rec.camera_due():
-            fr = frames[k % len(frames)]
-            rec.log_camera(robot.frame_pose("camera", q), fr.intrinsics, fr.color_bgr, fr.depth_m)
+            fr, mask = frames[k % len(frames)]
+            rec.log_camera(robot.frame_pose("camera", q), fr.intrinsics, fr.color_bgr, fr.depth_m,
+                           mask)
         wall[k] = (time.perf_counter() - t0) * 1e3
         cpu[k] = (time.thread_time() - c0) * 1e3
         q = q + res.u * f.dt
