@@ -531,7 +531,8 @@ class ReachAvoidPlanner:
         P, J = self.robot.kinematics(q)
         S = regions[self.index].safe_set
         if self.goal.contains(q[self.body.xy]):
-            return self._end("reached", f"base at {np.round(q[self.body.xy], 3).tolist()} is "
+            what = "base" if self.body.heading is None else "midpoint"
+            return self._end("reached", f"{what} at {np.round(q[self.body.xy], 3).tolist()} is "
                              f"inside the goal region after {len(regions)} regions", S)
         while (self.index + 1 < len(regions)
                and self._holds(regions[self.index + 1].safe_set, P, self.cfg.switch_margin)):

@@ -34,6 +34,7 @@ JOINT_CASES = {
 }
 KINDS = ("mobile_arm", "rod")
 MAX_COORDINATE = 1e4  # m (or rad): any larger scene number is a mistake
+MAX_ROD_LENGTH = 1e3  # m, the longest rod `rod_urdf` builds
 _KEYS = {
     "robot": {"kind", "joints", "length"},
     "workspace": {"lower", "upper"},
@@ -176,6 +177,8 @@ def scene_from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
             f"no {other} for kind = {kind!r}")
     n = 2 if rod else 3
     length = _number(robot.get("length", 1.4), "robot.length", positive=True) if rod else 0.0
+    _expect(length < MAX_ROD_LENGTH, "robot.length", length,
+            f"a rod length in (0, {MAX_ROD_LENGTH:g}) m")
     joints = _joints(robot.get("joints", list(ARM_JOINTS)), rod)
     _expect("workspace" in data, "workspace", None, "a [workspace] table with lower and upper")
     ws = data["workspace"]

@@ -438,3 +438,26 @@ def test_replanned_corridor_is_recorded_at_its_tick(tmp_path: Path, monkeypatch)
     ticks = sorted(t for c in chunks if c.entity_path == "/log"
                    for t in c.to_record_batch().column("tick").to_pylist())
     assert 6 in ticks and 5 not in ticks
+
+
+def test_rod_length_beyond_the_model_names_the_key(capsys, tmp_path: Path) -> None:
+    """Regression: `length = 5000` passed the scene check and failed later in the URDF generator
+    with a message that named neither the file nor the key."""
+    scene = tmp_path / "rod.toml"
+    scene.write_text('[robot]\nkind = "rod"\nlength = 5000\n[workspace]\nlower = [0, 0]\n'
+                     'upper = [6, 4]\n[goal]\nregion = { lower = [4, 2], upper = [5, 3] }\n')
+    rc, out, err = run_cli(capsys, "sim", "maze", "--scene", str(scene))
+    assert rc == 1 and out == "" and len(err.splitlines()) == 1
+    assert "robot.length" in err and str(scene) in err
+
+
+def test_rod_reached_names_the_midpoint(capsys) -> None:
+    """The rod has no base: its reached reason names the midpoint that `[goal] region` bounds."""
+    from mobile_arm.scene import scene_from_dict
+    from mobile_arm.sim import simulate
+
+    r = simulate(scene_from_dict({
+        "robot": {"kind": "rod", "length": 1.0}, "start": {"q": [1, 1, 0]},
+        "workspace": {"lower": [0, 0], "upper": [4, 4]},
+        "goal": {"region": {"lower": [2.5, 2.5], "upper": [3.5, 3.5]}}}))
+    assert r.outcome == "reached" and r.reason.startswith("midpoint at")
