@@ -22,6 +22,8 @@ import numpy as np
 
 MARGIN_PREFIX = "/control/margin/"
 TIMING_PREFIX = "/timing/"
+#: Image data inspect never reads: left in the file, so memory stays small for long runs.
+IMAGE_COMPONENTS = ("EncodedImage:blob", "DepthImage:buffer", "SegmentationImage:buffer")
 
 
 @dataclass
@@ -76,13 +78,13 @@ def read_recording(path: str | Path) -> _Recording:
             warnings.simplefilter("always")
             reader = rr.chunk.RrdReader(str(p))
             stores = reader.recordings()
-            chunks = reader.stream(store=stores[0] if stores else None).to_chunks()
+            out = _Recording(recordings=len(stores))
+            stream = reader.stream(store=stores[0] if stores else None)
+            for chunk in stream.drop(components=list(IMAGE_COMPONENTS)):  # one at a time
+                _add_chunk(out, str(chunk.entity_path), chunk.to_record_batch(), chunk.is_static)
     except (RuntimeError, ValueError, IndexError) as e:
         raise OSError(f"{p} is not a readable Rerun recording: {e}") from None
-    out = _Recording(complete=not any("footer" in str(w.message) for w in caught),
-                     recordings=len(stores))
-    for chunk in chunks:
-        _add_chunk(out, str(chunk.entity_path), chunk.to_record_batch(), chunk.is_static)
+    out.complete = not any("footer" in str(w.message) for w in caught)
     return out
 
 

@@ -268,3 +268,32 @@ def test_a_change_of_components_never_sends_from_inside_a_log_call(tmp_path: Pat
     cols.row("a", {"Scalars:scalars": np.ones(1), "SeriesLines:names": ["x"]})  # no send here
     with pytest.raises(RuntimeError, match="encoder"):
         cols.send()  # the recorder's guarded call
+
+
+def test_inspect_streams_the_file_and_leaves_the_images_in_it(tmp_path: Path,
+                                                              monkeypatch) -> None:
+    """Defect: inspect loaded every chunk, images included, into memory at once (a one-hour run
+    with images is gigabytes: too much for the TX2 it runs on). It now reads chunk by chunk
+    without the image buffers, and still counts the camera's ticks."""
+    from mobile_arm import inspect as inspect_module
+
+    path = tmp_path / "cam.rrd"
+    with Recorder(path, config=RecordingConfig(image_rate_hz=50.0)) as rec:
+        for k in range(20):
+            rec.set_time(k, 0.02 * k)
+            rec.log_camera(np.eye(4), (60.0, 60.0, 32.0, 24.0, 64, 48),
+                           np.zeros((48, 64, 3), np.uint8), np.ones((48, 64)),
+                           np.zeros((48, 64), np.uint8))
+            rec.flush()
+    seen: list[str] = []
+    real = inspect_module._add_chunk
+
+    def spy(out, entity, batch, static):
+        seen.extend(batch.schema.names)
+        real(out, entity, batch, static)
+
+    monkeypatch.setattr(inspect_module, "_add_chunk", spy)
+    monkeypatch.setattr(rr.chunk.LazyChunkStream, "to_chunks", None)  # never all at once
+    report = inspect_module.inspect_recording(path)
+    assert report["ticks"] == 20 and report["complete"]
+    assert not set(seen) & set(inspect_module.IMAGE_COMPONENTS)
