@@ -248,6 +248,9 @@ def goal_region(
         if best is None or len(region.samples) > len(best.samples):
             best = region
     assert best is not None
+    if not best.reachable and len(yaws) > 1:
+        best.reason += " (and at every other base yaw tried: " + ", ".join(
+            f"{psi:.2f}" for psi in yaws if psi != best.yaw) + " rad)"
     _store(key, best)
     return best
 

@@ -255,3 +255,34 @@ def test_workspace_beyond_j1_range_is_no_larger_than_its_growth(robot, tmp_path)
 
     d, _ = cKDTree(P).query(C[beyond])
     assert beyond.sum() > 1000 and d.max() <= ws.radius + 0.004
+
+
+def test_an_empty_region_over_every_yaw_says_so(arm, cache):
+    """Was: with no yaw given, four headings were tried but the reason named only yaw 0.00."""
+    g = goal_region(arm, np.array([0.5, 0.0, 0.9]), [], LOWER, UPPER)
+    assert not g.reachable and "every other base yaw tried: 1.57, 3.14, -1.57" in g.reason
+
+
+# -- the grasp task's targets that cannot be grasped ----------------------------------------
+def test_task_targets_on_the_floor_inside_the_pedestal_or_walled_in(cache):
+    from dataclasses import replace
+
+    from mobile_arm.grasp_task import run_grasp_task
+    from mobile_arm.scene import grasp_room
+
+    config = Config(robot=RobotConfig(tool_offset=TOOL_OFFSET))
+    scene = grasp_room(3, config)
+    pedestal = scene.obstacles[-2]
+    top = pedestal.center + np.array([0.0, 0.0, pedestal.half_sizes[2] + 0.02])
+    walls = tuple(Box(np.r_[pedestal.center[:2] + d, 0.4], np.array(h), np.eye(3)) for d, h in (
+        ((-0.15, 0.0), (0.02, 0.6, 0.4)), ((0.15, 0.0), (0.02, 0.6, 0.4)),
+        ((0.0, 0.15), (0.6, 0.02, 0.4)), ((0.0, -0.15), (0.6, 0.02, 0.4))))
+    cases = [(np.r_[pedestal.center[:2] - [0.3, 0.0], 0.02], (), "out of the arm's reach"),
+             (pedestal.center, (), "inside obstacle"), (top, walls, "walled in")]
+    for centre, extra, says in cases:
+        cube = Box(centre, np.full(3, 0.02), np.eye(3))
+        room = replace(scene, obstacles=(*scene.obstacles[:-1], *extra, cube), target_box=cube,
+                       goal_target=cube.center.copy())
+        out = run_grasp_task(room, config=config)
+        assert out["outcome"] == "unreachable" and says in out["reason"], out["reason"]
+        assert out["ticks"] == 0 and out["collisions"] == 0 and not out["goal_region"]["reachable"]
