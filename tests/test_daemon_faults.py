@@ -104,8 +104,9 @@ def test_arm_disconnect_zeroes_the_base_within_one_period(rig_factory) -> None: 
     rig, code, (t,) = run_with(rig_factory, lambda r: r.world.arm.disconnect())
     assert code == ExitCode.FAULT
     assert the_stop(rig)["source"] == "arm driver"
-    stop_t = assert_stopped_within_period(base_zeros(rig, t), t, "zero base frame") + t
-    assert not base_moves(rig, stop_t), "the base was commanded to move after the stop"
+    assert_stopped_within_period(base_zeros(rig, t), t, "zero base frame")
+    # (run_with checked that the stop is the base's last frame: a braked replan's zero frame
+    # may come first, then moves, then the stop.)
 
 
 def test_corrupted_arm_replies_stop_both(rig_factory) -> None:  # noqa: F811

@@ -23,11 +23,12 @@ from tests.test_daemon_recording import texts
 @pytest.fixture(scope="module")
 def settings():
     s = load_settings(None)
-    # Shared CI machines: a loop overrun is 5 periods here (the fault tests check 1.5), and a
-    # frame may take a while.
-    return replace(s, daemon=replace(s.daemon, overrun=5.0, run_timeout=40.0, realtime_priority=10,
-                                     perception_timeout=1.5, sim_camera_width=240,
-                                     sim_camera_height=180))
+    # Shared CI machines stall threads: here a loop overrun is 15 periods and the state may be
+    # 0.5 s old (the fault tests check both watchdogs with their own limits), and a frame may
+    # take a while.
+    return replace(s, daemon=replace(s.daemon, overrun=15.0, state_timeout=0.5, run_timeout=60.0,
+                                     realtime_priority=10, perception_timeout=1.5,
+                                     sim_camera_width=240, sim_camera_height=180))
 
 
 def test_run_sim_reaches_the_goal_region_without_collision(robot: MobileArm, settings,
@@ -57,16 +58,23 @@ def test_run_sim_reaches_the_goal_region_without_collision(robot: MobileArm, set
             "/timing/controller_ms"} <= paths, sorted(paths)
 
 
-def test_run_sim_grasp_ends_safely_with_its_outcome(robot: MobileArm, settings) -> None:
-    """The grasp task on the seeded grasp room: it reaches the staging area through the
-    perceived room and then grasps, or ends in a safe stop naming why (exit 3); never a
-    collision."""
+def test_run_sim_grasps_the_target_without_collision(robot: MobileArm, settings) -> None:
+    """The grasp task on the seeded grasp room with the gripper's tool point between its
+    fingers (`[robot] tool_offset`, as the grasp task's tests): it reaches the staging area
+    through the perceived room, docks and grasps the perceived target; zero collisions of the
+    true trajectory (coal, the target itself left out)."""
+    from mobile_arm.config import Config, RobotConfig
+
+    core = Config(robot=RobotConfig(tool_offset=0.05))
+    gripper = MobileArm.load(config=core)
     out = io.StringIO()
-    result = launch(robot, grasp_room(0), settings, sim=True, grasp=True, stream=out)
-    assert result.exit_code in (ExitCode.DONE, ExitCode.MISSION_FAILED), result.screen()
-    assert result.safety["collisions"] == 0, result.safety
+    result = launch(gripper, grasp_room(0, core), replace(settings, core=core), sim=True,
+                    grasp=True, stream=out)
     lines = [json.loads(x) for x in out.getvalue().splitlines()]
     states = [x["to"] for x in lines if x["event"] == "state"]
-    assert states[:5] == ["connect", "home", "perceive", "navigate", "grasp"], states
-    if result.exit_code == ExitCode.MISSION_FAILED:
-        assert result.summary["reason"].startswith("grasp:")
+    assert result.exit_code == ExitCode.DONE, result.screen()
+    assert states == ["connect", "home", "perceive", "navigate", "grasp", "done"], states
+    assert result.summary["outcome"] == "grasped"
+    assert result.safety["collisions"] == 0 and result.safety["min_clearance_m"] > 0
+    (target,) = [x for x in lines if x["event"] == "target"]
+    assert target["source"] == "perception"

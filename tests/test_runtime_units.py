@@ -230,3 +230,23 @@ def test_mission_prefers_the_measured_target_near_the_expected_one() -> None:
 def test_fault_message_names_its_source() -> None:
     f = Fault("arm driver", "ArmAlarm: hard limit")
     assert str(f) == "arm driver: ArmAlarm: hard limit"
+
+
+def test_support_is_its_measured_box_and_other_obstacles_keep_their_inflation() -> None:
+    target = Box(np.array([1.0, 0.0, 0.22]), np.full(3, 0.02))
+    measured = Box(np.array([1.0, 0.01, 0.1]), np.array([0.08, 0.08, 0.1]))  # top 0.2
+    support = measured.inflated(0.05)  # as the map publishes it
+    far = Box(np.array([3.0, 0.0, 0.3]), np.full(3, 0.1))
+    cut, other = below((support, far.inflated(0.05)), target, measured=(far, measured))
+    assert np.allclose(cut.half_sizes[:2], measured.half_sizes[:2])  # the fused estimate
+    assert np.allclose(cut.center[:2], measured.center[:2])
+    assert cut.center[2] + cut.half_sizes[2] == pytest.approx(0.198)  # cut below the target
+    assert cut.center[2] - cut.half_sizes[2] == pytest.approx(0.0)
+    assert np.allclose(other.half_sizes, far.half_sizes + 0.05)  # not the support: inflated
+    low = Box(np.array([1.0, 0.0, 0.05]), np.array([0.08, 0.08, 0.05]))  # top 0.1 < the cut
+    (kept,) = below((low.inflated(0.12),), target, measured=(low,))
+    assert kept.center[2] + kept.half_sizes[2] == pytest.approx(0.1)  # never grown upwards
+    assert np.allclose(kept.half_sizes, low.half_sizes)
+    unmatched = Box(np.array([1.0, 0.0, 0.1]), np.array([0.1, 0.1, 0.1]))
+    (same,) = below((unmatched,), target, measured=(measured,))  # no measured box: inflated
+    assert np.allclose(same.half_sizes[:2], unmatched.half_sizes[:2])

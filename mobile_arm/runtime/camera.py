@@ -69,6 +69,7 @@ class MapSnapshot:
     status: str = "no frame yet"
     timing_ms: dict[str, float] = field(default_factory=dict)
     images: CameraImages | None = None  # the last frame sent back with its images
+    measured: tuple[Box, ...] = ()  # the map's fused estimates before inflation
 
 
 class CameraThread:
@@ -165,13 +166,14 @@ class CameraThread:
     def _set_status(self, status: str) -> None:
         old = self.latest()
         new = MapSnapshot(old.obstacles, old.target, old.updated, old.target_box, old.version,
-                          old.frames, status, old.timing_ms, old.images)
+                          old.frames, status, old.timing_ms, old.images, old.measured)
         with self._lock:
             self._snapshot = new
 
     def _publish(self, obstacles: tuple[Box, ...], target: np.ndarray | None,
                  target_box: Box | None, updated: float | None, status: str,
-                 timing: dict[str, float], images: CameraImages | None) -> None:
+                 timing: dict[str, float], images: CameraImages | None,
+                 measured: tuple[Box, ...]) -> None:
         old = self.latest()
         self.frame_ms.append(timing.get("perception", float("nan")))
         fresh = updated is not None and updated != old.updated
@@ -179,7 +181,8 @@ class CameraThread:
                           target if target is not None else old.target, updated,
                           target_box if target_box is not None else old.target_box,
                           old.version + int(fresh), old.frames + 1, status, timing,
-                          images if images is not None else old.images)
+                          images if images is not None else old.images,
+                          measured if fresh else old.measured)
         with self._lock:
             self._snapshot = new
 
@@ -254,7 +257,7 @@ def _worker(conn: Any, spec: CameraSpec) -> None:
                 images = _images(step, spec.perception)
                 last_images = time.monotonic() if images is not None else last_images
             conn.send((tuple(step.obstacles), step.target, target_box, loop.map.last_update,
-                       status, timing, images))
+                       status, timing, images, tuple(t.box for t in loop.map.tracks)))
     except (EOFError, OSError, KeyboardInterrupt):
         pass
     finally:

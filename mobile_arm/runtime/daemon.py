@@ -276,7 +276,7 @@ class Daemon:
         self.log.emit("target", point=target, source=source, seen=snap.target)
         obstacles = snap.obstacles
         if source == "perception" and snap.target_box is not None:
-            obstacles = below(obstacles, snap.target_box)
+            obstacles = below(obstacles, snap.target_box, measured=snap.measured)
         grasp = self.mission.grasper(self.q, obstacles, target, reached)
         self.read_state()
         self.supervisor.moving = True
@@ -623,9 +623,13 @@ def _raised_in(err: BaseException, module: str) -> bool:
     return bool(frames) and frames[-1].filename.endswith(f"{module}.py")
 
 
-def below(obstacles: Sequence[Box], target: Box, gap: float = 0.002) -> tuple[Box, ...]:
+def below(obstacles: Sequence[Box], target: Box, gap: float = 0.002, *,
+          measured: Sequence[Box] = ()) -> tuple[Box, ...]:
     """The obstacles with any that reaches over the target's bottom face (the support it
-    stands on, grown by the map's inflation) cut `gap` (m) below that face; upright boxes."""
+    stands on, grown by the map's inflation) cut `gap` (m) below that face; upright boxes.
+    The support is taken as `measured` (the map's fused estimate before inflation, matched by
+    centre) when given: the grasp reaches around the target, closer to its support than the
+    inflation; every other obstacle keeps its inflation."""
     bottom = float(target.center[2] - target.half_sizes[2]) - gap
     out = []
     for b in obstacles:
@@ -633,10 +637,24 @@ def below(obstacles: Sequence[Box], target: Box, gap: float = 0.002) -> tuple[Bo
         over = hi > bottom and bool(b.contains(np.r_[target.center[:2], bottom][None])[0])
         if not over:
             out.append(b)
-        elif bottom > lo:
-            out.append(Box(np.r_[b.center[:2], (lo + bottom) / 2], np.r_[b.half_sizes[:2],
-                           (bottom - lo) / 2], b.rotation, b.uncertainty))
+            continue
+        b = _measured(b, measured)
+        lo = float(b.center[2] - b.half_sizes[2])
+        top = min(bottom, float(b.center[2] + b.half_sizes[2]))
+        if top > lo:
+            out.append(Box(np.r_[b.center[:2], (lo + top) / 2], np.r_[b.half_sizes[:2],
+                           (top - lo) / 2], b.rotation, b.uncertainty))
     return tuple(out)
+
+
+def _measured(inflated: Box, measured: Sequence[Box]) -> Box:
+    """The measured box `inflated` was grown from (same centre and rotation), else itself."""
+    for m in measured:
+        if (np.allclose(m.center, inflated.center, atol=1e-9)
+                and np.allclose(m.rotation, inflated.rotation, atol=1e-9)
+                and np.all(m.half_sizes <= inflated.half_sizes + 1e-9)):
+            return m
+    return inflated
 
 
 def obstacles_changed(old: Sequence[Box], new: Sequence[Box],
