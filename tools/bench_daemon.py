@@ -4,10 +4,14 @@ The real daemon drives both firmware simulators over ptys through pyserial, with
 its worker process rendering and detecting the synthetic camera, while a patrol controller keeps
 the base circling and J1 sweeping (every tick filtered and sent). Reports the tick start jitter
 (actual − scheduled start), tick time, wall and CPU time per stage, the perception frame time,
-and a TX2 estimate (3–5× slower per core than a desktop core).
+and a TX2 estimate (3–5× slower per core than a desktop core). Then `--stops` short runs are
+each stopped by a stop request at a random moment of the patrol: the stop latency is measured
+on the simulators' own clocks (the later of the zero base frame and the arm feed hold after the
+request). The strict bounds — jitter p99 ≤ `JITTER_P99_MS`, every stop within one period —
+print MISSED and exit 1 when not met (the tests allow scheduling slack; this does not).
 
-    python tools/bench_daemon.py                 # 20 s
-    python tools/bench_daemon.py --minutes 5 --json out.json
+    python tools/bench_daemon.py                 # 20 s, 10 stops
+    python tools/bench_daemon.py --minutes 5 --stops 30 --json out.json
 """
 
 from __future__ import annotations
@@ -16,8 +20,11 @@ import argparse
 import io
 import json
 import math
+import random
 import resource
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -29,12 +36,13 @@ from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import load_settings
 from mobile_arm.runtime.daemon import Daemon, Mission
 from mobile_arm.runtime.launch import connect
-from mobile_arm.runtime.states import EventLog
+from mobile_arm.runtime.states import EventLog, State
 from mobile_arm.runtime.world import SimWorld
 from mobile_arm.safe_sets import Polytope
 from perception.frame import Intrinsics
 
 TX2_SLOWDOWN = (3.0, 5.0)
+JITTER_P99_MS = 2.0  # strict bound on the tick start jitter at 50 Hz
 OBSTACLES = (Box.from_yaw(np.array([1.4, 0.3, 0.15]), np.array([0.12, 0.2, 0.15]), 0.3),
              Box.from_yaw(np.array([1.2, -0.6, 0.2]), np.array([0.1, 0.1, 0.2]), 0.0))
 ROOM = Polytope.from_box(np.array([-1.0, -1.0, -0.01]), np.array([1.0, 1.0, 1.2]))
@@ -82,8 +90,7 @@ def stats(xs: list[float]) -> dict[str, float]:
             "max": float(a.max()), "mean": float(a.mean())}
 
 
-def run(seconds: float, overrun: float, width: int, height: int, priority: int,
-        loose: bool = False) -> dict[str, Any]:
+def bench_settings(seconds: float, overrun: float, priority: int, loose: bool) -> Any:
     settings = load_settings(None)
     daemon_cfg = replace(settings.daemon, overrun=overrun, run_timeout=seconds + 30.0,
                          realtime_priority=priority)
@@ -91,17 +98,60 @@ def run(seconds: float, overrun: float, width: int, height: int, priority: int,
     if loose:  # measure through stalls of the machine instead of stopping at the first
         daemon_cfg = replace(daemon_cfg, state_timeout=1.0, perception_timeout=2.0)
         drivers_cfg = replace(drivers_cfg, ack_timeout=1.0, feedback_timeout=1.0)
-    settings = replace(settings, daemon=daemon_cfg, drivers=drivers_cfg)
+    return replace(settings, daemon=daemon_cfg, drivers=drivers_cfg)
+
+
+def patrol_daemon(robot: MobileArm, settings: Any, world: SimWorld, seconds: float,
+                  width: int, height: int) -> Daemon:
+    """The real daemon on `world`, patrolling for `seconds`."""
+    dt = settings.core.filter.dt
+    camera = world.camera(settings.perception, Intrinsics.d435(width, height))
+    patrol = Patrol(robot, seconds, dt)
+    mission = Mission(np.zeros(3), lambda obstacles, target: patrol)
+    daemon = Daemon(settings, robot, mission,
+                    lambda: connect(robot, settings, world.arm_port, world.base_port),
+                    camera.spec, truth=camera.true_pose, log=EventLog(io.StringIO()))
+    world.start_truth(dt)
+    return daemon
+
+
+def stop_latency(robot: MobileArm, settings: Any, width: int, height: int,
+                 rng: random.Random) -> float:
+    """One patrol stopped by a stop request 0.2–0.6 s into the navigation: seconds from the
+    request to the later of the zero base frame and the arm feed hold (simulators' clocks);
+    inf when either never came."""
+    with SimWorld(robot, robot.neutral(), OBSTACLES, drivers=settings.drivers) as world:
+        daemon = patrol_daemon(robot, settings, world, 30.0, width, height)
+        asked: list[float] = []
+
+        def request() -> None:
+            deadline = time.monotonic() + 30.0
+            while daemon.sm.state is not State.NAVIGATE and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(rng.uniform(0.2, 0.6))
+            if daemon.supervisor is not None:
+                asked.append(time.monotonic())
+                daemon.supervisor.request_stop(signal.SIGTERM)
+
+        thread = threading.Thread(target=request, daemon=True)
+        thread.start()
+        daemon.run(handle_signals=False)
+        thread.join(timeout=1.0)
+        if not asked:
+            return math.inf
+        t = asked[0]
+        base = [x for x, v in list(world.base.command_log) if x >= t and not np.any(v)]
+        arm = [x for x in world.arm.event_times("rt", "!") if x >= t]
+        return max(base[0], arm[0]) - t if base and arm else math.inf
+
+
+def run(seconds: float, overrun: float, width: int, height: int, priority: int,
+        loose: bool = False, stops: int = 0) -> dict[str, Any]:
+    settings = bench_settings(seconds, overrun, priority, loose)
     robot = MobileArm.load(config=settings.core)
     dt = settings.core.filter.dt
     with SimWorld(robot, robot.neutral(), OBSTACLES, drivers=settings.drivers) as world:
-        camera = world.camera(settings.perception, Intrinsics.d435(width, height))
-        patrol = Patrol(robot, seconds, dt)
-        mission = Mission(np.zeros(3), lambda obstacles, target: patrol)
-        daemon = Daemon(settings, robot, mission,
-                        lambda: connect(robot, settings, world.arm_port, world.base_port),
-                        camera.spec, truth=camera.true_pose, log=EventLog(io.StringIO()))
-        world.start_truth(dt)
+        daemon = patrol_daemon(robot, settings, world, seconds, width, height)
         cpu0 = resource.getrusage(resource.RUSAGE_SELF)
         t0 = time.monotonic()
         code = daemon.run()
@@ -125,6 +175,11 @@ def run(seconds: float, overrun: float, width: int, height: int, priority: int,
         "process_cpu_s": (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime),
         "wall_s": wall, "safety": safety,
     }
+    rng = random.Random(0)
+    latencies = [1e3 * stop_latency(robot, settings, width, height, rng) for _ in range(stops)]
+    out["stop_latency_ms"] = stats(latencies) if latencies else None
+    out["stops"] = stops
+    out["missed"] = missed(out, latencies)
     med_frame = out["perception_ms_per_frame"]["median"]
     out["tx2_estimate"] = {
         "loop_cpu_ms_per_tick": [cpu_tick * k for k in TX2_SLOWDOWN],
@@ -132,6 +187,18 @@ def run(seconds: float, overrun: float, width: int, height: int, priority: int,
         "perception_ms_per_frame": [med_frame * k for k in TX2_SLOWDOWN],
         "perception_max_hz": [1e3 / (med_frame * k) for k in TX2_SLOWDOWN],
     }
+    return out
+
+
+def missed(r: dict[str, Any], latencies: list[float]) -> list[str]:
+    """The strict bounds this run did not meet."""
+    out = []
+    if not r["jitter_ms"]["p99"] <= JITTER_P99_MS:
+        out.append(f"tick start jitter p99 {r['jitter_ms']['p99']:.3f} ms > {JITTER_P99_MS} ms")
+    late = [x for x in latencies if not x <= r["period_ms"]]
+    if late:
+        out.append(f"{len(late)} of {len(latencies)} stops later than one period "
+                   f"({r['period_ms']:.0f} ms): max {max(late):.1f} ms")
     return out
 
 
@@ -160,6 +227,10 @@ def report(r: dict[str, Any]) -> str:
               f"% of the period; perception {tx['perception_ms_per_frame'][0]:.0f}-"
               f"{tx['perception_ms_per_frame'][1]:.0f} ms/frame (≤ "
               f"{tx['perception_max_hz'][1]:.1f}-{tx['perception_max_hz'][0]:.1f} Hz on one core)"]
+    if r["stop_latency_ms"] is not None:
+        lines.append(f"  stop latency       {ms(r['stop_latency_ms'])} ({r['stops']} stop "
+                     "requests, simulators' clocks)")
+    lines += [f"  MISSED: {m}" for m in r["missed"]] or ["  strict bounds met"]
     return "\n".join(lines)
 
 
@@ -176,15 +247,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="stale state after 1 s, stale map after 2 s, drivers' acknowledgement "
                    "and feedback timeouts 1 s (defaults 0.25, 0.5, 0.25, 0.3 s): keep "
                    "measuring through stalls of a shared machine")
+    p.add_argument("--stops", type=int, default=10,
+                   help="short runs each stopped by a stop request (stop latency)")
     p.add_argument("--json", help="also write the numbers to this file")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.camera.lower().split("x"))
-    r = run(60.0 * args.minutes, args.overrun, w, h, args.realtime, args.loose)
+    r = run(60.0 * args.minutes, args.overrun, w, h, args.realtime, args.loose, args.stops)
     print(report(r))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(r, f, indent=2)
-    return 0 if r["exit_code"] == 0 else 1
+    return 0 if r["exit_code"] == 0 and not r["missed"] else 1
 
 
 if __name__ == "__main__":
