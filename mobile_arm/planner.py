@@ -207,7 +207,14 @@ def travel_path(
     cramped = "" if free[start] else (
         f" (the start itself is within the planning clearance, {clearance:.3f} m beyond the "
         "robot's bounding box, of an obstacle or the workspace bounds)")
-    free[start] = True  # the robot is there; its real clearance is checked by coal
+    if not free[start]:  # the robot is there (coal checks its real clearance): let it step
+        # to a neighbour that keeps only the regions' radius, without the sweep allowance
+        tight = _free_poses(axes, center, half, (z_lo, z_hi), body.radius + cfg.margin, room,
+                            obstacles, lower, upper)
+        near = np.zeros_like(free)
+        near[start] = True
+        free |= _shifted_or(near) & tight
+        free[start] = True
     xy = np.stack(np.meshgrid(axes[0], axes[1], indexing="ij"), axis=-1)
     in_goal = _in_goal(goal, xy, cfg.goal_margin)[..., None]
     if not in_goal.any():
@@ -466,23 +473,23 @@ class ReachAvoidPlanner:
         regions, k, T = [], 0, len(points)
         current = self.robot.positions(q)
         dim = self.body.dim
-        # The robot where it is seeds the first region too, unless it is within rho of a box:
-        # then the path's next poses (clear by the grid's clearance) seed it, and the safe set
-        # (faces moved back toward the obstacles by up to rho) must still hold the robot.
-        near = any(np.any(b.distance(current[:, :dim]) <= self.rho) for b in self.obstacles)
-        extra = np.zeros((0, dim)) if near else current[:, :dim]
-        if near and T > 2:
-            k = 1
+        # The robot where it is seeds the first region too; when it is within rho of a box,
+        # that region keeps only half the robot's clearance (its safe set is obstacle-free all
+        # the same), so that a robot close to a wall can drive away from it.
+        gap = min((float(np.min(b.distance(current[:, :dim]))) for b in self.obstacles),
+                  default=np.inf)
+        radius = self.rho if gap > self.rho else gap / 2
         while True:
             if len(regions) >= self.cfg.max_regions:
                 return Corridor([], path.configurations, points,
                                 f"more than {self.cfg.max_regions} regions along the path")
             seeds = points[k: k + 2].reshape(-1, 3)[:, :dim]
             if not regions:
-                seeds = np.vstack([seeds, extra])
+                seeds = np.vstack([seeds, current[:, :dim]])
             t0 = time.perf_counter()
             try:
-                region = iris(self.obstacles, seeds, self._iris_lower(), self.upper, self.rho)
+                region = iris(self.obstacles, seeds, self._iris_lower(), self.upper,
+                              self.rho if regions else radius)
             except ValueError as e:
                 return Corridor([], path.configurations, points, f"region {len(regions)}: {e}")
             ms = 1e3 * (time.perf_counter() - t0)

@@ -398,15 +398,22 @@ half_sizes = [0.3, 0.375, 0.5]
     assert "grid" in data["reason"] and "grid_step" in data["reason"]
 
 
-def test_wall_close_behind_the_start(capsys, tmp_path: Path) -> None:
-    """Regression: a wall 4 cm behind the base (closer than the regions' radius, 5 cm) ended the
-    run "no_corridor" (the start pose seeded the first region) though the way ahead is free:
-    the path's next poses seed it, and the robot must lie in its safe set."""
+@pytest.mark.parametrize("wall", [
+    "center = [-0.35, 0.0, 0.3]\nhalf_sizes = [0.1, 0.3, 0.3]",  # 4 cm behind the base
+    "center = [-0.315, 0.0, 0.3]\nhalf_sizes = [0.1, 0.3, 0.3]",  # 5 mm behind
+    "center = [0.0, 0.32, 0.3]\nhalf_sizes = [0.3, 0.1, 0.3]",  # 2 cm beside
+    "center = [0.0, 0.305, 0.3]\nhalf_sizes = [0.3, 0.1, 0.3]",  # 5 mm beside
+])
+def test_wall_close_to_the_start(capsys, tmp_path: Path, wall: str) -> None:
+    """Regression: a wall closer to the base than the regions' radius (5 cm) ended the run
+    "no_corridor" (the travel grid's start had no free neighbour; the start's edge points could
+    not seed a region) though the robot can drive away: the grid lets the start step to a
+    neighbour keeping the regions' radius, and the first region keeps half the start's
+    clearance."""
     text = ROOM.replace("lower = [3.5, 2.5], upper = [3.75, 2.75]",
-                        "lower = [3.2, 2.2], upper = [3.8, 2.8]") + """
+                        "lower = [3.2, 2.2], upper = [3.8, 2.8]") + f"""
 [[obstacles]]
-center = [-0.35, 0.0, 0.3]
-half_sizes = [0.1, 0.3, 0.3]
+{wall}
 """
     rc, data, csv = run_scene(capsys, tmp_path, text)
     assert rc == 0

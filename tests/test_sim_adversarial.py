@@ -57,8 +57,13 @@ def test_edge_outcomes(tmp_path: Path) -> None:
     start_in_goal = simulate(load(tmp_path, ARM.replace("[3, 2], upper = [3.5, 2.5]",
                                                         "[-0.5, -0.5], upper = [0.5, 0.5]")))
     assert start_in_goal.outcome == "reached" and start_in_goal.ticks == 0
-    cramped = simulate(load(tmp_path, ARM + "[[obstacles]]\ncenter = [0.0, 0.24, 0.3]\n"
-                            "half_sizes = [0.2, 0.02, 0.3]\n"))
+    beside = simulate(load(tmp_path, ARM + "[[obstacles]]\ncenter = [0.0, 0.24, 0.3]\n"
+                           "half_sizes = [0.2, 0.02, 0.3]\n"))
+    assert beside.outcome == "reached" and beside.collisions == 0  # drives away from the wall
+    walls = "".join(f"[[obstacles]]\ncenter = {c}\nhalf_sizes = {h}\n" for c, h in (
+        ("[0.0, 0.23, 0.3]", "[0.4, 0.02, 0.3]"), ("[0.0, -0.23, 0.3]", "[0.4, 0.02, 0.3]"),
+        ("[-0.24, 0.0, 0.3]", "[0.02, 0.4, 0.3]"), ("[0.4, 0.0, 0.3]", "[0.02, 0.4, 0.3]")))
+    cramped = simulate(load(tmp_path, ARM + walls))  # boxed in, 1-4 cm on every side
     assert cramped.outcome == "no_corridor" and "the start itself" in cramped.reason
     rod = load(tmp_path, """
 [robot]
@@ -93,8 +98,10 @@ def test_obstacles_change_under_the_planner() -> None:
     assert step.done and step.outcome == "no_corridor" and "no collision-free path" in step.reason
     beside = Box([q[0], q[1] + 0.26, 0.3], [0.3, 0.02, 0.3])  # 4 cm from the base's side
     planner.update_obstacles((*room.obstacles, beside))
-    step = planner.step(q)
-    assert step.done and step.outcome == "no_corridor" and step.reason
+    step = planner.step(q)  # a corridor that starts by moving away from it
+    assert not step.done and planner.corridor.regions
+    assert planner.corridor.regions[0].safe_set.barrier_values(
+        robot.positions(q), robot.edge_radii).min() >= 0
 
 
 def test_tilted_and_floating_boxes_never_collide() -> None:
