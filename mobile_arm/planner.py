@@ -6,9 +6,12 @@ set switching, one `ReachAvoidPlanner.step(q)` per control tick (simulation and 
    region. A pose is free when the robot's bounding box (every edge point with its radius, in the
    body frame) grown by the corridor radius plus half the largest edge-point move between grid
    neighbours stays clear of every obstacle's footprint (exact separating-axis test) and inside
-   the workspace: consecutive poses then sweep free space, with room for the regions.
+   the workspace by `margin` (a turn of the rod: plus its sweep): consecutive poses then sweep
+   free space, with room for the regions. A start closer than that to a box may step to a
+   neighbour that keeps only ρ (below) from the boxes.
 2. Corridor. Region C_0 is grown by `regions.iris` around the edge points at the first two path
-   poses, with radius ρ = max edge radius + `margin`; the farthest path pose whose edge points
+   poses and the robot where it is, with radius ρ = max edge radius + `margin` (half the
+   robot's clearance when that is less than ρ); the farthest path pose whose edge points
    all lie in it is the overlap pose, whose edge points seed C_1 (with the pose after it), and
    so on until a region holds the path's last pose: consecutive regions share a pose of the
    whole robot. The safe set the filter gets is the region with each obstacle's face moved back
