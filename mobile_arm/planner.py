@@ -187,7 +187,8 @@ def travel_path(
     center, half, z_lo, z_hi = body.footprint(q)
     if len(lower) == 3 and not (z_lo >= lower[2] - FLOOR_DEPTH and z_hi + cfg.margin <= upper[2]):
         return TravelPath(False, f"the robot (z from {z_lo:.3f} to {z_hi:.3f} m with its radii) "
-                          f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]}")
+                          f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]} "
+                          f"with the planner's {cfg.margin:g} m margin")
     step = max(cfg.grid_step, float(np.max(upper[:2] - lower[:2])) / GRID_NODES)
     axes = [_axis(q[i], lower[k], upper[k], step) for k, i in enumerate(body.xy)]
     reach = float(np.linalg.norm(np.abs(center) + half))  # farthest point of the box from xy

@@ -468,3 +468,11 @@ def test_rod_reached_names_the_midpoint(capsys) -> None:
         "workspace": {"lower": [0, 0], "upper": [4, 4]},
         "goal": {"region": {"lower": [2.5, 2.5], "upper": [3.5, 3.5]}}}))
     assert r.outcome == "reached" and r.reason.startswith("midpoint at")
+
+
+def test_low_ceiling_reason_names_the_margin(capsys, tmp_path: Path) -> None:
+    """Regression: a ceiling 1.4 cm above the arm (inside the planner's 2 cm margin) was "the
+    robot does not fit", though it does; the reason names the margin it lacks."""
+    text = ROOM.replace("upper = [4.0, 3.0, 1.2]", "upper = [4.0, 3.0, 0.47]")
+    rc, data, _ = run_scene(capsys, tmp_path, text)
+    assert rc == 2 and data["outcome"] == "no_corridor" and "margin" in data["reason"]
