@@ -116,10 +116,10 @@ def patrol_daemon(robot: MobileArm, settings: Any, world: SimWorld, seconds: flo
 
 
 def stop_latency(robot: MobileArm, settings: Any, width: int, height: int,
-                 rng: random.Random) -> float:
+                 rng: random.Random) -> float | None:
     """One patrol stopped by a stop request 0.2–0.6 s into the navigation: seconds from the
     request to the later of the zero base frame and the arm feed hold (simulators' clocks);
-    inf when either never came."""
+    inf when either never came, None when the run ended (a fault) before the request."""
     with SimWorld(robot, robot.neutral(), OBSTACLES, drivers=settings.drivers) as world:
         daemon = patrol_daemon(robot, settings, world, 30.0, width, height)
         asked: list[float] = []
@@ -137,8 +137,10 @@ def stop_latency(robot: MobileArm, settings: Any, width: int, height: int,
         thread.start()
         daemon.run(handle_signals=False)
         thread.join(timeout=1.0)
-        if not asked:
-            return math.inf
+        if not asked or daemon.supervisor is None or daemon.supervisor.trip_record is None:
+            return None
+        if daemon.supervisor.trip_record.signal is None:  # a fault stopped it first
+            return None
         t = asked[0]
         base = [x for x, v in list(world.base.command_log) if x >= t and not np.any(v)]
         arm = [x for x in world.arm.event_times("rt", "!") if x >= t]
@@ -176,9 +178,11 @@ def run(seconds: float, overrun: float, width: int, height: int, priority: int,
         "wall_s": wall, "safety": safety,
     }
     rng = random.Random(0)
-    latencies = [1e3 * stop_latency(robot, settings, width, height, rng) for _ in range(stops)]
+    measured = [stop_latency(robot, settings, width, height, rng) for _ in range(stops)]
+    latencies = [1e3 * x for x in measured if x is not None]
     out["stop_latency_ms"] = stats(latencies) if latencies else None
-    out["stops"] = stops
+    out["stops"] = len(latencies)
+    out["stops_ended_by_a_fault_first"] = stops - len(latencies)
     out["missed"] = missed(out, latencies)
     med_frame = out["perception_ms_per_frame"]["median"]
     out["tx2_estimate"] = {
@@ -229,7 +233,8 @@ def report(r: dict[str, Any]) -> str:
               f"{tx['perception_max_hz'][1]:.1f}-{tx['perception_max_hz'][0]:.1f} Hz on one core)"]
     if r["stop_latency_ms"] is not None:
         lines.append(f"  stop latency       {ms(r['stop_latency_ms'])} ({r['stops']} stop "
-                     "requests, simulators' clocks)")
+                     f"requests, simulators' clocks; {r['stops_ended_by_a_fault_first']} runs "
+                     "ended by a fault before the request)")
     lines += [f"  MISSED: {m}" for m in r["missed"]] or ["  strict bounds met"]
     return "\n".join(lines)
 

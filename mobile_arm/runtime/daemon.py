@@ -241,7 +241,9 @@ class Daemon:
     def _connect(self) -> None:
         """Open the drivers; from here on the supervisor watches them."""
         self.sm.go(State.CONNECT)
+        before = {t.ident for t in threading.enumerate()}
         self.arm, self.base = self.connect()
+        self._realtime_driver_threads(before)
         self.actuators = Actuators(self.robot, self.arm, self.base, self.period, self.clock)
         self.supervisor = Supervisor(self.cfg, self.period, self.actuators, self.log,
                                      perception_age=self._perception_age,
@@ -251,6 +253,22 @@ class Daemon:
         self.supervisor.start()
         self.log.emit("connected", arm=getattr(self.arm, "port", "?"),
                       base=getattr(self.base, "port", "?"))
+
+    def _realtime_driver_threads(self, before: set[int | None]) -> None:
+        """The drivers' reader threads (those `connect` started) one priority below the loop:
+        the loop waits on their locks, so a normally scheduled one preempted by other work
+        would stall a tick (priority inversion)."""
+        priority = self.cfg.realtime_priority - 1
+        if priority <= 0:
+            return
+        for t in threading.enumerate():
+            if t.ident in before or t.native_id is None:
+                continue
+            try:
+                os.sched_setscheduler(t.native_id, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK,
+                                      os.sched_param(priority))
+            except OSError as e:
+                self.log.emit("realtime", "WARN", thread=t.name, refused=f"{type(e).__name__}: {e}")
 
     def _navigate(self, snap: MapSnapshot) -> Any:
         """Reach-avoid into the goal; returns the planner's last step."""
