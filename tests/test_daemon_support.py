@@ -33,8 +33,10 @@ from perception.frame import Intrinsics
 PERIOD = 0.02
 OBSTACLE = Box.from_yaw(np.array([1.1, 0.0, 0.15]), np.array([0.12, 0.2, 0.15]), 0.2)
 ROOM = Polytope.from_box(np.array([-1.0, -1.0, -0.01]), np.array([0.85, 1.5, 1.2]))
+# Shared CI machines stall threads for a few hundred ms: the drivers' stall timeouts are 0.5 s
+# here (defaults 0.25 / 0.3 s), so that only the injected fault stops a run.
 DRIVERS = DriversConfig(reply_timeout=1.0, banner_timeout=0.5, homing_timeout=5.0,
-                        status_period=PERIOD / 2)
+                        status_period=PERIOD / 2, ack_timeout=0.5, feedback_timeout=0.5)
 
 
 @dataclass
@@ -80,10 +82,10 @@ class GoTo:
 def settings(**daemon: Any) -> Settings:
     """Test settings: a loop overrun is 10 periods (CI machines are shared: the overrun test
     sets its own), perception may take 8 s to start (a spawned worker on a busy machine) and a
-    map may be 1.5 s old (the stall test sets its own), the
+    map may be 1.5 s old (the stall test sets its own) and the state 0.5 s old, the
     loop and the watchdog in the real-time class as on the robot (where permitted)."""
     cfg = {"camera": "synthetic", "perceive_timeout": 8.0, "run_timeout": 10.0, "overrun": 10.0,
-           "perception_timeout": 1.5, "realtime_priority": 10, **daemon}
+           "perception_timeout": 1.5, "state_timeout": 0.5, "realtime_priority": 10, **daemon}
     return Settings(Config(), DaemonConfig(**cfg), DRIVERS, PerceptionConfig())
 
 
