@@ -1,5 +1,6 @@
 """`mobile-arm run` as a process: a bad config fails before anything connects; SIGTERM mid-run
-is a safe stop with exit 143, JSON lines on stdout and the summary on stderr."""
+(SIGHUP, SIGQUIT) is a safe stop with exit 128 + signum, JSON lines on stdout and the summary on
+stderr."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from mobile_arm.scene import random_room
 
@@ -64,7 +66,11 @@ def test_run_without_scene_on_the_robot_is_an_error() -> None:
     assert p.returncode == 1 and "no scene" in err and out == ""
 
 
-def test_sigterm_mid_run_is_a_safe_stop_with_exit_143(tmp_path: Path) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT])
+def test_stop_signal_mid_run_is_a_safe_stop_with_exit_128_plus_signum(tmp_path: Path,
+                                                                     signum: int) -> None:
+    """SIGTERM (143), SIGHUP (129) and SIGQUIT (131) through the command line's own handlers:
+    each a safe stop, never a traceback."""
     cfg = tmp_path / "robot.toml"
     cfg.write_text("[daemon]\noverrun = 5.0\nperception_timeout = 1.5\n"
                    "sim_camera_width = 160\nsim_camera_height = 120\n")
@@ -78,16 +84,17 @@ def test_sigterm_mid_run_is_a_safe_stop_with_exit_143(tmp_path: Path) -> None:
         if lines[-1]["event"] == "replan" or time.monotonic() > deadline:
             break
     time.sleep(0.3)
-    os.kill(p.pid, signal.SIGTERM)
+    os.kill(p.pid, signum)
     rest, err = p.communicate(timeout=60)
     lines += [json.loads(x) for x in rest.splitlines()]
-    assert p.returncode == 143, err
+    assert p.returncode == 128 + signum, err
+    assert "Traceback" not in err
     (stop,) = [x for x in lines if x["event"] == "safe_stop"]
     # One period on the robot; + 100 ms of scheduling on a loaded shared machine (the
     # benchmark holds the strict bound).
     assert stop["source"] == "signal" and stop["latency_ms"] < 20.0 + 100.0, stop
     summary = [x for x in lines if x["event"] == "summary"][-1]
-    assert summary["state"] == "stopped" and summary["exit_code"] == 143
+    assert summary["state"] == "stopped" and summary["exit_code"] == 128 + signum
     assert "mobile-arm run: stopped" in err and "true trajectory" in err
     safety = [x for x in lines if x["event"] == "safety"][-1]
     assert safety["collisions"] == 0
