@@ -173,6 +173,8 @@ class Daemon:
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
         self._tick = 0
         self._logged_images: CameraImages | None = None
+        self._logged_frames = 0
+        self._realtime = False  # the loop runs SCHED_FIFO
 
     # -- the run -------------------------------------------------------------------------------
     def run(self, *, handle_signals: bool = True) -> int:
@@ -183,6 +185,7 @@ class Daemon:
         sys.setswitchinterval(SWITCH_INTERVAL)
         policy = os.sched_getscheduler(0), os.sched_getparam(0)
         refused = realtime(self.cfg.realtime_priority)
+        self._realtime = self.cfg.realtime_priority > 0 and not refused
         if refused:
             self.log.emit("realtime", "WARN", thread="control loop", refused=refused)
         gc_was_enabled = gc.isenabled()
@@ -259,7 +262,7 @@ class Daemon:
         the loop waits on their locks, so a normally scheduled one preempted by other work
         would stall a tick (priority inversion)."""
         priority = self.cfg.realtime_priority - 1
-        if priority <= 0:
+        if priority <= 0 or not self._realtime:
             return
         for t in threading.enumerate():
             if t.ident in before or t.native_id is None:
@@ -573,7 +576,8 @@ class Daemon:
     def _record(self, q: np.ndarray, step: Any, res: Any, safe_set: Any,
                 snap: MapSnapshot) -> None:
         """One tick: the robot at q, the filter, this tick's stage times (ms; `perception` when
-        a frame came back with its images) and that frame; the safe set when it changed."""
+        a new frame came back), the camera when a frame came with its images, the safe set
+        when it changed."""
         if not self._recording:
             return
         rec = self.recorder
@@ -583,14 +587,15 @@ class Daemon:
         if safe_set is not None:
             rec.log_safe_set(safe_set)
         timing = {s: self.stats.wall_ms[s][-1] for s in STAGES[:-1]}
+        if snap.frames != self._logged_frames and "perception" in snap.timing_ms:
+            timing["perception"] = snap.timing_ms["perception"]  # the newest frame's
+        self._logged_frames = snap.frames
+        rec.log_timing(timing)
         images = snap.images
         if images is not None and images is not self._logged_images:
             self._logged_images = images
             rec.log_camera(images.world_T_camera, images.intrinsics, images.color_bgr,
                            images.depth_m, images.mask)
-            if "perception" in snap.timing_ms:
-                timing["perception"] = snap.timing_ms["perception"]
-        rec.log_timing(timing)
 
     def _record_obstacles(self, obstacles: Sequence[Box]) -> None:
         if self._recording:
