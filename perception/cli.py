@@ -196,10 +196,9 @@ def _record(rec: Any, i: int, step: Step, config: PerceptionConfig, line: str) -
     frame = step.frame
     assert frame is not None and step.world_T_camera is not None
     rec.set_time(i, float(frame.timestamp))
-    recording.log_frame(rec.stream, frame, step.world_T_camera,
-                        recording.class_mask(frame.color_bgr, config),
-                        depth_decimation=rec.config.depth_decimation,
-                        jpeg_quality=rec.config.jpeg_quality)
+    if rec.camera_due():  # pose and images at [recording] image_rate_hz, encoded off-thread
+        rec.log_camera(step.world_T_camera, frame.intrinsics, frame.color_bgr, frame.depth_m,
+                       recording.class_mask(frame.color_bgr, config))
     timing = step.detection.timing if step.detection is not None else {}
     recording.log_detection(rec.stream, step.obstacles, step.target,
                             recording.ground_truth(frame, config), timing, line.split("\n")[0])

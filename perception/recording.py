@@ -46,7 +46,7 @@ def log_frame(stream: Any, frame: Frame, world_T_camera: np.ndarray,
     `mask` (H, W) if given, at the stream's current time."""
     k = frame.intrinsics
     rerun_log.log_camera_pose(stream, world_T_camera, (k.fx, k.fy, k.ppx, k.ppy, k.width,
-                                                       k.height))
+                                                       k.height), depth_decimation)
     rerun_log.log_camera_images(stream, frame.color_bgr, frame.depth_m, mask, depth_decimation,
                                 jpeg_quality)
 

@@ -74,10 +74,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"filter: {args.steps} ticks, " + ", ".join(f"{n} {c}" for n, c in statuses.items()))
     print(f"filter step: median {np.median(us):.1f} µs, p99 {np.percentile(us, 99):.1f} µs")
     print(f"smallest edge-point margin over the run: {worst * 1000:.3f} mm")
+    code = _verdict(worst, brakes, args.steps)
+    reason = (f"{len(brakes)} braking ticks" if brakes else "no braking tick") + (
+        f", smallest margin after a step {worst * 1000:.3f} mm")
+    rec.log_outcome("ok" if code == 0 else "fail", reason,
+                    {"ticks": args.steps, "braking_ticks": len(brakes), "min_margin_m": worst})
     rec.close()
     if rec.path is not None:
         print(f"recording written to {rec.path}")
-    return _verdict(worst, brakes, args.steps)
+    return code
 
 
 def _verdict(worst: float, brakes: list[tuple[int, str]], steps: int) -> int:
