@@ -36,12 +36,10 @@ from typing import Any
 import numpy as np
 
 from mobile_arm.config import load_section, require
+from mobile_arm.live import SERVE, SPAWN, add_arguments, parse_live
 
 _log = logging.getLogger(__name__)
 
-SPAWN = "spawn"
-SERVE = "serve"
-DEFAULT_PORT = 9876
 CONNECT_WAIT_S = 1.0  # a viewer must answer within this (rr's spawn already waited for it)
 LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
@@ -70,34 +68,6 @@ class RecordingConfig:
         require("recording", "flush_timeout_s", t, t > 0, "> 0 s")
         m = self.serve_memory_mb
         require("recording", "serve_memory_mb", m, m >= 1, "an integer ≥ 1 (MiB)")
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--record OUT.rrd`` and ``--live [URL]`` to a subcommand's parser."""
-    parser.add_argument("--record", metavar="OUT.rrd", help="write the run as a Rerun recording")
-    parser.add_argument(
-        "--live", nargs="?", const=SPAWN, metavar="URL",
-        help="stream the run to a Rerun viewer: alone, spawn one; with a "
-        "rerun+http://HOST:PORT/proxy URL, connect to a running viewer; with serve[:PORT], "
-        "serve on 127.0.0.1 for a viewer to connect to (rerun --connect URL)",
-    )
-
-
-def parse_live(live: str) -> tuple[str, Any]:
-    """("spawn", port) | ("serve", port) | ("connect", url) for a ``--live`` value."""
-    if live == SPAWN:
-        return SPAWN, DEFAULT_PORT
-    if live == SERVE or live.startswith(f"{SERVE}:"):
-        port = live.partition(":")[2] or str(DEFAULT_PORT)
-        if not port.isdigit() or int(port) > 65535:
-            raise ValueError(f"--live {live}: the port must be an integer in 0..65535")
-        return SERVE, int(port)
-    if live.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-        return "connect", live
-    raise ValueError(
-        f"--live {live!r}: expected nothing (spawn a viewer), serve[:PORT], or a viewer URL "
-        f"rerun+http://HOST:PORT/proxy"
-    )
 
 
 class Recorder:

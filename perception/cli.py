@@ -23,7 +23,7 @@ SOURCES = "synthetic, realsense, a recorded .npz of frames or a RealSense .bag f
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this package's subcommands to the `mobile-arm` parser."""
-    from mobile_arm.recording import add_arguments
+    from mobile_arm.live import add_arguments
 
     p = sub.add_parser(
         "perceive", help="detect obstacles and the target from an RGB-D source",

@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "timing) as a Rerun .rrd file.",
     )
     p.add_argument("--steps", type=count(1), default=2000, help="filter ticks to run")
-    from mobile_arm.recording import add_arguments
+    from mobile_arm.live import add_arguments
 
     add_arguments(p)
     p.set_defaults(run=run)
