@@ -163,7 +163,8 @@ def test_damaged_cache_files_are_rebuilt(arm, cache, pedestal_scene, damage):
     a full disk) raised BadZipFile / EOFError out of Workspace.load and goal_region."""
     pedestal, cube = pedestal_scene
     ws = Workspace.load(arm)
-    g = goal_region(arm, cube.center, [pedestal], LOWER, UPPER, yaw=0.0, target_box=cube)
+    g = goal_region(arm, cube.center, [pedestal], LOWER, UPPER, yaw=0.0, target_box=cube,
+                    spacing=0.05)
     for pattern in ("workspace-*.npz", "goal-*.npz"):
         path = next(cache.glob(pattern))
         path.write_bytes(damage(path.read_bytes()))
@@ -171,10 +172,12 @@ def test_damaged_cache_files_are_rebuilt(arm, cache, pedestal_scene, damage):
     _MEMO.clear()
     again = Workspace.load(arm)
     np.testing.assert_array_equal(again.grid, ws.grid)
-    g2 = goal_region(arm, cube.center, [pedestal], LOWER, UPPER, yaw=0.0, target_box=cube)
+    g2 = goal_region(arm, cube.center, [pedestal], LOWER, UPPER, yaw=0.0, target_box=cube,
+                    spacing=0.05)
     np.testing.assert_array_equal(g2.samples, g.samples)
     _MEMO.clear()  # the rebuilt files are whole again
-    g3 = goal_region(arm, cube.center, [pedestal], LOWER, UPPER, yaw=0.0, target_box=cube)
+    g3 = goal_region(arm, cube.center, [pedestal], LOWER, UPPER, yaw=0.0, target_box=cube,
+                    spacing=0.05)
     np.testing.assert_array_equal(g3.samples, g.samples)
 
 
