@@ -289,3 +289,36 @@ def test_task_targets_on_the_floor_inside_the_pedestal_or_walled_in(cache):
         out = run_grasp_task(room, config=config)
         assert out["outcome"] == "unreachable" and says in out["reason"], out["reason"]
         assert out["ticks"] == 0 and out["collisions"] == 0 and not out["goal_region"]["reachable"]
+
+
+# -- camera → world, against the DH product and the config's camera pose --------------------
+def _rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return (np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+            @ np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+            @ np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]]))
+
+
+def test_camera_points_to_world_and_arm_by_an_independent_product(robot):
+    from mobile_arm.camera import camera_to_arm, camera_to_world
+
+    rc, rng = RobotConfig(), np.random.default_rng(8)
+    C = np.eye(4)
+    C[:3, :3], C[:3, 3] = _rpy(*rc.camera_rpy), rc.camera_xyz
+    for _ in range(50):
+        q = robot.random_configuration(rng)
+        arm_T = np.eye(4)
+        for row, th in zip(MIROBOT_DH[:3], q[3:6], strict=True):
+            arm_T = arm_T @ dh_transform(row.alpha, row.a, th + row.theta_offset, row.b)
+        arm_T = arm_T @ C
+        world_T = np.eye(4)
+        c, s = math.cos(q[2]), math.sin(q[2])
+        world_T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        world_T[:3, 3] = (q[0] + c * rc.arm_mount[0], q[1] + s * rc.arm_mount[0], rc.arm_mount[2])
+        world_T = world_T @ arm_T
+        pts = rng.normal(size=(4, 3))
+        np.testing.assert_allclose(camera_to_arm(robot, q, pts),
+                                   pts @ arm_T[:3, :3].T + arm_T[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(camera_to_world(robot, q, pts),
+                                   pts @ world_T[:3, :3].T + world_T[:3, 3], atol=1e-12)
