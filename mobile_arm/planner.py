@@ -3,9 +3,10 @@ set switching, one `ReachAvoidPlanner.step(q)` per control tick (simulation and 
 
 1. Travel path. The robot in its travel posture (the arm as it starts) is moved over a grid of
    base poses (x, y; and the heading θ for the rod) by a breadth-first search from the goal
-   region. A pose is free when the robot's bounding box (every edge point with its radius, in the
-   body frame) grown by the corridor radius plus half the largest edge-point move between grid
-   neighbours stays clear of every obstacle's footprint (exact separating-axis test) and inside
+   region. A pose is free when, for every obstacle, the bounding box (in the body frame, with
+   the edge points' radii) of the robot's bodies within the obstacle's height range, grown by
+   the corridor radius plus half the largest edge-point move between grid neighbours, stays
+   clear of the obstacle's footprint (exact separating-axis test), and the robot is inside
    the workspace by `margin` (a turn of the rod: plus its sweep): consecutive poses then sweep
    free space, with room for the regions. A start closer than that to a box may step to a
    neighbour that keeps only ρ (below) from the boxes.
@@ -150,13 +151,26 @@ class _Body:
     def footprint(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Bounding box of the edge points with their radii in the body frame at q: (centre
         (2,) and half sizes (2,) in the plane, z range lo, hi)."""
+        parts = self.parts(q)
+        lo, hi = parts[:, 0:2].min(axis=0), parts[:, 2:4].max(axis=0)
+        return (lo + hi) / 2, (hi - lo) / 2, float(parts[:, 4].min()), float(parts[:, 5].max())
+
+    def parts(self, q: np.ndarray) -> np.ndarray:
+        """(p, 6) bounding boxes in the body frame at q of the robot's bodies (each link, each
+        box of corner points, each other edge point), with the edge points' radii: x lo, y lo,
+        x hi, y hi, z lo, z hi (m). A body's points are in its box, so an obstacle out of a
+        body's height range is clear of that body."""
         P = self.robot.positions(q)
         c, s = math.cos(self.yaw(q)), math.sin(self.yaw(q))
         local = (P[:, :2] - q[self.xy]) @ np.array([[c, -s], [s, c]])
         r = self.robot.edge_radii[:, None]
-        lo, hi = (local - r).min(axis=0), (local + r).max(axis=0)
         z = P[:, 2:3] if P.shape[1] > 2 else np.zeros((len(P), 1))
-        return (lo + hi) / 2, (hi - lo) / 2, float((z - r).min()), float((z + r).max())
+        groups = [np.array(link) for link in self.robot.links]
+        groups += [np.asarray(idx) for idx in self.robot.boxes.values()]
+        used = set(np.concatenate(groups).tolist()) if groups else set()
+        groups += [np.array([k]) for k in range(len(P)) if k not in used]
+        return np.array([np.r_[(local[g] - r[g]).min(axis=0), (local[g] + r[g]).max(axis=0),
+                               (z[g] - r[g]).min(), (z[g] + r[g]).max()] for g in groups])
 
 
 # -- travel path ----------------------------------------------------------------------------------
@@ -204,8 +218,8 @@ def travel_path(
     # The workspace is convex: a translation between two poses inside it stays inside, so only
     # a turn (the rod's heading steps) needs room beyond `margin` at the bounds.
     room = cfg.margin + (0.0 if body.heading is None else reach * cfg.heading_step / 2)
-    free = _free_poses(axes, center, half, (z_lo, z_hi), clearance, room, obstacles, lower,
-                       upper)
+    parts = body.parts(q)
+    free = _free_poses(axes, center, half, parts, clearance, room, obstacles, lower, upper)
     here = [q[i] for i in body.xy] + [body.yaw(q)]
     start = tuple(int(np.argmin(np.abs(a - x))) for a, x in zip(axes, here, strict=True))
     cramped = "" if free[start] else (
@@ -213,7 +227,7 @@ def travel_path(
         "robot's bounding box, of an obstacle or the workspace bounds)")
     if not free[start]:  # the robot is there (coal checks its real clearance): let it step
         # to a neighbour that keeps only the regions' radius, without the sweep allowance
-        tight = _free_poses(axes, center, half, (z_lo, z_hi), body.radius + cfg.margin, room,
+        tight = _free_poses(axes, center, half, parts, body.radius + cfg.margin, room,
                             obstacles, lower, upper)
         near = np.zeros_like(free)
         near[start] = True
@@ -285,25 +299,28 @@ def _footprints(obstacles: Sequence[Box]) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def _free_poses(axes: list[np.ndarray], center: np.ndarray, half: np.ndarray,
-                z_range: tuple[float, float], clearance: float, room: float,
-                obstacles: Sequence[Box], lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+                parts: np.ndarray, clearance: float, room: float, obstacles: Sequence[Box],
+                lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Bool grid (nx, ny, nh) over axes x (nx,), y (ny,), heading (nh,): the rectangle
     (`center`, `half` in the body frame) at that pose grown by `room` inside the workspace, and
-    grown by `clearance` disjoint from every obstacle footprint it meets in height (separating
-    axes, exact)."""
+    for every obstacle the rectangle around the `parts` (Body.parts) within its height range
+    (± clearance), grown by `clearance`, disjoint from its footprint (separating axes, exact)."""
     x, y = axes[0][:, None, None], axes[1][None, :, None]
     c, s = np.cos(axes[2]), np.sin(axes[2])
     R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (nh, 2, 2)
     offset = R @ center  # (nh, 2)
     extent = np.abs(R) @ (half + room)  # (nh, 2) half widths along x, y
-    half = half + clearance
     free = ((x + offset[:, 0] - extent[:, 0] >= lower[0]) & (x + offset[:, 0] + extent[:, 0]
             <= upper[0]) & (y + offset[:, 1] - extent[:, 1] >= lower[1])
             & (y + offset[:, 1] + extent[:, 1] <= upper[1]))
     oc, oh, oR, oz = _footprints(obstacles)
     for j in range(len(oc)):
-        if oz[j, 0] > z_range[1] + clearance or oz[j, 1] < z_range[0] - clearance:
-            continue  # above or below the robot
+        near = parts[(parts[:, 4] <= oz[j, 1] + clearance) & (parts[:, 5] >= oz[j, 0] - clearance)]
+        if not len(near):
+            continue  # above or below every body of the robot
+        lo, hi = near[:, 0:2].min(axis=0), near[:, 2:4].max(axis=0)
+        offset = R @ ((lo + hi) / 2)  # (nh, 2)
+        half = (hi - lo) / 2 + clearance
         # Separating axes (nh, 4, 2): the robot's two and the obstacle's two.
         axis = np.concatenate([np.swapaxes(R, 1, 2), np.broadcast_to(oR[j].T, R.shape)], 1)
         reach = np.abs(axis @ R) @ half + np.abs(axis @ oR[j]) @ oh[j]  # (nh, 4)

@@ -476,3 +476,28 @@ def test_low_ceiling_reason_names_the_margin(capsys, tmp_path: Path) -> None:
     text = ROOM.replace("upper = [4.0, 3.0, 1.2]", "upper = [4.0, 3.0, 0.47]")
     rc, data, _ = run_scene(capsys, tmp_path, text)
     assert rc == 2 and data["outcome"] == "no_corridor" and "margin" in data["reason"]
+
+
+def test_base_passes_under_floating_boxes(capsys, tmp_path: Path) -> None:
+    """Regression: the travel grid treated the robot as one prism from the floor to the arm's
+    top, so two floating boxes (z 0.35..0.65 m) leaving a 0.4 m gap at arm height blocked a
+    robot whose 0.2 m tall base passes under them (0.15 m) and whose arm fits the gap: each
+    obstacle is now tested against the bodies within its height range."""
+    text = """
+[robot]
+joints = ["J1", "J2"]
+[workspace]
+lower = [-0.5, -1.0, -0.01]
+upper = [4.0, 1.0, 1.0]
+[goal]
+region = { lower = [3.0, -0.3], upper = [3.6, 0.3] }
+[[obstacles]]
+center = [1.6, 0.6, 0.5]
+half_sizes = [0.3, 0.4, 0.15]
+[[obstacles]]
+center = [1.6, -0.6, 0.5]
+half_sizes = [0.3, 0.4, 0.15]
+"""
+    rc, data, csv = run_scene(capsys, tmp_path, text)
+    assert rc == 0
+    assert_safe_and_reached(data, csv, text)
