@@ -501,3 +501,70 @@ half_sizes = [0.3, 0.4, 0.15]
     rc, data, csv = run_scene(capsys, tmp_path, text)
     assert rc == 0
     assert_safe_and_reached(data, csv, text)
+
+
+# -- regions: an exact checker (quadprog distance from the polytope to each box) ------------------
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    w, x, y, z = (q := rng.normal(size=4)) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def polytope_box_distance(A: np.ndarray, b: np.ndarray, box) -> float:
+    """min ‖x − y‖ over A x ≤ b and y in the box (y = c + R u, |u| ≤ h), by quadprog."""
+    import quadprog
+
+    n = A.shape[1]
+    M = np.hstack([np.eye(n), -box.rotation])
+    G = 2 * M.T @ M + 1e-10 * np.eye(2 * n)
+    C = np.vstack([np.hstack([-A, np.zeros((len(b), n))]),
+                   np.hstack([np.zeros((n, n)), np.eye(n)]),
+                   np.hstack([np.zeros((n, n)), -np.eye(n)])])
+    bounds = np.concatenate([-b, -box.half_sizes, -box.half_sizes])
+    z = quadprog.solve_qp(G, 2 * M.T @ box.center, C.T, bounds, 0)[0]
+    return float(np.linalg.norm(M @ z - box.center))
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_iris_against_an_exact_checker(n: int) -> None:
+    """Seeded scenes of rotated boxes (any 3-D rotation, slivers), 1-4 seeds, radius 0..0.2:
+    every region holds its seeds, keeps ≥ radius from every box (exact QP distance), holds
+    its ellipsoid, lies in the bounds; or the seeds' hull provably meets a box (ValueError)."""
+    from mobile_arm.box import Box
+    from mobile_arm.regions import iris
+
+    lo, hi = np.zeros(n), np.full(n, 4.0)
+    built = 0
+    for seed in range(25):
+        rng = np.random.default_rng(seed)
+        radius = [0.0, 0.05, 0.2][seed % 3]
+        boxes = []
+        for _ in range(8 + seed % 10):
+            h = rng.uniform(0.05, 0.6, n)
+            if rng.random() < 0.2:
+                h[rng.integers(n)] = rng.uniform(1e-4, 1e-2)
+            R = _random_rotation(rng) if n == 3 else _rot(2, rng.uniform(-3, 3))[:2, :2]
+            boxes.append(Box(rng.uniform(0, 4, n), h, R))
+        seeds: list[np.ndarray] = []
+        while len(seeds) < 1 + seed % 4:
+            p = rng.uniform(0.01, 3.99, n) if not seeds else seeds[0] + rng.normal(0, 0.15, n)
+            if (np.all((p > lo) & (p < hi))
+                    and all(b.distance(p[None])[0] > radius + 1e-6 for b in boxes)):
+                seeds.append(p)
+        S = np.array(seeds)
+        try:
+            region = iris(boxes, S, lo, hi, radius)
+        except ValueError as e:
+            assert "hull" in str(e)
+            continue
+        built += 1
+        assert region.contains(S).all()
+        for box in boxes:
+            assert polytope_box_distance(region.A, region.b, box) >= radius - 1e-7
+        np.testing.assert_allclose(np.linalg.norm(region.A, axis=1), 1.0, atol=1e-9)
+        reach = np.linalg.norm(region.C @ region.A.T, axis=0) + region.A @ region.d
+        assert np.all(reach <= region.b + 1e-7)
+        verts = region.vertices()
+        assert np.all(verts >= lo - 1e-7) and np.all(verts <= hi + 1e-7)
+    assert built >= 20
