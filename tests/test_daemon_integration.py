@@ -23,12 +23,13 @@ from tests.test_daemon_recording import texts
 @pytest.fixture(scope="module")
 def settings():
     s = load_settings(None)
-    # Shared CI machines stall threads: here a loop overrun is 15 periods and the state may be
-    # 0.5 s old (the fault tests check both watchdogs with their own limits), and a frame may
-    # take a while.
+    # Shared CI machines stall threads: here a loop overrun is 15 periods and the state, a
+    # streamed line's acknowledgement and the base feedback may be 0.5 s late (the fault tests
+    # check these watchdogs with their own limits), and a frame may take a while.
     return replace(s, daemon=replace(s.daemon, overrun=15.0, state_timeout=0.5, run_timeout=60.0,
                                      realtime_priority=10, perception_timeout=1.5,
-                                     sim_camera_width=240, sim_camera_height=180))
+                                     sim_camera_width=240, sim_camera_height=180),
+                   drivers=replace(s.drivers, ack_timeout=0.5, feedback_timeout=0.5))
 
 
 def test_run_sim_reaches_the_goal_region_without_collision(robot: MobileArm, settings,
@@ -68,8 +69,9 @@ def test_run_sim_grasps_the_target_without_collision(robot: MobileArm, settings)
     core = Config(robot=RobotConfig(tool_offset=0.05))
     gripper = MobileArm.load(config=core)
     out = io.StringIO()
-    result = launch(gripper, grasp_room(0, core), replace(settings, core=core), sim=True,
-                    grasp=True, stream=out)
+    scene = grasp_room(0, core)
+    result = launch(gripper, scene, replace(settings, core=core), sim=True, grasp=True,
+                    stream=out)
     lines = [json.loads(x) for x in out.getvalue().splitlines()]
     states = [x["to"] for x in lines if x["event"] == "state"]
     assert result.exit_code == ExitCode.DONE, result.screen()
@@ -78,3 +80,8 @@ def test_run_sim_grasps_the_target_without_collision(robot: MobileArm, settings)
     assert result.safety["collisions"] == 0 and result.safety["min_clearance_m"] > 0
     (target,) = [x for x in lines if x["event"] == "target"]
     assert target["source"] == "perception"
+    # The tool point inside the true target (between the fingers), from the joint angles and
+    # odometry the hardware reported; the perceived target is about 1 cm off the true one.
+    q_end = np.array([x for x in lines if x["event"] == "phase_end"][-1]["q"])
+    tool = gripper.frame_pose("tool", q_end)[:3, 3]
+    assert scene.target_box.contains(tool[None])[0], (tool, scene.target_box.center)

@@ -26,7 +26,7 @@ from mobile_arm.runtime.safety import ARM_JOINTS
 from mobile_arm.urdf import BASE_JOINTS
 
 POSTURE_TOL = 2e-3  # rad: a phase ends when every arm joint is this close to its posture
-DOCK_TOL = 0.01  # m, rad: docking ends when the base is this close to the dock pose
+DOCK_TOL = 0.003  # m, rad: docking ends when the base is this close to the dock pose
 APPROACH_SAMPLES = 6  # postures between pre-grasp and grasp seeding the approach's safe set
 
 
