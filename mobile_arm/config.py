@@ -73,7 +73,7 @@ class RobotConfig:
     camera_size: tuple[float, float, float] = (0.090, 0.025, 0.025)
     # Gripper box (m): x and y across the J6 frame, and its length beyond J6 (away from J5).
     tool_size: tuple[float, float, float] = (0.05, 0.03, 0.06)
-    tool_offset: float = 0.0  # tool frame beyond J6 (away from J5, along −z6), m
+    tool_offset: float = 0.05  # tool point beyond J6 (along −z6), between the fingers (m)
     protect: str = "whole_robot"  # "whole_robot" | "paper"
 
     def __post_init__(self) -> None:

@@ -26,7 +26,7 @@ def ws(robot, tmp_path_factory):
     return Workspace.load(robot, cache=tmp_path_factory.mktemp("ws"))
 
 
-def dh_tool(theta: np.ndarray, tool_offset: float = 0.0) -> np.ndarray:
+def dh_tool(theta: np.ndarray, tool_offset: float = RobotConfig().tool_offset) -> np.ndarray:
     """Tool point in the arm-base frame from the paper's table: Π T_i(θ_i), then the flange
     (J6 origin) and the tool offset along −z6."""
     T = np.eye(4)
@@ -113,7 +113,7 @@ def test_cache_on_disk_keyed_by_geometry(robot, cache):
     assert again is not ws and again.key == ws.key
     np.testing.assert_array_equal(again.grid, ws.grid)
     # A different tool offset is a different workspace, in its own file.
-    other = MobileArm.load(config=Config(robot=RobotConfig(tool_offset=0.05)))
+    other = MobileArm.load(config=Config(robot=RobotConfig(tool_offset=0.0)))
     ws2 = Workspace.load(other)
     assert ws2.key != ws.key and len(list(cache.glob("workspace-*.npz"))) == 2
     # The resolution is part of the key.

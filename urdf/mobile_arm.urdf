@@ -51,7 +51,7 @@
   <link name="camera"><inertial><mass value="0.001"/><origin xyz="0 0 0" rpy="0 0 0"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>
   <joint name="camera_joint" type="fixed"><parent link="link3"/><child link="camera"/><origin xyz="0.045 0.06 0" rpy="-2.0943951023931953 1.5707963267948963 0"/></joint>
   <link name="tool"><inertial><mass value="0.001"/><origin xyz="0 0 0" rpy="0 0 0"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>
-  <joint name="tool_joint" type="fixed"><parent link="link6"/><child link="tool"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
+  <joint name="tool_joint" type="fixed"><parent link="link6"/><child link="tool"/><origin xyz="0 0 -0.05" rpy="0 0 0"/></joint>
   <link name="camera_corner_0"><inertial><mass value="0.001"/><origin xyz="0 0 0" rpy="0 0 0"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>
   <joint name="camera_corner_0_joint" type="fixed"><parent link="camera"/><child link="camera_corner_0"/><origin xyz="0.045 0.0125 -0.025" rpy="0 0 0"/></joint>
   <link name="camera_corner_1"><inertial><mass value="0.001"/><origin xyz="0 0 0" rpy="0 0 0"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link>
