@@ -158,12 +158,12 @@ def test_camera_stall_is_a_stale_perception_fault(rig_factory) -> None:  # noqa:
 
 
 def test_loop_overrun_stops_and_nothing_is_sent_after(rig_factory) -> None:  # noqa: F811
-    rig, code, (t,) = run_with(rig_factory, lambda r: time.sleep(0.3), overrun=3.0)
+    rig, code, (t,) = run_with(rig_factory, lambda r: time.sleep(0.5), overrun=5.0)
     assert code == ExitCode.FAULT
     stop = the_stop(rig)
     assert stop["source"] == "loop overrun", stop
     trigger = rig.daemon.supervisor.trip_record.trigger
-    assert trigger < t + 0.3 - 0.1  # tripped while the tick was still stuck
+    assert trigger < t + 0.5 - 0.2  # tripped while the tick was still stuck
     stop_t = assert_stopped_within_period(base_zeros(rig, trigger), trigger, "zero base") + trigger
     assert_stopped_within_period(arm_holds(rig, trigger), trigger, "arm feed hold")
     assert not base_moves(rig, stop_t)

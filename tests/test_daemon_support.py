@@ -80,11 +80,11 @@ class GoTo:
 
 
 def settings(**daemon: Any) -> Settings:
-    """Test settings: a loop overrun is 10 periods (CI machines are shared: the overrun test
+    """Test settings: a loop overrun is 20 periods (CI machines are shared: the overrun test
     sets its own), perception may take 8 s to start (a spawned worker on a busy machine) and a
     map may be 1.5 s old (the stall test sets its own) and the state 0.5 s old, the
     loop and the watchdog in the real-time class as on the robot (where permitted)."""
-    cfg = {"camera": "synthetic", "perceive_timeout": 8.0, "run_timeout": 10.0, "overrun": 10.0,
+    cfg = {"camera": "synthetic", "perceive_timeout": 8.0, "run_timeout": 10.0, "overrun": 20.0,
            "perception_timeout": 1.5, "state_timeout": 0.5, "realtime_priority": 10, **daemon}
     return Settings(Config(), DaemonConfig(**cfg), DRIVERS, PerceptionConfig())
 

@@ -72,12 +72,14 @@ class Mission:
     (target: the best estimate of the grasp target, or None); `grasper(q, obstacles, target,
     last_step)` the grasp controller after the goal is reached (None: the mission ends in the
     goal region). `target` (3,) is where the target is expected (the scene's): the camera's
-    measurement replaces it when it lies within `TARGET_SHIFT` of it."""
+    measurement replaces it when it lies within `TARGET_SHIFT` of it. `target_box` is the
+    expected target's box (the support under it is cut below it when the camera's is not used)."""
 
     start_pose: np.ndarray
     navigator: Callable[[Sequence[Box], np.ndarray | None], Controller]
     grasper: Callable[[np.ndarray, Sequence[Box], np.ndarray, Any], Controller] | None = None
     target: np.ndarray | None = None
+    target_box: Box | None = None
 
     def best_target(self, seen: np.ndarray | None) -> tuple[np.ndarray | None, str]:
         """(target, source): the camera's if it agrees with the expected one, else that."""
@@ -278,7 +280,7 @@ class Daemon:
         assert self.supervisor is not None
         target = self.mission.best_target(snap.target)[0]
         navigator = self.mission.navigator(snap.obstacles, target)
-        self._record_goal(navigator, target)
+        self._record_goal(navigator, target, snap)
         self.read_state()  # building the planner may have taken a while
         self.sm.go(State.NAVIGATE, f"{len(snap.obstacles)} obstacles in the map")
         self.supervisor.moving = True
@@ -295,9 +297,10 @@ class Daemon:
         if target is None:
             raise Fault("perception", "the grasp target was not seen from the goal region")
         self.log.emit("target", point=target, source=source, seen=snap.target)
+        tbox = snap.target_box if source == "perception" else self.mission.target_box
         obstacles = snap.obstacles
-        if source == "perception" and snap.target_box is not None:
-            obstacles = below(obstacles, snap.target_box, measured=snap.measured)
+        if tbox is not None:
+            obstacles = below(obstacles, tbox, measured=snap.measured)
         grasp = self.mission.grasper(self.q, obstacles, target, reached)
         self.read_state()
         self.supervisor.moving = True
@@ -608,11 +611,21 @@ class Daemon:
         if self._recording and corridor is not None:
             self.recorder.log_corridor([r.safe_set for r in corridor.regions])
 
-    def _record_goal(self, navigator: Controller, target: np.ndarray | None) -> None:
-        """The navigation's goal region (base x, y) and the grasp target, if any."""
+    def _record_goal(self, navigator: Controller, target: np.ndarray | None,
+                     snap: MapSnapshot) -> None:
+        """The navigation's goal region (base x, y) and the grasp target, if any; also the
+        robot and the camera before the first tick (their first logging starts the recorder's
+        threads and imports: not inside a tick)."""
         if not self._recording:
             return
         self.recorder.set_time(self._tick, self._tick * self.period)
+        if self.q is not None:
+            self.recorder.log_robot(self.robot, self.q)
+        images = snap.images
+        if images is not None:
+            self._logged_images = images
+            self.recorder.log_camera(images.world_T_camera, images.intrinsics, images.color_bgr,
+                                     images.depth_m, images.mask)
         goal = getattr(navigator, "goal", None)
         if isinstance(goal, Goal):
             self.recorder.log_goal_region(goal)

@@ -57,7 +57,7 @@ def scene_mission(robot: MobileArm, scene: Scene, settings: Settings, *,
 
     target = None if scene.goal_target is None else np.asarray(scene.goal_target, float)
     wants_grasp = grasp and target is not None
-    return Mission(start, navigator, grasper if wants_grasp else None, target)
+    return Mission(start, navigator, grasper if wants_grasp else None, target, scene.target_box)
 
 
 def scene_goal(robot: MobileArm, scene: Scene, obstacles: Sequence[Box],
