@@ -59,7 +59,7 @@ def run_grasp_task(
     if recording is not None:
         recording.set_time(0, 0.0)
         recording.log_target(target)
-    region, dock, staging = _plan(robot, scene, target, others, tbox, config, cfg)
+    region, dock, staging = plan_grasp(robot, scene, target, others, tbox, config, cfg)
     if not region.reachable:
         return _unreachable(scene, robot, region, recording)
     if recording is not None:
@@ -92,9 +92,9 @@ def run_grasp_task(
     return _finish(out, trajectory, robot, target, grasp.target_source, recording)
 
 
-def _plan(robot: MobileArm, scene: Scene, target: np.ndarray, others: list[Box],
-          tbox: Box | None, config: Config, cfg: GraspConfig,
-          ) -> tuple[GoalRegion, np.ndarray, Goal | None]:
+def plan_grasp(robot: MobileArm, scene: Scene, target: np.ndarray, others: list[Box],
+               tbox: Box | None, config: Config, cfg: GraspConfig,
+               ) -> tuple[GoalRegion, np.ndarray, Goal | None]:
     """X_goal, the dock pose in it and the navigation's staging goal. The base yaw at the start
     first, then the three other quarter turns (the dock turns the base), until the planner
     finds a travel path to the staging square; the first reachable region when none does."""

@@ -19,6 +19,10 @@ from mobile_arm.config import MecanumConfig
 WHEELS = ("A", "B", "C", "D")
 
 
+#: Rim-speed excess (m/s) that is rounding, not saturation: far below the int16 mm/s frames.
+RIM_SPEED_TOL = 1e-6
+
+
 @dataclass(frozen=True)
 class MecanumKinematics:
     """Wheel-speed map of a four-Mecanum-wheel base."""
@@ -60,12 +64,13 @@ class MecanumKinematics:
             ]
         )
 
-    def within_limit(self, body_velocity: np.ndarray, tol: float = 1e-9) -> bool:
-        """True when every rim speed is within ±max_wheel_speed."""
+    def within_limit(self, body_velocity: np.ndarray, tol: float = RIM_SPEED_TOL) -> bool:
+        """True when every rim speed is within ±max_wheel_speed (+ `tol`, m/s)."""
         return bool(np.all(np.abs(self.wheel_speeds(body_velocity)) <= self.max_wheel_speed + tol))
 
-    def saturate(self, body_velocity: np.ndarray) -> np.ndarray:
-        """Scale (3,) body velocity down uniformly so every rim speed is within the limit."""
+    def saturate(self, body_velocity: np.ndarray, tol: float = RIM_SPEED_TOL) -> np.ndarray:
+        """Scale (3,) body velocity down uniformly so every rim speed is within the limit; a
+        command over it by at most `tol` (m/s, rounding of a filtered command) is returned as is."""
         v = np.asarray(body_velocity, dtype=float)
         peak = float(np.max(np.abs(self.wheel_speeds(v))))
-        return v if peak <= self.max_wheel_speed else v * (self.max_wheel_speed / peak)
+        return v if peak <= self.max_wheel_speed + tol else v * (self.max_wheel_speed / peak)

@@ -37,6 +37,15 @@ def test_saturation_scales_uniformly_to_the_limit(mk: MecanumKinematics) -> None
     np.testing.assert_array_equal(mk.saturate(small), small)
 
 
+def test_a_filtered_command_at_the_limit_is_not_saturation(mk: MecanumKinematics) -> None:
+    """The filter's answer meets the rim-speed rows to rounding; a 1e-12 m/s excess is no
+    saturation (the daemon printed a notice every tick at the limit)."""
+    at_limit = np.array([0.3704, 0.2296, 0.0])
+    at_limit *= 0.6 / np.max(np.abs(mk.wheel_speeds(at_limit))) * (1 + 1e-12)
+    assert mk.saturate(at_limit) is at_limit
+    assert mk.saturate(at_limit * 1.01) is not at_limit
+
+
 @pytest.mark.parametrize(
     "field", ["half_wheelbase", "half_track", "wheel_radius", "max_wheel_speed"]
 )

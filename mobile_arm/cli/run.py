@@ -17,6 +17,8 @@ import argparse
 import sys
 from typing import Any
 
+from mobile_arm.live import add_arguments
+
 DESCRIPTION = (
     "The onboard daemon: camera, obstacle map, planner, safety filter and drivers at the "
     "filter's rate. On the robot it uses the configured serial ports and camera; with --sim "
@@ -36,8 +38,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="scene file (default: [daemon] scene; with --sim a seeded grasp room)")
     p.add_argument("--seed", type=int, default=0, help="seed of the built-in --sim scene")
     p.add_argument("--no-grasp", action="store_true", help="end in the goal region")
-    from mobile_arm.recording import add_arguments
-
     add_arguments(p)
     p.set_defaults(run=run)
 

@@ -70,12 +70,12 @@ def scene_goal(robot: MobileArm, scene: Scene, obstacles: Sequence[Box],
         return Goal.from_box(*scene.goal_region), None
     if target is None:
         raise ValueError("no grasp target: no goal region to plan into")
-    from mobile_arm.grasp_task import _plan
+    from mobile_arm.grasp_task import plan_grasp
 
     cfg = load_section("grasp", GraspConfig, settings.source)
     t = np.asarray(target, float)
     seen = replace(scene, obstacles=tuple(obstacles))
-    region, dock, staging = _plan(robot, seen, t, list(obstacles), None, settings.core, cfg)
+    region, dock, staging = plan_grasp(robot, seen, t, list(obstacles), None, settings.core, cfg)
     if not region.reachable or staging is None:
         raise ValueError(f"no base pose reaches the target {np.round(t, 3).tolist()}: "
                          f"{region.reason}")
