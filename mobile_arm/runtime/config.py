@@ -39,7 +39,10 @@ class DaemonConfig:
     perception_timeout: float = 0.5  # obstacle map older than this while moving: fault (s)
     state_timeout: float = 0.25  # arm status or base feedback older than this: fault (s)
     state_jump: float = 0.05  # reported q moving more than this beyond 2 v_max dt per tick (m, rad)
-    overrun: float = 1.5  # a tick still running this many periods after its start: fault
+    # A tick still running this many periods after its start: fault. Up to 2 the last command,
+    # held 2 dt, stays within the filter's margin (A (2 dt)² / 2 ≤ 2.6 mm < 3.5 mm) and its
+    # barrier (2 γ dt ≤ 1); 1.5 faulted `run --sim` on its own simulators' GIL contention.
+    overrun: float = 2.0
     brake_timeout: float = 1.0  # the filter braking this long without recovering: fault (s)
     perceive_timeout: float = 5.0  # wait for the first fresh obstacle map (and target) (s)
     run_timeout: float = 120.0  # navigate + grasp must be done within this (s)
