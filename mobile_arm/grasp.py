@@ -535,7 +535,8 @@ def run_grasp(
     if err > cfg.grasp_tolerance:
         return run.end("missed", f"the tool stopped {err * 1000:.1f} mm from the target "
                        f"(tolerance {cfg.grasp_tolerance * 1000:.1f} mm)")
-    return run.end("grasped", f"tool {err * 1000:.2f} mm from the target, gripper closed")
+    return run.end("grasped", f"tool {err * 1000:.2f} mm from the target point it aimed at, "
+                   "gripper closed")
 
 
 def _straight_line(ik: GraspIK, start: np.ndarray, end: np.ndarray, q_start: np.ndarray,

@@ -42,8 +42,10 @@ STAGING_HALF = 0.15  # m: ... as a square of this half side
 
 def run_grasp_task(
     scene: Scene, *, config: Config | None = None, recorder: Any = None, perceive: bool = True,
+    progress: Any = None,
 ) -> dict[str, Any]:
-    """Reach and grasp `scene.goal_target`; the run's JSON plus `trajectory` (see module)."""
+    """Reach and grasp `scene.goal_target`; the run's JSON plus `trajectory` (see module).
+    `progress(tick, q, plan)` is called during the navigation, as by `sim.simulate`."""
     config = config or Config()
     if scene.kind != "mobile_arm" or tuple(scene.joints) != ARM:
         raise ValueError(f"the grasp task needs the full mobile arm; scene {scene.name} has "
@@ -64,7 +66,7 @@ def run_grasp_task(
         return _unreachable(scene, robot, region, recording)
     if recording is not None:
         recording.log_goal_region(region, poses=region.samples)
-    nav = simulate(scene, config=config, recorder=recorder, goal=staging)
+    nav = simulate(scene, config=config, recorder=recorder, goal=staging, progress=progress)
     out = nav.to_json()
     out.update(task="grasp", goal_region=_region_json(region),
                navigation={"outcome": nav.outcome, "reason": nav.reason, "ticks": nav.ticks},

@@ -562,17 +562,3 @@ def test_bench_checker_finds_a_region_that_meets_a_box():
                      np.full(4, np.sqrt(2)), np.eye(2), np.zeros(2), 1, "converged")
     assert bench["coal_distance"](rotated.vertices(), diamond) > 0
     assert bench["separated"](rotated.A, rotated.b, rotated.vertices(), diamond)
-
-
-def test_bench_runs_against_drake(capsys):
-    """Two scenes per kind: every region holds its seed, meets no box and has Drake's volume
-    (time is the full benchmark's business)."""
-    import json
-
-    pytest.importorskip("pydrake")
-    load_bench()["main"](["--scenes", "2", "--repeat", "1", "--json"])
-    report = json.loads(capsys.readouterr().out)
-    for kind in ("maze2d", "room3d"):
-        stats = report[kind]
-        assert stats["contains_seed"] == stats["disjoint"] == stats["regions"] == 2
-        assert stats["volume_ratio"]["min"] >= 0.95

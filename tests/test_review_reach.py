@@ -79,22 +79,6 @@ def test_sim_cli_module_builds_its_parser_with_the_standard_library_only() -> No
     assert out.stdout.strip() == "[]"
 
 
-def test_recording_arguments_match_the_recorder() -> None:
-    """The light --record/--live of `sim`/`demo` are exactly those of recording.add_arguments."""
-    import argparse
-
-    from mobile_arm.cli.sim import add_recording_arguments
-    from mobile_arm.recording import add_arguments
-
-    def spec(add) -> list[tuple]:
-        p = argparse.ArgumentParser()
-        add(p)
-        return [(a.option_strings, a.nargs, a.const, a.default, a.metavar, a.help, a.dest)
-                for a in p._actions if a.dest != "help"]
-
-    assert spec(add_recording_arguments) == spec(add_arguments)
-
-
 def test_demo_task_has_help(capsys) -> None:
     """Regression: `demo --task` had no help text."""
     with pytest.raises(SystemExit):

@@ -190,18 +190,20 @@ def test_recording_read_back(tmp_path: Path) -> None:
                                atol=1e-6)
 
 
-def test_cli_demo(capsys) -> None:
-    rc, out, err = run_cli(capsys, "demo", "--json")
+def test_cli_demo_reach(capsys) -> None:
+    rc, out, err = run_cli(capsys, "demo", "--task", "reach", "--json", "--no-record")
     data = json.loads(out)
     assert rc == 0 and data["outcome"] == "reached" and data["collisions"] == 0
     assert data["scene"]["robot"]["joints"] == ["J1", "J2", "J3", "J4", "J5", "J6"]
     assert "tick" in err and "region" in err  # the progress line
 
 
-def test_cli_demo_grasp_needs_the_task(capsys) -> None:
-    import importlib.util
-
-    if importlib.util.find_spec("mobile_arm.grasp_task") is not None:
-        pytest.skip("the grasp task is built: its own tests cover demo --task grasp")
-    rc, _, err = run_cli(capsys, "demo", "--task", "grasp")
-    assert rc == 1 and "not available" in err and len(err.strip().splitlines()) == 1
+def test_cli_demo_is_reach_and_grasp_with_a_recording(capsys, tmp_path, monkeypatch) -> None:
+    """`mobile-arm demo` (the README's first command) grasps and writes demo.rrd."""
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(capsys, "demo", "--json")
+    data = json.loads(out)
+    assert rc == 0 and data["outcome"] == "grasped" and data["collisions"] == 0, data["reason"]
+    assert data["tool_error_m"] <= 0.005 and data["target_source"] == "perception"
+    assert "tick" in err and "region" in err  # the progress line
+    assert (tmp_path / "demo.rrd").stat().st_size > 0

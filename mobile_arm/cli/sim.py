@@ -14,21 +14,11 @@ import json
 import sys
 from typing import Any
 
+from mobile_arm.live import add_arguments
+
 DEMO_SEED = 1  # the built-in demo room: random_room(DEMO_SEED)
 EXIT_NOT_REACHED = 2
-LIVE_SPAWN = "spawn"  # mobile_arm.recording.SPAWN: --live alone spawns a viewer
-
-
-def add_recording_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--record OUT.rrd`` and ``--live [URL]`` exactly as `mobile_arm.recording.add_arguments`
-    adds them, without importing the recorder (and numpy) when the parser is built."""
-    parser.add_argument("--record", metavar="OUT.rrd", help="write the run as a Rerun recording")
-    parser.add_argument(
-        "--live", nargs="?", const=LIVE_SPAWN, metavar="URL",
-        help="stream the run to a Rerun viewer: alone, spawn one; with a "
-        "rerun+http://HOST:PORT/proxy URL, connect to a running viewer; with serve[:PORT], "
-        "serve on 127.0.0.1 for a viewer to connect to (rerun --connect URL)",
-    )
+DEMO_RECORDING = "demo.rrd"  # demo writes its run here unless --record says otherwise
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,13 +38,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--scene", metavar="FILE", help="run this scene file (TOML) instead")
         _common(p)
         p.set_defaults(run=run_sim)
-    demo = sub.add_parser("demo", help="a full 9-DOF reach-avoid run among boxes",
+    demo = sub.add_parser("demo", help="the full reach-avoid-grasp task in a simulated room",
                           description="The full mobile arm (base x, y, yaw and six arm joints) "
-                          "drives from its start into the goal region of a built-in box room, "
-                          "safety-filtered every tick; --task grasp then grasps a target cube.")
-    demo.add_argument("--task", choices=("reach", "grasp"), default="reach",
-                      help="reach: drive the base into the goal region (default); grasp: "
-                      "then pick up the target cube")
+                          "computes the goal region of a target cube in a built-in box room, "
+                          "drives into it through a corridor of convex regions, safety-filtered "
+                          "every tick, finds the target with the synthetic camera and grasps it "
+                          "(--task reach stops in the goal region). The run is recorded to "
+                          f"{DEMO_RECORDING} unless --record names another file or --no-record "
+                          "is given.")
+    demo.add_argument("--task", choices=("reach", "grasp"), default="grasp",
+                      help="grasp: reach the target's goal region, then pick the target up "
+                      "(default); reach: drive the base into a goal region and stop")
+    demo.add_argument("--no-record", action="store_true",
+                      help=f"do not write {DEMO_RECORDING}")
     _common(demo)
     demo.set_defaults(run=run_demo)
 
@@ -62,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--trajectory", metavar="OUT.csv", help="write the joint trajectory as CSV")
-    add_recording_arguments(p)
+    add_arguments(p)
 
 
 def run_sim(args: argparse.Namespace) -> int:
@@ -98,10 +94,13 @@ def run_demo(args: argparse.Namespace) -> int:
     from mobile_arm.scene import grasp_room, random_room
 
     config = args.config_file.core
+    if args.record is None and not args.no_record:
+        args.record = DEMO_RECORDING
     _check_outputs(args)
     if args.task == "grasp":
-        return _grasp(args, grasp_room(DEMO_SEED, config), "demo --task grasp")
-    return _reach(args, random_room(DEMO_SEED, "full", config), "demo", progress=True)
+        return _grasp(args, grasp_room(DEMO_SEED, config), "demo", progress=True)
+    return _reach(args, random_room(DEMO_SEED, "full", config), "demo --task reach",
+                  progress=True)
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
@@ -139,7 +138,7 @@ def _reach(args: argparse.Namespace, scene: Any, title: str, progress: bool) -> 
     return 0 if result.outcome == "reached" else EXIT_NOT_REACHED
 
 
-def _grasp(args: argparse.Namespace, scene: Any, title: str) -> int:
+def _grasp(args: argparse.Namespace, scene: Any, title: str, progress: bool = False) -> int:
     try:
         from mobile_arm.grasp_task import run_grasp_task
     except ImportError as e:
@@ -147,7 +146,10 @@ def _grasp(args: argparse.Namespace, scene: Any, title: str) -> int:
     from mobile_arm.recording import Recorder
 
     with Recorder.from_args(args) as rec:
-        out = run_grasp_task(scene, config=args.config_file.core, recorder=rec)
+        show = _Progress(scene) if progress else None
+        out = run_grasp_task(scene, config=args.config_file.core, recorder=rec, progress=show)
+        if show is not None:
+            show.done()
     trajectory = out.get("trajectory")
     if args.trajectory and trajectory is not None:
         _write_csv(args.trajectory, scene.full_names(), trajectory, args.config_file.core.filter.dt)
@@ -216,7 +218,7 @@ def _summary(title: str, scene: Any, out: dict[str, Any], args: argparse.Namespa
     print(f"outcome: {out.get('outcome')} — {out.get('reason')}")
     keys = (("ticks", "ticks"), ("time_s", "simulated time (s)"), ("regions", "regions"),
             ("replans", "replans"), ("min_clearance_m", "min clearance (m, coal, every tick)"),
-            ("collisions", "collision ticks"), ("tool_error_m", "tool error (m)"),
+            ("collisions", "collision ticks"), ("tool_error_m", "tool to the true target (m)"),
             ("target_source", "target from"))
     for key, label in keys:
         if key in out and out[key] is not None:
@@ -224,10 +226,10 @@ def _summary(title: str, scene: Any, out: dict[str, Any], args: argparse.Namespa
             print(f"  {label:<38} {v:.4f}" if isinstance(v, float) else f"  {label:<38} {v}")
     timing = out.get("timing_ms") or {}
     if timing:
-        print(f"  {'timing (ms)':<20} {'median':>9} {'p99':>9}")
+        print(f"  {'timing (ms)':<26} {'median':>9} {'p99':>9}")
         for stage, s in timing.items():
             name = "iris (per region)" if stage == "iris" else f"{stage} (per tick)"
-            print(f"  {name:<20} {s['median']:>9.3f} {s['p99']:>9.3f}")
+            print(f"  {name:<26} {s['median']:>9.3f} {s['p99']:>9.3f}")
     for what, path in (("recording", args.record), ("trajectory", args.trajectory)):
         if path:
             print(f"{what} written to {path}")
