@@ -1,7 +1,7 @@
 """Rerun logging for the model and planning layers: small functions that log into a stream they
 are given (the runtime's `Recorder` owns the stream; perception logs its own data the same way).
 
-Entity paths (DESIGN.md "Recording"; a path that changes is a breaking change):
+Entity paths (README "Recordings"; a path that changes is a breaking change):
 
 - ``world/robot/edge_points`` Points3D, coloured by margin; ``world/robot/links`` LineStrips3D
   (radii = each link's radius, coloured by the smaller margin of its two edge points);

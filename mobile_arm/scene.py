@@ -1,6 +1,6 @@
 """Scenes: a robot, the free-space bounds, a start, a goal and box obstacles.
 
-A scene file is TOML (DESIGN.md "Planning"); `load_scene` checks every key before anything runs
+A scene file is TOML (format: README, "Your own room"); `load_scene` checks every key first
 and raises `SceneError` naming the key and the bad value. Built-in scenes: `maze_scene` (the
 paper's rod maze), `random_room` (seeded box rooms for the mobile arm, each proved to have a
 collision-free path for the robot in its travel posture when generated) and `grasp_room` (a room

@@ -1,6 +1,6 @@
 """Rerun logging of perception into a stream it is given (the runtime's `Recorder` owns it).
 
-Entity paths (DESIGN.md "Recording", via `mobile_arm.rerun_log`): ``world/camera`` (pose and
+Entity paths (README "Recordings", via `mobile_arm.rerun_log`): ``world/camera`` (pose and
 pinhole), ``world/camera/rgb``, ``world/camera/depth``, ``world/camera/mask`` (class ids of
 `mobile_arm.rerun_log.MASK_CLASSES`: 0 background, 1 obstacle, 2 target; the recorder logs its
 annotation context), ``world/obstacles`` (the map's boxes), ``world/target``, and for the

@@ -29,7 +29,7 @@ def toml_value(v) -> str:
 
 
 def scene_file(path: Path) -> Path:
-    """random_room(0) as a scene file (DESIGN.md format), written independently of the code."""
+    """random_room(0) as a scene file (README scene format), written apart from the code."""
     d = random_room(0).to_dict()
     lines = ["[robot]", f'kind = "{d["robot"]["kind"]}"', "[workspace]",
              f"lower = {toml_value(d['workspace']['lower'])}",

@@ -1,6 +1,6 @@
 """Adversarial review of issue 9 (reach-avoid): every finding kept as a regression test.
 
-The scenes here are written from DESIGN.md "Planning" alone and run through the CLI; the
+The scenes here are written from the README's scene format alone and run through the CLI; the
 checker recomputes the clearance from the CSV with its own DH product (dh.py's table, not the
 library's FK), its own link capsules and boxes, and coal.
 """
@@ -224,7 +224,7 @@ def test_independent_checker_agrees_with_the_model() -> None:
         np.testing.assert_allclose(mine, robot.distances(q, boxes), atol=1e-6)
 
 
-# -- scenes written from DESIGN.md, run through the CLI, re-checked from the CSV -------------------
+# -- scenes written from the README format, run through the CLI, re-checked from the CSV -------
 ROOM = """
 [robot]
 joints = ["J1", "J2", "J3", "J5"]

@@ -1,6 +1,6 @@
 """Adversarial review of the recording (issue 11): regression tests for the defects found.
 
-Written from DESIGN.md "Recording" and the docstrings, read back with Rerun's own reader."""
+Written from the README's entity paths and the docstrings, read back with Rerun's own reader."""
 
 from __future__ import annotations
 
