@@ -37,6 +37,7 @@ constraint.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -141,12 +142,12 @@ class FilterResult:
     def braking(self) -> bool:
         return self.status.braking
 
-    @property
+    @functools.cached_property
     def barriers(self) -> np.ndarray:
         S, radii, P, _ = self._sets
         return S.barrier_values(P, radii)
 
-    @property
+    @functools.cached_property
     def next_barriers(self) -> np.ndarray:
         S, radii, _, P_next = self._sets
         return S.barrier_values(P_next, radii)

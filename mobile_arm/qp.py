@@ -59,22 +59,6 @@ def solve_qp(
     return np.asarray(x, dtype=float), int(flag)
 
 
-def project(
-    target: np.ndarray,
-    C: np.ndarray,
-    up: np.ndarray,
-    lb: np.ndarray,
-    ub: np.ndarray,
-    start: np.ndarray | None = None,
-) -> tuple[np.ndarray, int]:
-    """The closest x to `target` with C x ≤ up and lb ≤ x ≤ ub (the form of QP2), by daqp with
-    primal tolerance `PRIMAL_TOL`. Returns (x, daqp exit flag)."""
-    n, m = len(target), len(up)
-    lower = np.concatenate((lb, _no_bound(m)))
-    upper = np.concatenate((ub, up))
-    return solve_qp(_identity(n), -target, C, upper, lower, start, primal_tol=PRIMAL_TOL)
-
-
 class Projection(NamedTuple):
     """Answer of `QP2Solver.project`.
 
@@ -145,10 +129,8 @@ def _excess(C: np.ndarray, d: np.ndarray, x: np.ndarray) -> float:
 
 
 def _daqp(target, C, upper, lower, n) -> tuple[np.ndarray | None, str]:
-    x, _, flag, _ = daqp.solve(_identity(n), -target, C, upper, lower, _zeros(len(upper)),
-                               primal_tol=PRIMAL_TOL)
+    x, flag = solve_qp(_identity(n), -target, C, upper, lower, primal_tol=PRIMAL_TOL)
     if flag == OPTIMAL:
-        return np.asarray(x, dtype=float), ""
         return x, ""
     return None, "infeasible" if flag == INFEASIBLE else f"failed (exit flag {flag})"
 
