@@ -86,13 +86,15 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
     """The arrays of a `save_frames` file; ValueError naming the file if it is not one."""
     what = f"{path} is not a recorded-frames .npz file (as written by perception.save_frames)"
     try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise ValueError(f"{what}: it holds a single array")
+        data = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile):
+        raise ValueError(f"{what}: numpy cannot read it as .npz") from None
+    if not hasattr(data, "files"):  # a single .npy array under an .npz name
+        raise ValueError(f"{what}: it holds a single array")
+    try:
+        with data:
             arrays = {key: data[key] for key in data.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
-        if str(e).startswith(what):
-            raise
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile):
         raise ValueError(f"{what}: numpy cannot read it as .npz") from None
     missing = [k for k in FRAME_KEYS if k not in arrays]
     if missing:

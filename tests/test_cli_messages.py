@@ -269,12 +269,16 @@ def test_perceive_bad_input(args: list[str], expected: str,
     assert expected in line and "pyrealsense2" not in line
 
 
-@pytest.mark.parametrize("content", [b"not a zip at all", None])
-def test_perceive_non_npz_file(tmp_path: Path, content: bytes | None,
+@pytest.mark.parametrize("content", [b"not a zip at all", None, "npy"])
+def test_perceive_non_npz_file(tmp_path: Path, content: bytes | str | None,
                                capsys: pytest.CaptureFixture[str]) -> None:
+    """Also a single .npy array renamed .npz (a TypeError traceback before)."""
     path = tmp_path / "frames.npz"
     if content is None:
         np.savez(path, other=np.zeros(3))
+    elif content == "npy":
+        with path.open("wb") as f:
+            np.save(f, np.zeros(3))
     else:
         path.write_bytes(content)
     assert main(["perceive", "--source", str(path)]) == 1
