@@ -388,14 +388,21 @@ class Daemon:
                 next_t = t1
             elif next_t - t1 > GC_SLACK * self.period:
                 gc.collect(0 if self._tick % GC_OLD_EVERY else 1)
-            if getattr(step, "close_gripper", False):  # between ticks: waits for the arm
-                self.actuators.close_gripper()
-                self.log.emit("gripper", tool="closed")
+            if self._gripper(step):
                 next_t = self.clock()
         self.actuators.brake()
         self.log.emit("phase_end", outcome=step.outcome, reason=step.reason, ticks=self._tick,
                       q=self.q)
         return step
+
+    def _gripper(self, step: Any) -> bool:
+        """Close the gripper if `step` asks (between ticks: waits for the arm); whether it did."""
+        assert self.actuators is not None
+        if not getattr(step, "close_gripper", False):
+            return False
+        self.actuators.close_gripper()
+        self.log.emit("gripper", tool="closed")
+        return True
 
     def _prime(self, controller: Controller, obstacles: tuple[Box, ...] | None) -> Any:
         """Between ticks, robot braked and the moving-robot watchdogs paused: hand over changed
@@ -410,6 +417,7 @@ class Daemon:
             controller.update_obstacles(obstacles)
             self._record_obstacles(obstacles)
         step = controller.step(self.read_state())
+        self._gripper(step)  # a grasp step asks once: primed or not, the gripper closes
         self._record_corridor(controller)
         ms = 1e3 * (time.perf_counter() - t0)
         self.read_state()
