@@ -61,6 +61,9 @@ MIROBOT_DH: tuple[DHRow, ...] = (
 #: Joints whose frame origins are the paper's edge points a_1..a_5.
 EDGE_JOINTS = ("J1", "J2", "J3", "J5", "J6")
 
+#: The arm's six joints, in q order after the base.
+ARM_JOINTS = ("J1", "J2", "J3", "J4", "J5", "J6")
+
 #: Mirobot joint speed limits J1..J6 (deg/s): the datasheet's and the firmware's factory $11x
 #: (reset.xml, deg/min / 60), see drivers/README.md (protocol notes). The firmware ones bind
 #: the arm's real speed.

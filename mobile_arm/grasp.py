@@ -37,12 +37,11 @@ from mobile_arm.box import Box
 from mobile_arm.camera import aim_camera
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import load_section, require
+from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.qp import NO_BOUND, OPTIMAL, SOFT_OPTIMAL, solve_qp
 from mobile_arm.regions import iris
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Polytope
-
-ARM = ("J1", "J2", "J3", "J4", "J5", "J6")
 
 
 @dataclass(frozen=True)
@@ -107,7 +106,7 @@ class GraspIK:
         self.data = self.model.createData()
         self.tool = self.model.getFrameId("tool")
         try:
-            idx = [robot.index(j) for j in ARM]
+            idx = [robot.index(j) for j in ARM_JOINTS]
         except KeyError:
             raise ValueError(f"grasp IK needs the six arm joints; the model has "
                              f"{list(robot.joint_names)}") from None

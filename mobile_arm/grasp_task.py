@@ -27,8 +27,9 @@ import numpy as np
 from mobile_arm.box import Box
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import Config
+from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.goal_region import GoalRegion, goal_region
-from mobile_arm.grasp import ARM, GraspConfig, GraspResult, run_grasp, same_box
+from mobile_arm.grasp import GraspConfig, GraspResult, run_grasp, same_box
 from mobile_arm.planner import Goal, PlannerConfig, travel_path
 from mobile_arm.robot import MobileArm
 from mobile_arm.scene import Scene
@@ -47,7 +48,7 @@ def run_grasp_task(
     """Reach and grasp `scene.goal_target`; the run's JSON plus `trajectory` (see module).
     `progress(tick, q, plan)` is called during the navigation, as by `sim.simulate`."""
     config = config or Config()
-    if scene.kind != "mobile_arm" or tuple(scene.joints) != ARM:
+    if scene.kind != "mobile_arm" or tuple(scene.joints) != ARM_JOINTS:
         raise ValueError(f"the grasp task needs the full mobile arm; scene {scene.name} has "
                          f"kind {scene.kind!r} and joints {list(scene.joints)}")
     if scene.goal_target is None:

@@ -19,11 +19,11 @@ import numpy as np
 
 from mobile_arm.box import Box
 from mobile_arm.config import Config
+from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.planner import Goal, travel_path
 from mobile_arm.robot import MobileArm
 from mobile_arm.rod import ROD_JOINTS, rod_robot
 
-ARM_JOINTS = ("J1", "J2", "J3", "J4", "J5", "J6")
 #: The paper's cases: free arm joints of the reduced models (base x, y always free).
 JOINT_CASES = {
     "1": ("J1",),

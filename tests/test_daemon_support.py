@@ -23,7 +23,7 @@ from mobile_arm.config import Config
 from mobile_arm.mecanum import MecanumKinematics
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import DaemonConfig, Settings
-from mobile_arm.runtime.daemon import Daemon, Mission
+from mobile_arm.runtime.daemon import Daemon, Mission, Step
 from mobile_arm.runtime.states import EventLog
 from mobile_arm.runtime.world import SimCamera, SimWorld
 from mobile_arm.safe_sets import Polytope
@@ -37,17 +37,6 @@ ROOM = Polytope.from_box(np.array([-1.0, -1.0, -0.01]), np.array([0.85, 1.5, 1.2
 # here (defaults 0.25 / 0.3 s), so that only the injected fault stops a run.
 DRIVERS = DriversConfig(reply_timeout=1.0, banner_timeout=0.5, homing_timeout=5.0,
                         status_period=PERIOD / 2, ack_timeout=0.5, feedback_timeout=0.5)
-
-
-@dataclass
-class Step:
-    """What a controller returns each tick (the fields the daemon reads)."""
-
-    u_nominal: np.ndarray
-    safe_set: Polytope
-    done: bool = False
-    outcome: str | None = None
-    reason: str = ""
 
 
 @dataclass

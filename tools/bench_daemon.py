@@ -26,7 +26,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -34,7 +34,7 @@ import numpy as np
 from mobile_arm.box import Box
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import load_settings
-from mobile_arm.runtime.daemon import Daemon, Mission
+from mobile_arm.runtime.daemon import Daemon, Mission, Step
 from mobile_arm.runtime.launch import connect
 from mobile_arm.runtime.states import EventLog, State
 from mobile_arm.runtime.world import SimWorld
@@ -46,15 +46,6 @@ JITTER_P99_MS = 2.0  # strict bound on the tick start jitter at 50 Hz
 OBSTACLES = (Box.from_yaw(np.array([1.4, 0.3, 0.15]), np.array([0.12, 0.2, 0.15]), 0.3),
              Box.from_yaw(np.array([1.2, -0.6, 0.2]), np.array([0.1, 0.1, 0.2]), 0.0))
 ROOM = Polytope.from_box(np.array([-1.0, -1.0, -0.01]), np.array([1.0, 1.0, 1.2]))
-
-
-@dataclass
-class Step:
-    u_nominal: np.ndarray
-    safe_set: Polytope
-    done: bool = False
-    outcome: str | None = None
-    reason: str = ""
 
 
 class Patrol:

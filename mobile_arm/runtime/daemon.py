@@ -33,12 +33,14 @@ from drivers.contracts import ArmState, Pose2D
 from drivers.errors import DriverError, DriverTimeout
 from mobile_arm.box import Box
 from mobile_arm.cbf import SafetyFilter
+from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.planner import Goal
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.camera import CameraImages, CameraSpec, CameraThread, MapSnapshot
 from mobile_arm.runtime.config import Settings
-from mobile_arm.runtime.safety import ARM_JOINTS, Actuators, Supervisor, realtime
+from mobile_arm.runtime.safety import Actuators, Supervisor, realtime
 from mobile_arm.runtime.states import EventLog, ExitCode, Fault, State, StateMachine
+from mobile_arm.urdf import BASE_JOINTS
 
 STAGES = ("state", "controller", "filter", "send", "record")
 # Python hands the GIL over every this many s (default 5 ms): short, so that the drivers'
@@ -54,6 +56,20 @@ OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild 
 # Signals that are a graceful stop (a safe stop, exit 128 + signum): the service manager's
 # SIGTERM, Ctrl-C, the terminal hanging up, Ctrl-\.
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT)
+
+
+@dataclass
+class Step:
+    """One tick of a controller, the fields the daemon reads (`planner.PlanStep` has them too):
+    command `u_nominal` (nv,), its `safe_set`, whether it is `done` with which `outcome` and
+    `reason`; `close_gripper` asks the daemon to close the gripper, then step again."""
+
+    u_nominal: np.ndarray
+    safe_set: Any
+    done: bool = False
+    outcome: str | None = None
+    reason: str = ""
+    close_gripper: bool = False
 
 
 class Controller(Protocol):
@@ -171,7 +187,7 @@ class Daemon:
         self.q: np.ndarray | None = None  # last state read from the hardware
         self._q_time = 0.0
         self._state_stamp = 0.0
-        self._base_idx = np.array([robot.index(n) for n in ("base_x", "base_y", "base_yaw")])
+        self._base_idx = np.array([robot.index(n) for n in BASE_JOINTS])
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
         self._tick = 0
         self._logged_images: CameraImages | None = None

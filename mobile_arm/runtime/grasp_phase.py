@@ -19,27 +19,16 @@ import numpy as np
 
 from mobile_arm.box import Box
 from mobile_arm.config import load_section
+from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.grasp import GraspConfig, GraspIK, grasp_safe_set, pregrasp_point
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import Settings
-from mobile_arm.runtime.safety import ARM_JOINTS
+from mobile_arm.runtime.daemon import Step
 from mobile_arm.urdf import BASE_JOINTS
 
 POSTURE_TOL = 2e-3  # rad: a phase ends when every arm joint is this close to its posture
 DOCK_TOL = 0.003  # m, rad: docking ends when the base is this close to the dock pose
 APPROACH_SAMPLES = 6  # postures between pre-grasp and grasp seeding the approach's safe set
-
-
-@dataclass
-class GraspStep:
-    """One tick of the grasp (the fields the daemon reads, like `planner.PlanStep`)."""
-
-    u_nominal: np.ndarray
-    safe_set: Any
-    done: bool = False
-    outcome: str | None = None
-    reason: str = ""
-    close_gripper: bool = False  # the daemon closes the gripper, then steps again
 
 
 @dataclass
@@ -107,11 +96,11 @@ class GraspPhase:
     def update_obstacles(self, boxes: Sequence[Box]) -> None:
         """The grasp keeps the safe sets it started with (the map seen from the goal region)."""
 
-    def step(self, q: np.ndarray) -> GraspStep:
+    def step(self, q: np.ndarray) -> Step:
         self._ticks += 1
         u = np.zeros(self.robot.nv)
         if self._ticks * self.dt > self.cfg.max_time_s:
-            return GraspStep(u, self._set(), True, "timeout",
+            return Step(u, self._set(), True, "timeout",
                              f"not grasped within {self.cfg.max_time_s} s")
         if self.index == len(self.phases):
             return self._close(q, u)
@@ -123,18 +112,18 @@ class GraspPhase:
             return self.step(q)
         vmax = self.robot.velocity_limit[moving]
         u[moving] = np.clip(self.cfg.gain * err, -vmax, vmax)
-        return GraspStep(u, phase.safe_set)
+        return Step(u, phase.safe_set)
 
-    def _close(self, q: np.ndarray, u: np.ndarray) -> GraspStep:
+    def _close(self, q: np.ndarray, u: np.ndarray) -> Step:
         """Hold still while the gripper closes (`gripper_close_s`), then done."""
         if not self.gripper_closed:
             self.gripper_closed = True
-            return GraspStep(u, self._set(), close_gripper=True)
+            return Step(u, self._set(), close_gripper=True)
         self._closing += 1
         if self._closing * self.dt < self.cfg.gripper_close_s:
-            return GraspStep(u, self._set())
+            return Step(u, self._set())
         error = np.linalg.norm(self.robot.frame_pose("tool", q)[:3, 3] - self.target)
-        return GraspStep(u, self._set(), True, "grasped", f"gripper closed with the tool "
+        return Step(u, self._set(), True, "grasped", f"gripper closed with the tool "
                          f"{1e3 * error:.1f} mm from the perceived target")
 
     def _set(self) -> Any:
@@ -150,5 +139,5 @@ class FailedGrasp:
     def update_obstacles(self, boxes: Sequence[Box]) -> None:
         """Nothing to update."""
 
-    def step(self, q: np.ndarray) -> GraspStep:
-        return GraspStep(np.zeros(self.robot.nv), None, True, self.outcome, self.reason)
+    def step(self, q: np.ndarray) -> Step:
+        return Step(np.zeros(self.robot.nv), None, True, self.outcome, self.reason)

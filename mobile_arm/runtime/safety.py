@@ -25,11 +25,10 @@ import numpy as np
 
 from drivers.contracts import Tool
 from mobile_arm.cbf import FilterResult
+from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import DaemonConfig
 from mobile_arm.runtime.states import EventLog, Fault
-
-ARM_JOINTS = tuple(f"J{i}" for i in range(1, 7))
 
 
 @dataclass(frozen=True)

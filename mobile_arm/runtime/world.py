@@ -20,10 +20,11 @@ from drivers.config import DriversConfig
 from drivers.sim.mecanum import MecanumSim
 from drivers.sim.mirobot import MirobotSim
 from mobile_arm.box import Box
+from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.mecanum import MecanumKinematics
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.camera import CameraSpec
-from mobile_arm.runtime.safety import ARM_JOINTS
+from mobile_arm.urdf import BASE_JOINTS
 from perception.config import PerceptionConfig
 from perception.frame import Intrinsics
 from perception.synthetic import NoiseModel, Scene, SceneObject
@@ -46,7 +47,7 @@ class SimWorld:
         self.start_q = robot.check_configuration(start_q).copy()
         self.obstacles = tuple(obstacles)
         self.target_box = target_box
-        self._base_idx = np.array([robot.index(n) for n in ("base_x", "base_y", "base_yaw")])
+        self._base_idx = np.array([robot.index(n) for n in BASE_JOINTS])
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
         self.arm = MirobotSim(drivers, homing_time=homing_time, seed=seed)
         self.base = MecanumSim(MecanumKinematics.from_config(robot.config.mecanum), seed=seed)
