@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import coal
 import numpy as np
 
-from mobile_arm.box import Box
+from mobile_arm.box import Box, yaw_rotation
 from mobile_arm.grasp import GraspConfig, GraspIK, pregrasp_point
-from mobile_arm.robot import MobileArm
+from mobile_arm.robot import MobileArm, coal_box
 from mobile_arm.workspace import CACHE_ERRORS, Workspace, cache_dir
 
 GRID = 0.02  # m: spacing of the base-position samples
@@ -121,9 +121,8 @@ class _Checker:
 
     def in_workspace(self, xy: np.ndarray, yaw: float) -> np.ndarray:
         """(n,) bool: target and pre-grasp point ∈ W(x) for base positions xy (n, 2) at `yaw`."""
-        c, s = math.cos(yaw), math.sin(yaw)
         M = self.ws.arm_mount
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        R = yaw_rotation(yaw)
         arm = np.column_stack([xy, np.zeros(len(xy))]) + (R @ M[:3, 3])
         Ra = R @ M[:3, :3]
         return self.ws.contains((self.target - arm) @ Ra) & self.ws.contains(
@@ -134,11 +133,9 @@ class _Checker:
         every obstacle and the target's box (coal); a cheap test before any IK."""
         lx, ly, h = self.robot.config.robot.base_size
         shape = coal.Box(lx, ly, h)
-        R = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0],
-                      [0.0, 0.0, 1.0]])
+        R = yaw_rotation(yaw)
         boxes = [*self.obstacles, *([self.target_box] if self.target_box is not None else [])]
-        geoms = [(coal.Box(*(2.0 * b.half_sizes)), coal.Transform3s(b.rotation, b.center))
-                 for b in boxes]
+        geoms = [coal_box(b) for b in boxes]
         req, res = coal.DistanceRequest(), coal.DistanceResult()
         out = np.ones(len(xy), dtype=bool)
         for i, (x, y) in enumerate(xy):

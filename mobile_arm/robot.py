@@ -351,7 +351,7 @@ class MobileArm:
         out = np.empty((len(bodies), len(boxes)))
         req, res = coal.DistanceRequest(), coal.DistanceResult()
         for j, b in enumerate(boxes):
-            shape, tf = _obstacle(b)
+            shape, tf = coal_box(b)
             for i, (geom, gtf) in enumerate(bodies):
                 res.clear()
                 out[i, j] = coal.distance(geom, gtf, shape, tf, req, res)
@@ -427,7 +427,8 @@ def _box_from_corners(C: np.ndarray) -> tuple[coal.Box, coal.Transform3s]:
     return coal.Box(*size), coal.Transform3s(R, C.mean(axis=0))
 
 
-def _obstacle(b: BoxLike) -> tuple[coal.Box, coal.Transform3s]:
+def coal_box(b: BoxLike) -> tuple[coal.Box, coal.Transform3s]:
+    """coal shape and placement of an oriented box (a planar one: the prism over it)."""
     center, half, R = (np.asarray(v, dtype=float) for v in (b.center, b.half_sizes, b.rotation))
     if center.shape == (2,):  # a planar Box: the prism over it
         R3 = np.eye(3)
@@ -436,4 +437,4 @@ def _obstacle(b: BoxLike) -> tuple[coal.Box, coal.Transform3s]:
     return coal.Box(*(2.0 * half)), coal.Transform3s(R, center)
 
 
-__all__ = ["ARM_LINKS", "BoxLike", "MobileArm", "default_edge_points"]
+__all__ = ["ARM_LINKS", "BoxLike", "MobileArm", "coal_box", "default_edge_points"]

@@ -21,7 +21,7 @@ from mobile_arm.box import Box
 from mobile_arm.config import Config
 from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.planner import Goal, travel_path
-from mobile_arm.robot import MobileArm
+from mobile_arm.robot import MobileArm, coal_box
 from mobile_arm.rod import ROD_JOINTS, rod_robot
 
 #: The paper's cases: free arm joints of the reduced models (base x, y always free).
@@ -339,13 +339,10 @@ def _overlaps(box: Box, keep_out: tuple[Box, ...]) -> bool:
     """Whether `box` comes within ROOM_KEEP_OUT of any keep-out box (exact, coal)."""
     import coal
 
-    def geom(b: Box) -> tuple[coal.Box, coal.Transform3s]:
-        return coal.Box(*(2 * b.half_sizes)), coal.Transform3s(b.rotation, b.center)
-
     req, res = coal.DistanceRequest(), coal.DistanceResult()
     for k in keep_out:
         res.clear()
-        if coal.distance(*geom(box), *geom(k), req, res) < ROOM_KEEP_OUT:
+        if coal.distance(*coal_box(box), *coal_box(k), req, res) < ROOM_KEEP_OUT:
             return True
     return False
 
