@@ -676,9 +676,7 @@ class _GraspRun:
     last_status = "nominal"
 
     def _clearance(self) -> float:
-        if not self.obstacles:
-            return math.inf
-        c = float(self.robot.distances(self.q, self.obstacles).min())
+        c = self.robot.clearance(self.q, self.obstacles)
         self.clearance = min(self.clearance, c)
         return c
 

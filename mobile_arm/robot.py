@@ -26,6 +26,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from mobile_arm.box import Box
 from mobile_arm.config import Config, RobotConfig
 from mobile_arm.dh import EDGE_JOINTS
 from mobile_arm.urdf import BASE_JOINTS, mobile_arm_urdf
@@ -337,6 +338,24 @@ class MobileArm:
         made of edge points ("base", "camera", "tool")."""
         names = [f"{self.edge_names[i]}-{self.edge_names[j]}" for i, j in self.links]
         return [*names, *self.boxes]
+
+    def clearance(self, q: np.ndarray, obstacles: Sequence[Box]) -> float:
+        """Exact smallest coal distance (m, < 0 in penetration) from the robot's bodies at q to
+        the obstacles (inf without any), the minimum of `distances`. Boxes that provably lie
+        farther than another box's upper bound are skipped: a box is measured unless its
+        distance to the robot's bounding ball exceeds the smallest distance of an edge point's
+        ball to a box (a point of a body, so an upper bound)."""
+        if not obstacles:
+            return math.inf
+        P = self.positions(q)
+        n = obstacles[0].dim
+        radii = self.edge_radii
+        center = P.mean(axis=0)
+        R = float(np.max(np.linalg.norm(P - center, axis=1) + radii))
+        lower = np.array([b.distance(center[:n])[0] for b in obstacles]) - R
+        upper = np.array([np.min(b.distance(P[:, :n]) - radii) for b in obstacles])
+        near = [b for b, lo in zip(obstacles, lower, strict=True) if lo <= upper.min()]
+        return float(self.distances(q, near).min())
 
     def distances(self, q: np.ndarray, boxes: Sequence[BoxLike]) -> np.ndarray:
         """(n_bodies, n_boxes) exact distances (m, negative = penetration depth) from each link

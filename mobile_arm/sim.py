@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from mobile_arm.box import Box
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import Config
 from mobile_arm.planner import Goal, PlanStep, ReachAvoidPlanner
@@ -73,24 +72,6 @@ class SimResult:
             "q_final": [float(x) for x in self.q_final],
             "scene": self.scene.to_dict(),
         }
-
-
-def clearance(robot: MobileArm, q: np.ndarray, obstacles: tuple[Box, ...]) -> float:
-    """Exact smallest coal distance (m, < 0 in penetration) from the robot's bodies at q to the
-    obstacles. Boxes that provably lie farther than another box's upper bound are skipped: a box
-    is measured unless its distance to the robot's bounding ball exceeds the smallest distance
-    of an edge point's ball to a box (a point of a body, so an upper bound)."""
-    if not obstacles:
-        return float("inf")
-    P = robot.positions(q)
-    n = obstacles[0].dim
-    radii = robot.edge_radii
-    center = P.mean(axis=0)
-    R = float(np.max(np.linalg.norm(P - center, axis=1) + radii))
-    lower = np.array([b.distance(center[:n])[0] for b in obstacles]) - R
-    upper = np.array([np.min(b.distance(P[:, :n]) - radii) for b in obstacles])
-    near = [b for b, lo in zip(obstacles, lower, strict=True) if lo <= upper.min()]
-    return float(robot.distances(q, near).min())
 
 
 def start_problem(scene: Scene, robot: MobileArm, q: np.ndarray) -> str:
@@ -178,7 +159,7 @@ def simulate(
             break
         run.record(q, plan, res, t2 - t1)
         q = q + res.u * dt
-        c = clearance(robot, q, scene.obstacles)
+        c = robot.clearance(q, scene.obstacles)
         t3 = time.perf_counter()
         run.tick(q, res, c, {"planner": t1 - t0, "filter": t2 - t1, "check": t3 - t2})
         if progress is not None:
@@ -283,4 +264,4 @@ def _stats(values: list[float]) -> dict[str, float]:
     return {"median": round(float(np.median(a)), 4), "p99": round(float(np.percentile(a, 99)), 4)}
 
 
-__all__ = ["OUTCOMES", "SimResult", "clearance", "simulate", "start_problem"]
+__all__ = ["OUTCOMES", "SimResult", "simulate", "start_problem"]

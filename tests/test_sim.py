@@ -15,7 +15,7 @@ from mobile_arm.box import Box
 from mobile_arm.cli import main
 from mobile_arm.planner import Goal
 from mobile_arm.scene import maze_scene, random_room
-from mobile_arm.sim import OUTCOMES, clearance, simulate
+from mobile_arm.sim import OUTCOMES, simulate
 
 KEYS = {"outcome", "reason", "ticks", "time_s", "regions", "min_clearance_m", "collisions",
         "timing_ms", "scene"}
@@ -68,7 +68,7 @@ def test_clearance_pruning_is_exact() -> None:
         q = room.start_q.copy()
         q[:3] = rng.uniform([-0.5, -0.5, -3], [3.5, 2.5, 3])
         q[3:] = rng.uniform(robot.lower[3:], robot.upper[3:])
-        assert clearance(robot, q, room.obstacles) == pytest.approx(
+        assert robot.clearance(q, room.obstacles) == pytest.approx(
             robot.distances(q, room.obstacles).min(), abs=1e-12)
 
 
