@@ -138,4 +138,10 @@ class Box:
         return -q if q[3] < 0 else q
 
 
-__all__ = ["Box", "yaw_rotation"]
+def same_box(a: Box, b: Box) -> bool:
+    """Whether two boxes are the same box (centre, half sizes and rotation equal)."""
+    return bool(np.array_equal(a.center, b.center) and np.array_equal(a.half_sizes, b.half_sizes)
+                and np.array_equal(a.rotation, b.rotation))
+
+
+__all__ = ["Box", "same_box", "yaw_rotation"]

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from mobile_arm.box import Box
+from mobile_arm.box import Box, same_box
 from mobile_arm.camera import aim_camera
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import load_section, require
@@ -552,12 +552,6 @@ def _straight_line(ik: GraspIK, start: np.ndarray, end: np.ndarray, q_start: np.
     return [*path, q_end]
 
 
-def same_box(a: Box, b: Box) -> bool:
-    """Whether two boxes are the same box (centre, half sizes and rotation equal)."""
-    return bool(np.array_equal(a.center, b.center) and np.array_equal(a.half_sizes, b.half_sizes)
-                and np.array_equal(a.rotation, b.rotation))
-
-
 class _GraspRun:
     """The state of one grasp motion: q, trajectory, clearance, recording."""
 
@@ -707,5 +701,5 @@ class _GraspRun:
 __all__ = [
     "OUTCOMES", "GraspConfig", "GraspIK", "GraspResult", "IKResult", "PartitionedSafeSet",
     "grasp_safe_set",
-    "pregrasp_point", "run_grasp", "same_box", "solve_ik",
+    "pregrasp_point", "run_grasp", "solve_ik",
 ]

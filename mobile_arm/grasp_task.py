@@ -24,12 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from mobile_arm.box import Box
+from mobile_arm.box import Box, same_box
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.config import Config
 from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.goal_region import GoalRegion, goal_region
-from mobile_arm.grasp import GraspConfig, GraspResult, run_grasp, same_box
+from mobile_arm.grasp import GraspConfig, GraspResult, run_grasp
 from mobile_arm.planner import Goal, PlannerConfig, travel_path
 from mobile_arm.robot import MobileArm
 from mobile_arm.scene import Scene

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mobile_arm.box import Box
+from mobile_arm.box import Box, same_box
 from mobile_arm.config import Config, load_section, require
 from mobile_arm.qp import NO_BOUND, OPTIMAL, solve_qp
 from mobile_arm.regions import Region, iris
@@ -472,10 +472,7 @@ class ReachAvoidPlanner:
     def update_obstacles(self, boxes: Sequence[Box]) -> None:
         """Use these obstacles from now on; the corridor is rebuilt when they changed."""
         boxes = tuple(boxes)
-        same = len(boxes) == len(self.obstacles) and all(
-            np.array_equal(a.center, b.center) and np.array_equal(a.half_sizes, b.half_sizes)
-            and np.array_equal(a.rotation, b.rotation) for a, b in zip(boxes, self.obstacles,
-                                                                     strict=True))
+        same = len(boxes) == len(self.obstacles) and all(map(same_box, boxes, self.obstacles))
         if not same:
             bad = [i for i, b in enumerate(boxes) if b.dim != len(self.lower)]
             if bad:

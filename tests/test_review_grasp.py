@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from mobile_arm import Config, MobileArm
-from mobile_arm.box import Box
+from mobile_arm.box import Box, same_box
 from mobile_arm.config import RobotConfig
 from mobile_arm.dh import MIROBOT_DH, dh_transform
 from mobile_arm.goal_region import _MEMO, goal_region
-from mobile_arm.grasp import FACE_MARGIN, GraspIK, grasp_safe_set, same_box
+from mobile_arm.grasp import FACE_MARGIN, GraspIK, grasp_safe_set
 from mobile_arm.workspace import _MEMORY, CACHE_ENV, Workspace
 
 TOOL_OFFSET = 0.05
