@@ -4,9 +4,9 @@ on seeded random scenes (2-D and 3-D), and bad input."""
 
 from __future__ import annotations
 
+import functools
 from itertools import combinations
 
-import coal
 import numpy as np
 import pytest
 import quadprog
@@ -47,24 +47,6 @@ def random_scene(seed: int, n: int, count: int = 10, size: float = 4.0, radius: 
             return boxes, point
 
 
-def hull_distance(vertices: np.ndarray, box: Box) -> float:
-    """coal distance between the convex hull of `vertices` (v, n) and a box (planar ones are
-    extruded to the same prism heights, which leaves planar distances unchanged)."""
-    if vertices.shape[1] == 2:
-        vertices = np.vstack([np.c_[vertices, -np.ones(len(vertices))],
-                              np.c_[vertices, np.ones(len(vertices))]])
-        box = box.to_3d(-1.0, 1.0)
-    points = coal.StdVec_Vec3s()
-    for p in vertices:
-        points.append(p)
-    hull = coal.Convex.convexHull(points, False, "")
-    request, result = coal.DistanceRequest(), coal.DistanceResult()
-    request.gjk_tolerance = 1e-12
-    tf = coal.Transform3s(box.rotation, box.center)
-    return coal.distance(hull, coal.Transform3s(), coal.Box(2 * box.half_sizes), tf, request,
-                         result)
-
-
 def metric_closest_point(box: Box, C: np.ndarray, d: np.ndarray) -> np.ndarray:
     """quadprog: argmin ‖C⁻¹(x − d)‖² over the box, in box coordinates z (x = c + R z)."""
     M = np.linalg.inv(C) @ box.rotation
@@ -75,6 +57,12 @@ def metric_closest_point(box: Box, C: np.ndarray, d: np.ndarray) -> np.ndarray:
     Ci = np.vstack([np.eye(n), -np.eye(n)]).T  # Ciᵀ z ≥ −h on both sides
     z = quadprog.solve_qp(G, a, Ci, -np.concatenate([box.half_sizes, box.half_sizes]))[0]
     return box.center + box.rotation @ z
+
+
+def hull_distance(vertices: np.ndarray, box: Box) -> float:
+    """coal distance between the convex hull of `vertices` (v, n) and a box: the benchmark's
+    own exact checker (`tools/bench_regions.py`), which the tests below also check."""
+    return load_bench()["coal_distance"](vertices, box)
 
 
 def seed_hull_distance(seeds: np.ndarray, box: Box) -> float:
@@ -543,7 +531,9 @@ def test_obstacles_given_as_a_generator_are_all_used():
 # -- the benchmark against Drake ---------------------------------------------------------------
 
 
-def load_bench():
+@functools.cache
+def load_bench() -> dict:
+    """tools/bench_regions.py's namespace (run once)."""
     import runpy
     from pathlib import Path
 
