@@ -14,7 +14,7 @@ import contextlib
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -241,9 +241,8 @@ def _print_status(st: ArmStatus) -> None:
 class _Progress:
     """Prints a status line at most every PRINT_PERIOD s while a command runs."""
 
-    def __init__(self, what: str, target_deg: Sequence[float] | None = None) -> None:
+    def __init__(self, what: str) -> None:
         self.what = what
-        self.target = target_deg
         self.t0 = self.last = time.monotonic()
 
     def __call__(self, st: ArmStatus) -> None:
