@@ -161,8 +161,9 @@ class Recorder:
         try:
             if kind == SERVE:
                 where = where or _free_port()  # Rerun would not say which port 0 became
-                sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=where,
-                                         server_memory_limit=f"{self.config.serve_memory_mb}MiB")
+                server = getattr(rr, "RelayServerSink", None) or rr.GrpcServerSink  # < 0.47
+                sink = server(bind_ip="127.0.0.1", port=where,
+                              server_memory_limit=f"{self.config.serve_memory_mb}MiB")
                 self.live_uri = sink.uri
                 return sink
             if kind == SPAWN:

@@ -617,8 +617,9 @@ def test_serve_for_a_viewer_that_connects(tmp_path: Path, robot: MobileArm, res)
     """`--live serve:PORT` hosts on 127.0.0.1; a second process connects and receives it."""
     out = tmp_path / "client.rrd"
     rec = Recorder(live="serve:0")  # any free port, named in live_uri
-    port = int(rec.live_uri.rsplit(":", 1)[1].removesuffix("/proxy"))
-    assert port > 0 and rec.live_uri == f"rerun+http://127.0.0.1:{port}/proxy"
+    address, path = rec.live_uri.rsplit("/", 1)  # Rerun ≥ 0.47 names it /relay, before /proxy
+    port = int(address.rsplit(":", 1)[1])
+    assert port > 0 and address == f"rerun+http://127.0.0.1:{port}" and path in ("relay", "proxy")
     socket.create_connection(("127.0.0.1", port), timeout=5).close()  # listening on loopback
     with viewer([rec.live_uri, "--bind", "127.0.0.1", "--port", str(free_port()), "--save",
                  str(out)]):
