@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mobile_arm import _kernels
 from mobile_arm.config import Config
 from mobile_arm.mecanum import MecanumKinematics
 from mobile_arm.qp import NO_BOUND, QP2Solver
@@ -72,49 +73,38 @@ class Status(enum.Enum):
 
 
 class _Rows:
-    """The barrier rows of one solve, kept to name the active ones on request: rows C (n, nv)
-    and bounds d (n,) as built, with their norms (n,) (the solver sees C/norm ≤ d/norm)."""
+    """The barrier rows of one solve, kept to name the active ones on request: the unit rows
+    C (n, nv) ≤ d (n,) the solver saw, of the pairs flat (n,) = edge point · n_faces + face."""
 
-    __slots__ = ("C", "d", "edge_names", "flat", "n_faces", "norm")
+    __slots__ = ("C", "d", "edge_names", "flat", "n_faces")
 
-    def __init__(self, edge_names, n_faces, flat, C, d, norm) -> None:
+    def __init__(self, edge_names, n_faces, flat, C, d) -> None:
         self.edge_names: tuple[str, ...] = edge_names
         self.n_faces: int = n_faces
-        self.flat: np.ndarray = flat  # (n,) edge point · n_faces + face
-        self.C, self.d, self.norm = C, d, norm
+        self.flat: np.ndarray = flat
+        self.C, self.d = C, d
 
     def at_bound(self, u: np.ndarray, tol: float = 1e-7) -> list[tuple[str, int]]:
         """Rows within `tol` (distance in u-space) of their bound at u."""
-        hit = self.C.dot(u) >= self.d - tol * self.norm
+        hit = self.C.dot(u) >= self.d - tol
         points, faces = divmod(self.flat[hit], self.n_faces)
         return [(self.edge_names[k], int(j)) for k, j in zip(points, faces, strict=True)]
 
 
 class _Buffers:
-    """Preallocated stacks for one number of faces, shared by the NOMINAL test and the solver:
-    rows (nv + n_rows, nv) = [I; barrier rows; wheel rows], upper = [ub; their bounds],
-    lower = [lb; −NO_BOUND], and the per-face support mask (k·m, nv) of the barrier rows."""
+    """Preallocated stacks for one number of faces, shared by the NOMINAL test and the solver,
+    in daqp's layout: rows (n_rows, nv) = [barrier rows; wheel rows], upper (nv + n_rows,) =
+    [ub; their bounds] and lower = [lb; −NO_BOUND], with views lb, ub, row_upper of the parts,
+    and the (point, face) pairs flat (k·m,) of the barrier rows."""
 
-    __slots__ = ("lower", "ok", "rows", "support", "upper", "value")
+    __slots__ = ("flat", "lb", "lower", "row_upper", "rows", "ub", "upper")
 
-    def __init__(self, nv: int, n_rows: int, support: np.ndarray) -> None:
-        self.rows = np.zeros((nv + n_rows, nv))
-        self.rows[:nv] = np.eye(nv)
-        self.upper = np.empty(nv + n_rows)
-        self.lower = np.full(nv + n_rows, -NO_BOUND)
-        self.value, self.ok = np.empty(nv + n_rows), np.empty(nv + n_rows, dtype=bool)
-        self.support = support
-
-    def holds(self, u: np.ndarray, r: int) -> bool:
-        """True when u satisfies the first r stacked rows and the lower bounds."""
-        nv = len(u)
-        value, ok = self.value[:r], self.ok[:r]
-        np.dot(self.rows[:r], u, out=value)
-        np.less_equal(value, self.upper[:r], out=ok)
-        if np.count_nonzero(ok) < r:
-            return False
-        np.less_equal(self.lower[:nv], u, out=ok[:nv])
-        return np.count_nonzero(ok[:nv]) == nv
+    def __init__(self, nv: int, n_pairs: int, n_wheel: int) -> None:
+        self.rows = np.zeros((n_pairs + n_wheel, nv))
+        self.upper = np.empty(nv + n_pairs + n_wheel)
+        self.lower = np.full(nv + n_pairs + n_wheel, -NO_BOUND)
+        self.lb, self.ub, self.row_upper = self.lower[:nv], self.upper[:nv], self.upper[nv:]
+        self.flat = np.empty(n_pairs, dtype=np.int64)
 
 
 @dataclass
@@ -195,21 +185,18 @@ class SafetyFilter:
         #: Inter-tick bound (m): the margin that keeps every edge point inside mid-tick.
         self.tick_margin = float((self.dt * self.accel_bound / (2.0 * self.gamma)).max())
         self.margin = max(cfg.margin, self.tick_margin)  # δ (m), used in every barrier row
-        self._reach_h = (self.speed_bound / self.gamma)[:, None]  # γ h ≥ V_k: cannot bind
+        self._reach_h = self.speed_bound / self.gamma  # (k,) γ h ≥ V_k: cannot bind
         self._eroded = robot.edge_radii + self.margin
-        self._support = robot.support[:, 0]  # (k, nv)
+        self._support = np.ascontiguousarray(robot.support[:, 0])  # (k, nv)
         self._wheels, self._wheel_up = self._wheel_terms()
-        self._neg_v_max = -self.v_max
-        self._ones = np.ones(robot.nv)
-        self._inv_max_nominal = 1.0 / self._max_nominal
         self._stacks: dict[int, _Buffers] = {}
 
-    def _wheel_terms(self) -> tuple[np.ndarray | None, np.ndarray]:
+    def _wheel_terms(self) -> tuple[np.ndarray, np.ndarray]:
         """(3, 8·nv) the 8 unit rows ±W M(yaw) / ‖·‖ = (cos yaw, sin yaw, 1) @ terms, and (8,)
-        their bounds w_max / ‖·‖ (a row's norm does not depend on the yaw)."""
+        their bounds w_max / ‖·‖ (a row's norm does not depend on the yaw); none without a base."""
         terms = self.robot.base_velocity_terms()
         if terms is None:
-            return None, np.zeros(0)
+            return np.zeros((3, 0)), np.zeros(0)
         W = np.stack([self.mecanum.matrix @ M for M in terms], axis=-1)  # (4, nv, 3)
         norm = np.linalg.norm(W[:, :, 0] + W[:, :, 2], axis=1)  # yaw = 0
         W = W / norm[:, None, None]
@@ -231,28 +218,27 @@ class SafetyFilter:
             if not _min(h_r, None) >= 0:
                 return self._brake(Status.BRAKE_OUTSIDE, sets, self._worst_face(h_r, "is outside"))
         buf = self._buffers(h.shape[1])
-        nv = robot.nv
-        lb, ub = self._bounds(q, buf.lower[:nv], buf.upper[:nv])
-        if _max(lb) > self._joint_slack or _min(ub) < -self._joint_slack:  # q < lo or q > hi
-            return self._brake(Status.BRAKE_OUTSIDE, sets, self._joint_outside(q, lb, ub))
+        outside = _kernels.bounds(q, self._g_lo, self._g_hi, self.joint_gamma, self.v_max,
+                                  self._joint_slack, buf.lb, buf.ub)
+        if outside >= 0:  # q < lo or q > hi
+            return self._brake(Status.BRAKE_OUTSIDE, sets, self._joint_outside(q, outside))
 
         rows = self._rows(safe_set, P, J, h, q, buf)
         if isinstance(rows, str):
             return self._brake(Status.BRAKE_INFEASIBLE, sets, rows)
-        kept, r = rows  # the stacked buffers hold [bounds; barrier rows; wheel rows] up to r
-        if buf.holds(u_p, r):
+        kept, r = rows  # buf holds r rows: the barrier rows, then the wheel rows
+        C, upper, lower = buf.rows[:r], buf.upper[: robot.nv + r], buf.lower[: robot.nv + r]
+        if _kernels.violation(C, upper, lower, u_p, False) <= 0.0:
             u, status, solver, note = u_p.copy(), Status.NOMINAL, "", ""
         else:
-            sol = self.solver.project_stacked(
-                u_p, buf.rows[nv:r], buf.upper[:r], buf.lower[:r], nv
-            )
+            sol = self.solver.project_stacked(u_p, C, upper, lower, robot.nv)
             solver, note = sol.solver, sol.note
             if sol.status == "infeasible":
-                msg = self._conflict(kept.flat, kept.n_faces, buf.rows[nv:r], buf.upper[nv:r],
-                                     sol.x, sol.violation)
+                msg = self._conflict(kept.flat, kept.n_faces, C, upper[robot.nv :], sol.x,
+                                     sol.violation)
                 return self._brake(Status.BRAKE_INFEASIBLE, sets, msg, solver, note)
             if sol.status != "optimal":
-                msg = f"no backend solved QP2 with {r - nv} rows: {note}"
+                msg = f"no backend solved QP2 with {r} rows: {note}"
                 return self._brake(Status.BRAKE_SOLVER, sets, msg, solver, note)
             u, status = sol.x, Status.FILTERED
         q_next = u * self.dt
@@ -268,14 +254,10 @@ class SafetyFilter:
     def _check_input(self, q: np.ndarray, u_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q, u_p) as float arrays; ValueError on a wrong shape, a NaN/inf entry or a nominal
         command beyond MAX_NOMINAL times the velocity limits."""
-        q = np.asarray(q, dtype=float)
-        u_p = np.asarray(u_nominal, dtype=float)
+        q = np.ascontiguousarray(q, dtype=float)
+        u_p = np.ascontiguousarray(u_nominal, dtype=float)
         shape = (self.robot.nv,)
-        if (
-            q.shape == u_p.shape == shape
-            and np.count_nonzero(np.isfinite(q)) == shape[0]
-            and _max(np.abs(u_p) * self._inv_max_nominal) <= 1.0  # False for NaN too
-        ):
+        if q.shape == u_p.shape == shape and _kernels.inputs_ok(q, u_p, self._max_nominal):
             return q, u_p
         self.robot.check_configuration(q)
         if u_p.shape != shape or not np.isfinite(u_p).all():
@@ -292,69 +274,43 @@ class SafetyFilter:
         buf = self._stacks.get(n_faces)
         if buf is None:
             k, nv = len(self.robot.edge_names), self.robot.nv
-            buf = self._stacks[n_faces] = _Buffers(
-                nv, k * n_faces + len(self._wheel_up), np.repeat(self._support, n_faces, axis=0)
-            )
+            buf = self._stacks[n_faces] = _Buffers(nv, k * n_faces, len(self._wheel_up))
         return buf
 
     def _rows(
         self, safe_set: SafeSet, P: np.ndarray, J: np.ndarray, h: np.ndarray, q: np.ndarray,
         buf: _Buffers,
     ) -> tuple[_Rows, int] | str:
-        """Write the barrier rows n·J_k u ≤ γ h that can bind, unit norm, into `buf` after the
-        bounds, and the wheel rows after them; return (the rows as built, the stacked length r)
-        or the message of a row that cannot hold.
+        """Write the barrier rows n·J_k u ≤ γ h that can bind, unit norm, into `buf`, and the
+        wheel rows after them; return (the barrier rows as kept, the number of rows r) or the
+        message of a row that cannot hold.
 
         A row's normal speed is at most the point's speed bound V_k (‖n‖ ≤ 1), so only rows
         with γ h < V_k are built (by the safe set, from Pinocchio's joint Jacobian), masked by
         the joints that move the point, then judged by their exact reach (module docstring).
         """
         m = h.shape[1]
-        flat = (h < self._reach_h).reshape(-1).nonzero()[0]
-        C = safe_set.cbf_rows(P, J, flat)
-        C *= buf.support.take(flat, axis=0)
-        d = h.take(flat)
-        d *= self.gamma
-        reach = np.abs(C).dot(self.v_max)
-        slack = reach + d
-        if len(flat) and _min(slack) < -ROW_NOISE:
-            i = int(np.argmin(slack))
-            name = self._row_name(flat[i], m)
-            if reach[i] <= ROW_NOISE:
+        h = np.ascontiguousarray(h, dtype=float)
+        n = _kernels.candidates(h, self._reach_h, buf.flat)
+        C = np.ascontiguousarray(safe_set.cbf_rows(P, J, buf.flat[:n]), dtype=float)
+        yaw = self.robot.base_yaw(q)
+        kept, r, worst, d, reach = _kernels.stack(
+            C, n, buf.flat, h, m, self._support, self.gamma, self.v_max, ROW_NOISE, buf.rows,
+            buf.row_upper, self._wheels, self._wheel_up, math.cos(yaw), math.sin(yaw),
+        )
+        if worst >= 0:
+            name = self._row_name(worst, m)
+            if reach <= ROW_NOISE:
                 return name + NO_JOINT_MOVES_IT
             return (
-                f"{name} is within the margin and must move back at {-d[i]:.3g} m/s, faster "
-                f"than the velocity limits allow ({reach[i]:.3g} m/s)"
+                f"{name} is within the margin and must move back at {-d:.3g} m/s, faster "
+                f"than the velocity limits allow ({reach:.3g} m/s)"
             )
-        np.maximum(d, ROW_NOISE, out=slack)
-        keep = (reach > slack).nonzero()[0]
-        if len(keep) < len(flat):
-            flat, C, d = flat.take(keep), C.take(keep, axis=0), d.take(keep)
-        nv = len(self.v_max)
-        n, r = nv + len(flat), nv + len(flat) + len(self._wheel_up)
-        norm = C * C
-        norm = np.sqrt(norm.dot(self._ones))
-        np.divide(C, norm[:, None], out=buf.rows[nv:n])
-        np.divide(d, norm, out=buf.upper[nv:n])
-        if self._wheels is not None:  # |W M(yaw) u| ≤ w_max as unit rows +W and −W
-            yaw = self.robot.base_yaw(q)
-            trig = np.array((math.cos(yaw), math.sin(yaw), 1.0))
-            np.dot(trig, self._wheels, out=buf.rows[n:r].reshape(-1))
-            buf.upper[n:r] = self._wheel_up
-        return _Rows(self.robot.edge_names, m, flat, C, d, norm), r
+        rows = _Rows(self.robot.edge_names, m, buf.flat[:kept].copy(), buf.rows[:kept].copy(),
+                     buf.row_upper[:kept].copy())
+        return rows, r
 
-    def _bounds(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Velocity bounds ∩ joint-limit barriers, −γ_j (q − lo) ≤ u ≤ γ_j (hi − q), written
-        into lb and ub (nv,)."""
-        gq = self.joint_gamma * q
-        np.subtract(self._g_lo, gq, out=lb)
-        np.maximum(lb, self._neg_v_max, out=lb)
-        np.subtract(self._g_hi, gq, out=ub)
-        np.minimum(ub, self.v_max, out=ub)
-        return lb, ub
-
-    def _joint_outside(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> str:
-        i = int(np.argmax((lb > self._joint_slack) | (ub < -self._joint_slack)))
+    def _joint_outside(self, q: np.ndarray, i: int) -> str:
         return (
             f"joint {self.robot.joint_names[i]} at {q[i]:.6g} is outside its limits "
             f"[{self.q_lo[i]:.6g}, {self.q_hi[i]:.6g}]"

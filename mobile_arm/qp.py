@@ -26,6 +26,7 @@ import daqp
 import numpy as np
 import proxsuite
 
+from mobile_arm import _kernels
 from mobile_arm.config import QP_SOLVERS
 
 NO_BOUND = 1e30  # daqp's infinity
@@ -101,31 +102,20 @@ class QP2Solver:
         lower = [lb (n,); −NO_BOUND (m,)], C (m, n) C-contiguous (views of the caller's
         buffers are fine; nothing is written to them)."""
         notes: list[str] = []
-        lb, ub, d = lower[:n], upper[:n], upper[n:]
         for name in self._order:
             x, why = _SOLVE[name](target, C, upper, lower, n)
             if x is not None:
-                np.maximum(x, lb, out=x)  # a clip of rounding size (checked next)
-                np.minimum(x, ub, out=x)
-                excess = _excess(C, d, x)
+                excess = _kernels.violation(C, upper, lower, x, True)  # clipped to lb, ub
                 if excess <= FEASIBLE_TOL:
                     return Projection("optimal", x, name, "; ".join(notes))
                 why = f"its answer breaks a row by {excess:.3g}"
             elif why == "infeasible":
-                violation, witness = least_violation(C, d, lb, ub)
+                violation, witness = least_violation(C, upper[n:], lower[:n], upper[:n])
                 if violation > FEASIBLE_TOL:
                     return Projection("infeasible", witness, name, "; ".join(notes), violation)
                 why = f"called it infeasible, but its least violation is {violation:.3g}"
             notes.append(f"{name} {why}")
         return Projection("failed", np.zeros(len(target)), self.backend, "; ".join(notes))
-
-
-def _excess(C: np.ndarray, d: np.ndarray, x: np.ndarray) -> float:
-    if not len(d):
-        return 0.0
-    r = C.dot(x)
-    r -= d
-    return float(_max(r))
 
 
 def _daqp(target, C, upper, lower, n) -> tuple[np.ndarray | None, str]:

@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+from mobile_arm import _kernels
 from mobile_arm.qp import solve_lp
 
 
@@ -40,9 +41,8 @@ class SafeSet(Protocol):
 _C1, _C2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    """(3, 3) [a]×, with [a]× w = a × w."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+def _contiguous(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float)
 
 
 def _points(P: np.ndarray) -> np.ndarray:
@@ -62,8 +62,6 @@ class Polytope:
     b: np.ndarray  # (m,)
     chebyshev_center: np.ndarray = field(init=False, repr=False)  # (3,)
     chebyshev_radius: float = field(init=False, repr=False)
-    _At: np.ndarray = field(init=False, repr=False)  # (3, m) Aᵀ, contiguous
-    _K: np.ndarray = field(init=False, repr=False)  # (4m, 6) see cbf_rows
 
     def __post_init__(self) -> None:
         A = np.array(self.A, dtype=float)
@@ -87,14 +85,6 @@ class Polytope:
         for name, value in (("A", A), ("b", b), ("chebyshev_center", center)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
-        object.__setattr__(self, "_At", np.ascontiguousarray(A.T))
-        # Row (k, j) at joint v is a_j·J_lin + p_k·(a_j × J_ang): with Z = K J, rows i·m + j of
-        # Z (i < 3) hold (a_j × J_ang)_i and rows 3m + j hold a_j·J_lin, so [p_k 1] · Z
-        # reshaped (4, m·nv) is row (k, j).
-        K = np.zeros((4, len(b), 6))
-        K[3, :, :3] = A
-        K[:3, :, 3:] = np.stack([_skew(a) for a in A], axis=1)
-        object.__setattr__(self, "_K", K.reshape(-1, 6))
         object.__setattr__(self, "chebyshev_radius", radius)
 
     @classmethod
@@ -131,21 +121,24 @@ class Polytope:
 
     def barrier_values(self, P: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """(k, m) b − r_k − a_j·p_k: the distance of point k's ball to face j's plane."""
-        h = P.dot(self._At)
-        np.subtract(self.b, h, out=h)
-        h -= radii[:, None]
+        P, radii = _contiguous(P), _contiguous(radii)
+        if P.shape != (len(radii), 3):
+            raise ValueError(f"P must have shape ({len(radii)}, 3) for {len(radii)} radii, "
+                             f"got {P.shape}")
+        h = np.empty((len(P), len(self.b)))
+        _kernels.barriers(P, self.A, self.b, radii, h)
         return h
 
     def cbf_rows(self, P: np.ndarray, J: np.ndarray, flat: np.ndarray | None) -> np.ndarray:
-        """Rows from two matmuls: Z = K J, whose (4, m·nv) reshape holds every face's angular
-        parts then its linear part, and [P 1] Z (every point and face); the chosen rows (None:
-        all) are taken out."""
-        m, nv = len(self.b), J.shape[1]
-        Z = self._K.dot(J)
-        P1 = np.ones((len(P), 4))
-        P1[:, :3] = P
-        rows = P1.dot(Z.reshape(4, m * nv)).reshape(-1, nv)
-        return rows if flat is None else rows.take(flat, axis=0)
+        """Row (k, j) at joint v is a_j·J_lin + (p_k × a_j)·J_ang: one pass over the chosen
+        pairs flat = k·m + j (None: all)."""
+        P, Jt = _contiguous(P), _contiguous(np.asarray(J).T)
+        if P.ndim != 2 or P.shape[1] != 3 or Jt.shape[1] != 6:
+            raise ValueError(f"need P (k, 3) and J (6, nv), got {P.shape} and {Jt.T.shape}")
+        pairs = np.arange(len(P) * len(self.b)) if flat is None else np.asarray(flat, np.int64)
+        rows = np.empty((len(pairs), len(Jt)))
+        _kernels.polytope_rows(P, Jt, self.A, pairs, rows)
+        return rows
 
     def vertices(self) -> np.ndarray:
         """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""

@@ -8,7 +8,7 @@ FROM --platform=linux/arm64 ubuntu:24.04
 ENV DEBIAN_FRONTEND=noninteractive PYTHONUNBUFFERED=1
 RUN apt-get update \
  && apt-get install -y --no-install-recommends python3.12 python3.12-venv python3-pip \
-        libgl1 libglib2.0-0 libusb-1.0-0 udev ca-certificates \
+        python3.12-dev gcc libgl1 libglib2.0-0 libusb-1.0-0 udev ca-certificates \
  && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/mobile-arm

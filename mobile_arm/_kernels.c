@@ -1,0 +1,332 @@
+/* The safety filter's per-tick loops (QP2 rows, bounds and checks) in C.
+ *
+ * Each function does what a handful of small numpy calls did, in one pass over the data, and
+ * writes into the caller's preallocated buffers: no allocation on the hot path. Arrays are
+ * C-contiguous float64 (indices int64); every length is checked against the buffer it comes
+ * from, so a wrong shape is a ValueError, never a read or write out of bounds. The Python
+ * callers (`mobile_arm.cbf`, `mobile_arm.safe_sets`, `mobile_arm.qp`) document the maths.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef struct {
+    Py_buffer view;
+    Py_ssize_t n; /* number of items */
+} Array;
+
+/* Borrow obj's buffer as a C-contiguous array of 8-byte items of kind 'd' (double) or 'q'
+ * (int64); writable if asked. Returns 0 with a Python error set on failure. */
+static int get_array(PyObject *obj, Array *a, char kind, int writable, const char *name)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &a->view, flags) < 0) {
+        PyErr_Format(PyExc_ValueError, "%s: need a C-contiguous%s array", name,
+                     writable ? " writable" : "");
+        return 0;
+    }
+    const char *f = a->view.format ? a->view.format : "B";
+    if (*f == '<' || *f == '=' || *f == '@') f++;
+    int ok = a->view.itemsize == 8 &&
+             (kind == 'd' ? strcmp(f, "d") == 0 : (strcmp(f, "q") == 0 || strcmp(f, "l") == 0));
+    if (!ok) {
+        PyBuffer_Release(&a->view);
+        PyErr_Format(PyExc_ValueError, "%s: need %s items, got format %s", name,
+                     kind == 'd' ? "float64" : "int64", f);
+        return 0;
+    }
+    a->n = a->view.len / 8;
+    return 1;
+}
+
+static int need(int ok, const char *what)
+{
+    if (!ok) PyErr_Format(PyExc_ValueError, "kernel: %s", what);
+    return ok;
+}
+
+#define D(a) ((double *)(a).view.buf)
+#define Q(a) ((int64_t *)(a).view.buf)
+
+static void release(Array *arrays, int n)
+{
+    for (int i = 0; i < n; i++)
+        if (arrays[i].view.obj) PyBuffer_Release(&arrays[i].view);
+}
+
+/* barriers(P (k,3), A (m,3), b (m,), radii (k,), out (k,m)): out[k,j] = b_j − r_k − a_j·p_k */
+static PyObject *barriers(PyObject *self, PyObject *args)
+{
+    PyObject *o[5];
+    Array a[5] = {0};
+    if (!PyArg_ParseTuple(args, "OOOOO", &o[0], &o[1], &o[2], &o[3], &o[4])) return NULL;
+    PyObject *result = NULL;
+    if (!get_array(o[0], &a[0], 'd', 0, "P") || !get_array(o[1], &a[1], 'd', 0, "A") ||
+        !get_array(o[2], &a[2], 'd', 0, "b") || !get_array(o[3], &a[3], 'd', 0, "radii") ||
+        !get_array(o[4], &a[4], 'd', 1, "out"))
+        goto done;
+    Py_ssize_t k = a[3].n, m = a[2].n;
+    if (!need(a[0].n == 3 * k && a[1].n == 3 * m && a[4].n == k * m, "barriers: shapes"))
+        goto done;
+    const double *P = D(a[0]), *A = D(a[1]), *b = D(a[2]), *r = D(a[3]);
+    double *out = D(a[4]);
+    for (Py_ssize_t i = 0; i < k; i++) {
+        const double *p = P + 3 * i;
+        for (Py_ssize_t j = 0; j < m; j++) {
+            const double *n = A + 3 * j;
+            out[i * m + j] = b[j] - r[i] - (n[0] * p[0] + n[1] * p[1] + n[2] * p[2]);
+        }
+    }
+    result = Py_NewRef(Py_None);
+done:
+    release(a, 5);
+    return result;
+}
+
+/* polytope_rows(P (k,3), Jt (nv,6), A (m,3), flat (n,), out (n,nv)): row i, for the pair
+ * flat_i = k·m + j, is a_j·J_lin + (p_k × a_j)·J_ang (Jt = the joint Jacobian transposed:
+ * linear, then angular, per joint). */
+static PyObject *polytope_rows(PyObject *self, PyObject *args)
+{
+    PyObject *o[5];
+    Array a[5] = {0};
+    if (!PyArg_ParseTuple(args, "OOOOO", &o[0], &o[1], &o[2], &o[3], &o[4])) return NULL;
+    PyObject *result = NULL;
+    if (!get_array(o[0], &a[0], 'd', 0, "P") || !get_array(o[1], &a[1], 'd', 0, "Jt") ||
+        !get_array(o[2], &a[2], 'd', 0, "A") || !get_array(o[3], &a[3], 'q', 0, "flat") ||
+        !get_array(o[4], &a[4], 'd', 1, "out"))
+        goto done;
+    Py_ssize_t k = a[0].n / 3, nv = a[1].n / 6, m = a[2].n / 3, n = a[3].n;
+    if (!need(a[0].n == 3 * k && a[1].n == 6 * nv && a[2].n == 3 * m && a[4].n == n * nv,
+              "polytope_rows: shapes"))
+        goto done;
+    const double *P = D(a[0]), *Jt = D(a[1]), *A = D(a[2]);
+    const int64_t *flat = Q(a[3]);
+    double *out = D(a[4]);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (!need(flat[i] >= 0 && flat[i] < k * m, "polytope_rows: pair index out of range"))
+            goto done;
+        const double *p = P + 3 * (flat[i] / m), *c = A + 3 * (flat[i] % m);
+        double x[3] = {p[1] * c[2] - p[2] * c[1], p[2] * c[0] - p[0] * c[2],
+                       p[0] * c[1] - p[1] * c[0]};
+        for (Py_ssize_t v = 0; v < nv; v++) {
+            const double *j = Jt + 6 * v;
+            out[i * nv + v] = c[0] * j[0] + c[1] * j[1] + c[2] * j[2] + x[0] * j[3] +
+                              x[1] * j[4] + x[2] * j[5];
+        }
+    }
+    result = Py_NewRef(Py_None);
+done:
+    release(a, 5);
+    return result;
+}
+
+/* candidates(h (k,m), reach (k,), flat (≥ k·m,)) -> n: the pairs k·m + j with h_kj < reach_k,
+ * in order, written to flat[:n]. */
+static PyObject *candidates(PyObject *self, PyObject *args)
+{
+    PyObject *o[3];
+    Array a[3] = {0};
+    if (!PyArg_ParseTuple(args, "OOO", &o[0], &o[1], &o[2])) return NULL;
+    PyObject *result = NULL;
+    if (!get_array(o[0], &a[0], 'd', 0, "h") || !get_array(o[1], &a[1], 'd', 0, "reach") ||
+        !get_array(o[2], &a[2], 'q', 1, "flat"))
+        goto done;
+    Py_ssize_t k = a[1].n, m = k ? a[0].n / k : 0, n = 0;
+    if (!need(a[0].n == k * m && a[2].n >= k * m, "candidates: shapes")) goto done;
+    const double *h = D(a[0]), *reach = D(a[1]);
+    int64_t *flat = Q(a[2]);
+    for (Py_ssize_t i = 0; i < k; i++)
+        for (Py_ssize_t j = 0; j < m; j++)
+            if (h[i * m + j] < reach[i]) flat[n++] = i * m + j;
+    result = PyLong_FromSsize_t(n);
+done:
+    release(a, 3);
+    return result;
+}
+
+/* stack(C (n,nv), n, flat (≥ n,), h (k·m,), m, support (k,nv), gamma, v_max (nv,), noise,
+ *       rows (cap,nv), upper (cap,), W (3, w·nv), w_up (w,), cos_yaw, sin_yaw)
+ *   -> (kept, total, worst, worst_d, worst_reach)
+ *
+ * Barrier rows: c_i = C_i ∘ support_k (k = flat_i // m), d_i = γ h[flat_i], reach_i =
+ * |c_i|·v_max. If some reach_i + d_i < −noise the rows cannot hold: worst is the pair flat_i of
+ * the smallest reach_i + d_i (else −1), with its d_i and reach_i. Rows with reach_i > max(d_i, noise) are written unit-norm
+ * to rows/upper (c_i/‖c_i‖ ≤ d_i/‖c_i‖) and their pairs compacted into flat[:kept]; then the w
+ * wheel rows (cos, sin, 1) · W and their bounds w_up follow, total = kept + w. */
+static PyObject *stack(PyObject *self, PyObject *args)
+{
+    PyObject *o[9];
+    Py_ssize_t n, m;
+    double gamma, noise, cy, sy;
+    Array a[9] = {0};
+    if (!PyArg_ParseTuple(args, "OnOOnOdOdOOOOdd", &o[0], &n, &o[1], &o[2], &m, &o[3], &gamma,
+                          &o[4], &noise, &o[5], &o[6], &o[7], &o[8], &cy, &sy))
+        return NULL;
+    PyObject *result = NULL;
+    if (!get_array(o[0], &a[0], 'd', 0, "C") || !get_array(o[1], &a[1], 'q', 1, "flat") ||
+        !get_array(o[2], &a[2], 'd', 0, "h") || !get_array(o[3], &a[3], 'd', 0, "support") ||
+        !get_array(o[4], &a[4], 'd', 0, "v_max") || !get_array(o[5], &a[5], 'd', 1, "rows") ||
+        !get_array(o[6], &a[6], 'd', 1, "upper") || !get_array(o[7], &a[7], 'd', 0, "W") ||
+        !get_array(o[8], &a[8], 'd', 0, "w_up"))
+        goto done;
+    Py_ssize_t nv = a[4].n, k = nv ? a[3].n / nv : 0, w = a[8].n;
+    if (!need(n >= 0 && m > 0 && a[0].n >= n * nv && a[1].n >= n && a[2].n == k * m &&
+                  a[3].n == k * nv && a[7].n == 3 * w * nv && a[5].n >= (n + w) * nv &&
+                  a[6].n >= n + w,
+              "stack: shapes"))
+        goto done;
+    const double *C = D(a[0]), *h = D(a[2]), *support = D(a[3]), *v_max = D(a[4]);
+    const double *W = D(a[7]), *w_up = D(a[8]);
+    int64_t *flat = Q(a[1]);
+    double *rows = D(a[5]), *upper = D(a[6]);
+    Py_ssize_t kept = 0, worst = -1;
+    double worst_slack = -noise, worst_d = 0.0, worst_reach = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t pair = flat[i];
+        if (!need(pair >= 0 && pair < k * m, "stack: pair index out of range")) goto done;
+        const double *c = C + i * nv, *s = support + (pair / m) * nv;
+        double *row = rows + kept * nv;
+        double reach = 0.0, norm2 = 0.0, d = gamma * h[pair];
+        for (Py_ssize_t v = 0; v < nv; v++) {
+            double x = c[v] * s[v];
+            row[v] = x;
+            reach += fabs(x) * v_max[v];
+            norm2 += x * x;
+        }
+        if (reach + d < worst_slack) {
+            worst_slack = reach + d;
+            worst = pair, worst_d = d, worst_reach = reach;
+        }
+        if (reach > (d > noise ? d : noise)) { /* it can bind: keep it, unit norm */
+            double inv = 1.0 / sqrt(norm2);
+            for (Py_ssize_t v = 0; v < nv; v++) row[v] *= inv;
+            upper[kept] = d * inv;
+            flat[kept++] = pair;
+        }
+    }
+    if (worst < 0) {
+        double trig[3] = {cy, sy, 1.0};
+        for (Py_ssize_t i = 0; i < w * nv; i++)
+            rows[kept * nv + i] =
+                trig[0] * W[i] + trig[1] * W[w * nv + i] + trig[2] * W[2 * w * nv + i];
+        memcpy(upper + kept, w_up, (size_t)w * sizeof(double));
+    }
+    result = Py_BuildValue("nnndd", kept, kept + w, worst, worst_d, worst_reach);
+done:
+    release(a, 9);
+    return result;
+}
+
+/* violation(A (mA,n), upper (n+mA,), lower (n+mA,), x (n,), clip) -> float: the largest excess
+ * of lower ≤ [x; A x] ≤ upper (daqp's stacked bounds: the first n are simple bounds on x);
+ * NaN if any value is NaN, −inf with no bound at all. With clip, x is first clipped in place
+ * to its simple bounds (x must then be writable). */
+static PyObject *violation(PyObject *self, PyObject *args)
+{
+    PyObject *o[4];
+    int clip;
+    Array a[4] = {0};
+    if (!PyArg_ParseTuple(args, "OOOOp", &o[0], &o[1], &o[2], &o[3], &clip)) return NULL;
+    PyObject *result = NULL;
+    if (!get_array(o[0], &a[0], 'd', 0, "A") || !get_array(o[1], &a[1], 'd', 0, "upper") ||
+        !get_array(o[2], &a[2], 'd', 0, "lower") || !get_array(o[3], &a[3], 'd', clip, "x"))
+        goto done;
+    Py_ssize_t nx = a[3].n, mA = a[1].n - nx;
+    if (!need(mA >= 0 && a[2].n == a[1].n && a[0].n == mA * nx, "violation: shapes")) goto done;
+    const double *A = D(a[0]), *up = D(a[1]), *lo = D(a[2]);
+    double *x = D(a[3]), worst = -INFINITY;
+    for (Py_ssize_t i = 0; clip && i < nx; i++) x[i] = fmin(fmax(x[i], lo[i]), up[i]);
+    int nan = 0;
+    for (Py_ssize_t i = 0; i < nx + mA; i++) {
+        double v = 0.0; /* x_i, or row i − n of A times x */
+        if (i < nx)
+            v = x[i];
+        else
+            for (Py_ssize_t j = 0; j < nx; j++) v += A[(i - nx) * nx + j] * x[j];
+        double e = fmax(v - up[i], lo[i] - v);
+        nan |= isnan(v) || isnan(e);
+        if (e > worst) worst = e;
+    }
+    result = PyFloat_FromDouble(nan ? NAN : worst);
+done:
+    release(a, 4);
+    return result;
+}
+
+/* bounds(q (n,), g_lo (n,), g_hi (n,), joint_gamma, v_max (n,), slack, lb (n,), ub (n,)) -> i:
+ * lb = max(g_lo − γ q, −v_max), ub = min(g_hi − γ q, v_max) (g = γ · joint limits); i is the
+ * first joint outside its limits (g_lo − γ q > slack or g_hi − γ q < −slack, NaN included),
+ * or −1. */
+static PyObject *bounds(PyObject *self, PyObject *args)
+{
+    PyObject *o[6];
+    double gamma, slack;
+    Array a[6] = {0};
+    if (!PyArg_ParseTuple(args, "OOOdOdOO", &o[0], &o[1], &o[2], &gamma, &o[3], &slack, &o[4],
+                          &o[5]))
+        return NULL;
+    PyObject *result = NULL;
+    if (!get_array(o[0], &a[0], 'd', 0, "q") || !get_array(o[1], &a[1], 'd', 0, "g_lo") ||
+        !get_array(o[2], &a[2], 'd', 0, "g_hi") || !get_array(o[3], &a[3], 'd', 0, "v_max") ||
+        !get_array(o[4], &a[4], 'd', 1, "lb") || !get_array(o[5], &a[5], 'd', 1, "ub"))
+        goto done;
+    Py_ssize_t n = a[0].n, outside = -1;
+    if (!need(a[1].n == n && a[2].n == n && a[3].n == n && a[4].n == n && a[5].n == n,
+              "bounds: shapes"))
+        goto done;
+    const double *q = D(a[0]), *g_lo = D(a[1]), *g_hi = D(a[2]), *v_max = D(a[3]);
+    double *lb = D(a[4]), *ub = D(a[5]);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double l = g_lo[i] - gamma * q[i], u = g_hi[i] - gamma * q[i];
+        if (outside < 0 && !(l <= slack && u >= -slack)) outside = i;
+        lb[i] = l > -v_max[i] ? l : -v_max[i];
+        ub[i] = u < v_max[i] ? u : v_max[i];
+    }
+    result = PyLong_FromSsize_t(outside);
+done:
+    release(a, 6);
+    return result;
+}
+
+/* inputs_ok(q (n,), u (n,), limit (n,)) -> bool: every q_i finite and every |u_i| ≤ limit_i
+ * (False on NaN). */
+static PyObject *inputs_ok(PyObject *self, PyObject *args)
+{
+    PyObject *o[3];
+    Array a[3] = {0};
+    if (!PyArg_ParseTuple(args, "OOO", &o[0], &o[1], &o[2])) return NULL;
+    PyObject *result = NULL;
+    if (!get_array(o[0], &a[0], 'd', 0, "q") || !get_array(o[1], &a[1], 'd', 0, "u") ||
+        !get_array(o[2], &a[2], 'd', 0, "limit"))
+        goto done;
+    Py_ssize_t n = a[0].n;
+    int ok = a[1].n == n && a[2].n == n;
+    const double *q = D(a[0]), *u = D(a[1]), *limit = D(a[2]);
+    for (Py_ssize_t i = 0; ok && i < n; i++) ok = isfinite(q[i]) && fabs(u[i]) <= limit[i];
+    result = PyBool_FromLong(ok);
+done:
+    release(a, 3);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"barriers", barriers, METH_VARARGS, "out[k, j] = b_j − r_k − a_j·p_k (polytope barriers)."},
+    {"polytope_rows", polytope_rows, METH_VARARGS, "CBF rows a_j·J_lin + (p_k × a_j)·J_ang."},
+    {"candidates", candidates, METH_VARARGS, "Pairs with h_kj < reach_k; returns their count."},
+    {"stack", stack, METH_VARARGS, "Mask, judge, normalise and stack QP2's rows."},
+    {"violation", violation, METH_VARARGS, "Largest excess of lower ≤ [x; A x] ≤ upper."},
+    {"bounds", bounds, METH_VARARGS, "Velocity bounds ∩ joint-limit barriers."},
+    {"inputs_ok", inputs_ok, METH_VARARGS, "Finite q and |u| within its limit."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "mobile_arm._kernels",
+    "The safety filter's per-tick loops in C (see mobile_arm/_kernels.c).", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }
