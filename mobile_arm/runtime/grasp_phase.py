@@ -97,22 +97,32 @@ class GraspPhase:
         """The grasp keeps the safe sets it started with (the map seen from the goal region)."""
 
     def step(self, q: np.ndarray) -> Step:
+        """One control tick at q (nq,): the phases q has reached are over, the next one's
+        command (nv,) moves its joints toward its posture; once all are over, the gripper."""
         self._ticks += 1
         u = np.zeros(self.robot.nv)
         if self._ticks * self.dt > self.cfg.max_time_s:
             return Step(u, self._set(), True, "timeout",
                              f"not grasped within {self.cfg.max_time_s} s")
+        while self.index < len(self.phases) and self._reached(self.phases[self.index], q):
+            self.index += 1
         if self.index == len(self.phases):
             return self._close(q, u)
         phase = self.phases[self.index]
-        moving = self.base if phase.name == "dock" else self.arm
-        err = phase.posture[moving] - q[moving]
-        if np.max(np.abs(err)) <= (DOCK_TOL if phase.name == "dock" else POSTURE_TOL):
-            self.index += 1
-            return self.step(q)
+        moving = self._moving(phase)
         vmax = self.robot.velocity_limit[moving]
-        u[moving] = np.clip(self.cfg.gain * err, -vmax, vmax)
+        u[moving] = np.clip(self.cfg.gain * (phase.posture[moving] - q[moving]), -vmax, vmax)
         return Step(u, phase.safe_set)
+
+    def _moving(self, phase: _Phase) -> np.ndarray:
+        """Indices of the joints `phase` moves: the base's when docking, else the arm's."""
+        return self.base if phase.name == "dock" else self.arm
+
+    def _reached(self, phase: _Phase, q: np.ndarray) -> bool:
+        """Whether q (nq,) is within `DOCK_TOL` / `POSTURE_TOL` of the phase's posture."""
+        moving = self._moving(phase)
+        tol = DOCK_TOL if phase.name == "dock" else POSTURE_TOL
+        return bool(np.max(np.abs(phase.posture[moving] - q[moving])) <= tol)
 
     def _close(self, q: np.ndarray, u: np.ndarray) -> Step:
         """Hold still while the gripper closes (`gripper_close_s`), then done."""
