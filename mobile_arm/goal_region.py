@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -30,7 +29,7 @@ import numpy as np
 from mobile_arm.box import Box, yaw_rotation
 from mobile_arm.grasp import GraspConfig, GraspIK, pregrasp_point
 from mobile_arm.robot import MobileArm, coal_box
-from mobile_arm.workspace import CACHE_ERRORS, Workspace, cache_dir
+from mobile_arm.workspace import CACHE_ERRORS, Workspace, cache_dir, write_cache
 
 GRID = 0.02  # m: spacing of the base-position samples
 CLEARANCE = 0.005  # m: clearance of the robot from obstacles in the goal postures
@@ -298,14 +297,7 @@ def _store(key: str, g: GoalRegion) -> None:
             "samples": g.samples, "q_grasp": g.q_grasp, "spacing": g.spacing, "A": g.A,
             "b": g.b, "counts": json.dumps(g.counts)}
     _remember(key, {k: np.asarray(v) for k, v in data.items()})
-    folder = cache_dir()
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / f"goal-{key}.{os.getpid()}.tmp.npz"
-        np.savez(tmp, **data)
-        tmp.replace(folder / f"goal-{key}.npz")
-    except OSError:
-        pass  # an unwritable cache only costs the rebuild next time
+    write_cache(cache_dir() / f"goal-{key}.npz", **data)
 
 
 def _remember(key: str, data: dict[str, np.ndarray]) -> None:

@@ -25,6 +25,7 @@ tool frame and the resolution, and rebuilt only when one of them changes.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
@@ -55,6 +56,20 @@ def cache_dir() -> Path:
         return Path(os.environ[CACHE_ENV])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "mobile-arm"
+
+
+def write_cache(path: Path, **arrays: object) -> None:
+    """Save `arrays` as the npz file `path` (its folder created on demand) by way of a
+    temporary file beside it renamed over it, so that a reader never sees a part-written file.
+    An OSError (read-only or full disk) skips the cache: it only costs the rebuild next time."""
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(tmp, **arrays)
+        tmp.replace(path)
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
 
 
 @dataclass(frozen=True)
@@ -206,17 +221,11 @@ class Workspace:
             return None
 
     def _write(self, path: Path) -> None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(
-                tmp, key=self.key, shape=np.array(self.grid.shape), bits=np.packbits(self.grid),
-                origin=self.origin, resolution=self.resolution, radius=self.radius,
-                arm_mount=self.arm_mount,
-            )
-            tmp.replace(path)
-        except OSError:
-            pass  # a read-only cache only costs the rebuild next time
+        write_cache(
+            path, key=self.key, shape=np.array(self.grid.shape), bits=np.packbits(self.grid),
+            origin=self.origin, resolution=self.resolution, radius=self.radius,
+            arm_mount=self.arm_mount,
+        )
 
     # -- queries -----------------------------------------------------------------------------
     def contains(self, points_arm_frame: np.ndarray) -> np.ndarray:
@@ -367,4 +376,4 @@ def _angle_gap(phi: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.maximum(off - half, 0.0)
 
 
-__all__ = ["Workspace", "build", "cache_dir"]
+__all__ = ["Workspace", "build", "cache_dir", "write_cache"]
