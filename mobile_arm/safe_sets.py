@@ -141,16 +141,11 @@ class Polytope:
         return rows
 
     def vertices(self) -> np.ndarray:
-        """(v, 3) vertices (exact enumeration of face triples; for recording and tests)."""
-        m = self.n_faces
-        idx = np.array(
-            [(i, j, k) for i in range(m) for j in range(i + 1, m) for k in range(j + 1, m)]
-        )
-        M = self.A[idx]
-        ok = np.abs(np.linalg.det(M)) > 1e-12
-        X = np.linalg.solve(M[ok], self.b[idx[ok]][..., None])[..., 0]
-        X = X[self.contains(X, tol=1e-9)]
-        return np.unique(np.round(X, 12), axis=0)
+        """(v, 3) vertices (exact enumeration of face triples; for recording and tests),
+        rounded to 1e-12 m and sorted."""
+        from mobile_arm.regions import polytope_vertices  # regions imports this module
+
+        return np.unique(np.round(polytope_vertices(self.A, self.b), 12), axis=0)
 
     def edges(self) -> np.ndarray:
         """(e, 2, 3) edges: the vertex pairs that share two faces (for drawing the set)."""
