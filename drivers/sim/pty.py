@@ -36,6 +36,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Self
 
+from mobile_arm.signals import handled
+
 
 class LinkExistsError(FileExistsError):
     """The requested link path is taken by something the simulator did not create."""
@@ -308,21 +310,18 @@ def serve_until_killed(*sims: PtyDevice, labels: tuple[str, ...] = ()) -> int:
         nonlocal stop
         stop = True
 
-    # before the paths are printed: a client may signal as soon as it has read them; a signal
-    # ignored by the caller (nohup) stays ignored
-    for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-        if signal.getsignal(s) is not signal.SIG_IGN:
-            signal.signal(s, _stop)
-    try:
-        for i, sim in enumerate(sims):
-            print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
-            sim.start()
-        while not stop and all(sim.alive for sim in sims):
-            time.sleep(0.05)
-        dead = [type(sim).__name__ for sim in sims if not sim.alive]
-    finally:
-        for sim in sims:
-            sim.stop()
+    # before the paths are printed: a client may signal as soon as it has read them
+    with handled((signal.SIGTERM, signal.SIGINT, signal.SIGHUP), _stop):
+        try:
+            for i, sim in enumerate(sims):
+                print(f"{labels[i]}: {sim.path}" if labels else sim.path, flush=True)
+                sim.start()
+            while not stop and all(sim.alive for sim in sims):
+                time.sleep(0.05)
+            dead = [type(sim).__name__ for sim in sims if not sim.alive]
+        finally:
+            for sim in sims:
+                sim.stop()
     if dead:
         print(f"simulator thread died: {', '.join(dead)}", file=sys.stderr, flush=True)
         return 1

@@ -15,13 +15,14 @@ import os
 import re
 import signal
 import sys
-import threading
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
 from typing import Any
+
+from mobile_arm.signals import INTERRUPTS, handled
 
 #: Where each config section's frozen dataclass lives: (module, class). An owner adding a
 #: section adds its line here; a section whose module is not there yet is skipped.
@@ -35,11 +36,6 @@ SECTION_SCHEMAS: dict[str, tuple[str, str]] = {
 }
 
 EXIT_SIGINT = 130
-#: Signals that end a command like Ctrl-C (as `Terminated`, exit 128 + signal number): a closed
-#: terminal or SSH session (SIGHUP), Ctrl-\\ (SIGQUIT) and SIGTERM. With SIGINT, the signals
-#: blocked while a robot is being stopped.
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
-INTERRUPTS = (signal.SIGINT, *STOP_SIGNALS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,29 +111,19 @@ class Terminated(KeyboardInterrupt):
         self.exit_code = 128 + signum
 
 
-def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise Terminated(signum)
 
 
 @contextmanager
 def signals_as_exceptions() -> Iterator[None]:
     """Within the block, SIGTERM, SIGHUP and SIGQUIT raise `Terminated` and SIGINT
-    KeyboardInterrupt in the main thread; a signal the caller ignores (``nohup``, a background
-    job) stays ignored; the previous handlers are restored after it. Elsewhere than in the main
-    thread (where handlers cannot be set), a no-op."""
-    if threading.current_thread() is not threading.main_thread():
+    KeyboardInterrupt in the main thread (`signals.handled`: ignored signals stay ignored, the
+    previous handlers come back after it; elsewhere than in the main thread, a no-op)."""
+    with handled(INTERRUPTS, _raise_interrupt):
         yield
-        return
-    old = {s: signal.getsignal(s) for s in INTERRUPTS}
-    for s, handler in old.items():
-        if handler is not signal.SIG_IGN:
-            signal.signal(s, signal.default_int_handler if s == signal.SIGINT
-                          else _raise_terminated)
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
 
 
 @contextmanager
@@ -148,21 +134,11 @@ def signals_deferred() -> Iterator[None]:
     to, so this holds with driver threads running (a `pthread_sigmask` of the main thread does
     not: the OS hands the signal to another thread). Elsewhere than in the main thread, a
     no-op."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
     pending: list[int] = []
-    old = {s: signal.getsignal(s) for s in INTERRUPTS}
-    for s, handler in old.items():
-        if handler is not signal.SIG_IGN:
-            signal.signal(s, lambda signum, frame: pending.append(signum))
-    try:
+    with handled(INTERRUPTS, lambda signum, frame: pending.append(signum)) as old:
         yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        if pending and callable(handler := old[pending[0]]):
-            handler(pending[0], None)
+    if pending and callable(handler := old[pending[0]]):
+        handler(pending[0], None)
 
 
 _API_HINTS = (  # Python API advice in library messages → what an operator types

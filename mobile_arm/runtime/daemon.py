@@ -9,7 +9,7 @@ loop overrun. The state machine (`states.py`) logs every transition; the watchdo
 (`safety.Supervisor` and the per-tick checks here: stale or jumping state, a filter braking
 without recovering, the run's time) turn every fault into a safe stop. `Daemon.run()` returns
 the process exit code (`states.ExitCode`, or 128 + the signal number after a stop signal:
-`STOP_SIGNALS`).
+`signals.INTERRUPTS`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import contextlib
 import gc
 import math
 import os
-import signal
 import sys
 import threading
 import time
@@ -40,6 +39,7 @@ from mobile_arm.runtime.camera import CameraImages, CameraSpec, CameraThread, Ma
 from mobile_arm.runtime.config import Settings
 from mobile_arm.runtime.safety import Actuators, Supervisor, realtime
 from mobile_arm.runtime.states import EventLog, ExitCode, Fault, State, StateMachine
+from mobile_arm.signals import INTERRUPTS, handled
 from mobile_arm.urdf import BASE_JOINTS
 
 STAGES = ("state", "controller", "filter", "send", "record")
@@ -55,7 +55,6 @@ GC_OLD_EVERY = 50
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
 # Signals that are a graceful stop (a safe stop, exit 128 + signum): the service manager's
 # SIGTERM, Ctrl-C, the terminal hanging up, Ctrl-\.
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT)
 
 
 @dataclass
@@ -658,8 +657,8 @@ class Daemon:
 
     @contextlib.contextmanager
     def _signals(self, enabled: bool) -> Iterator[None]:
-        """`STOP_SIGNALS` request a stop (the supervisor acts on it within its period)."""
-        if not enabled or threading.current_thread() is not threading.main_thread():
+        """`INTERRUPTS` request a stop (the supervisor acts on it within its period)."""
+        if not enabled:
             yield
             return
 
@@ -669,12 +668,8 @@ class Daemon:
             else:
                 raise _SignalStop(signum)
 
-        old = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
-        try:
+        with handled(INTERRUPTS, handler):
             yield
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
 
 
 def _raised_in(err: BaseException, module: str) -> bool:

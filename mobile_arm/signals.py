@@ -1,0 +1,38 @@
+"""The signals that stop the robot, and their handlers installed for the length of a block."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from types import FrameType
+from typing import Any
+
+#: Signals that end a command like Ctrl-C: a closed terminal or SSH session (SIGHUP), Ctrl-\\
+#: (SIGQUIT) and SIGTERM.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+#: With SIGINT: every signal that interrupts a command, the daemon, or a robot's stop.
+INTERRUPTS = (signal.SIGINT, *STOP_SIGNALS)
+
+Handler = Callable[[int, FrameType | None], Any]
+
+
+@contextmanager
+def handled(signals: Iterable[int], handler: Handler) -> Iterator[dict[int, Any]]:
+    """Within the block `handler` handles each of `signals` except those the caller ignores
+    (``nohup``, a background job: they stay ignored); the previous handlers are restored after
+    it, also on an exception. Yields the previous handlers. Elsewhere than in the main thread
+    (where handlers cannot be set) nothing is installed and it yields {}."""
+    if threading.current_thread() is not threading.main_thread():
+        yield {}
+        return
+    old = {s: signal.getsignal(s) for s in signals}
+    for s, previous in old.items():
+        if previous is not signal.SIG_IGN:
+            signal.signal(s, handler)
+    try:
+        yield old
+    finally:
+        for s, previous in old.items():
+            signal.signal(s, previous)
