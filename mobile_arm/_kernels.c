@@ -2,8 +2,8 @@
  *
  * Each function does what a handful of small numpy calls did, in one pass over the data, and
  * writes into the caller's preallocated buffers: no allocation on the hot path. Arrays are
- * C-contiguous float64 (indices int64); every length is checked against the buffer it comes
- * from, so a wrong shape is a ValueError, never a read or write out of bounds. The Python
+ * C-contiguous float64 (indices int64) of the documented shapes, each checked, so a wrong shape
+ * is a ValueError, never a read or write out of bounds. The Python
  * callers (`mobile_arm.cbf`, `mobile_arm.safe_sets`, `mobile_arm.qp`) document the maths.
  */
 #define PY_SSIZE_T_CLEAN
@@ -41,6 +41,16 @@ static int get_array(PyObject *obj, Array *a, char kind, int writable, const cha
     return 1;
 }
 
+/* Whether a has ndim dimensions of sizes d0 (and d1); a size of −1 matches any. */
+static int dims(const Array *a, int ndim, Py_ssize_t d0, Py_ssize_t d1)
+{
+    const Py_ssize_t *shape = a->view.shape;
+    if (a->view.ndim != ndim || !shape) return 0;
+    return (d0 < 0 || shape[0] == d0) && (ndim < 2 || d1 < 0 || shape[1] == d1);
+}
+
+static Py_ssize_t rows_of(const Array *a) { return a->view.ndim ? a->view.shape[0] : 0; }
+
 static int need(int ok, const char *what)
 {
     if (!ok) PyErr_Format(PyExc_ValueError, "kernel: %s", what);
@@ -68,7 +78,9 @@ static PyObject *barriers(PyObject *self, PyObject *args)
         !get_array(o[4], &a[4], 'd', 1, "out"))
         goto done;
     Py_ssize_t k = a[3].n, m = a[2].n;
-    if (!need(a[0].n == 3 * k && a[1].n == 3 * m && a[4].n == k * m, "barriers: shapes"))
+    if (!need(dims(&a[0], 2, k, 3) && dims(&a[1], 2, m, 3) && dims(&a[2], 1, m, -1) &&
+                  dims(&a[3], 1, k, -1) && dims(&a[4], 2, k, m),
+              "barriers: shapes"))
         goto done;
     const double *P = D(a[0]), *A = D(a[1]), *b = D(a[2]), *r = D(a[3]);
     double *out = D(a[4]);
@@ -98,8 +110,9 @@ static PyObject *polytope_rows(PyObject *self, PyObject *args)
         !get_array(o[2], &a[2], 'd', 0, "A") || !get_array(o[3], &a[3], 'q', 0, "flat") ||
         !get_array(o[4], &a[4], 'd', 1, "out"))
         goto done;
-    Py_ssize_t k = a[0].n / 3, nv = a[1].n / 6, m = a[2].n / 3, n = a[3].n;
-    if (!need(a[0].n == 3 * k && a[1].n == 6 * nv && a[2].n == 3 * m && a[4].n == n * nv,
+    Py_ssize_t k = rows_of(&a[0]), nv = rows_of(&a[1]), m = rows_of(&a[2]), n = a[3].n;
+    if (!need(dims(&a[0], 2, k, 3) && dims(&a[1], 2, nv, 6) && dims(&a[2], 2, m, 3) &&
+                  dims(&a[3], 1, n, -1) && dims(&a[4], 2, n, nv),
               "polytope_rows: shapes"))
         goto done;
     const double *P = D(a[0]), *Jt = D(a[1]), *A = D(a[2]);
@@ -134,8 +147,11 @@ static PyObject *candidates(PyObject *self, PyObject *args)
     if (!get_array(o[0], &a[0], 'd', 0, "h") || !get_array(o[1], &a[1], 'd', 0, "reach") ||
         !get_array(o[2], &a[2], 'q', 1, "flat"))
         goto done;
-    Py_ssize_t k = a[1].n, m = k ? a[0].n / k : 0, n = 0;
-    if (!need(a[0].n == k * m && a[2].n >= k * m, "candidates: shapes")) goto done;
+    Py_ssize_t k = a[1].n, m = a[0].view.ndim == 2 ? a[0].view.shape[1] : -1, n = 0;
+    if (!need(dims(&a[0], 2, k, m) && dims(&a[1], 1, k, -1) && dims(&a[2], 1, -1, -1) &&
+                  a[2].n >= a[0].n,
+              "candidates: shapes"))
+        goto done;
     const double *h = D(a[0]), *reach = D(a[1]);
     int64_t *flat = Q(a[2]);
     for (Py_ssize_t i = 0; i < k; i++)
@@ -172,10 +188,12 @@ static PyObject *stack(PyObject *self, PyObject *args)
         !get_array(o[6], &a[6], 'd', 1, "upper") || !get_array(o[7], &a[7], 'd', 0, "W") ||
         !get_array(o[8], &a[8], 'd', 0, "w_up"))
         goto done;
-    Py_ssize_t nv = a[4].n, k = nv ? a[3].n / nv : 0, w = a[8].n;
-    if (!need(n >= 0 && m > 0 && a[0].n >= n * nv && a[1].n >= n && a[2].n == k * m &&
-                  a[3].n == k * nv && a[7].n == 3 * w * nv && a[5].n >= (n + w) * nv &&
-                  a[6].n >= n + w,
+    Py_ssize_t nv = a[4].n, k = rows_of(&a[3]), w = a[8].n;
+    if (!need(dims(&a[0], 2, -1, nv) && n >= 0 && n <= rows_of(&a[0]) && dims(&a[1], 1, -1, -1) &&
+                  n <= a[1].n && m > 0 && dims(&a[2], 2, k, m) && dims(&a[3], 2, k, nv) &&
+                  dims(&a[4], 1, nv, -1) && dims(&a[5], 2, -1, nv) && n + w <= rows_of(&a[5]) &&
+                  dims(&a[6], 1, -1, -1) && n + w <= a[6].n && dims(&a[7], 2, 3, w * nv) &&
+                  dims(&a[8], 1, w, -1),
               "stack: shapes"))
         goto done;
     const double *C = D(a[0]), *h = D(a[2]), *support = D(a[3]), *v_max = D(a[4]);
@@ -234,12 +252,16 @@ static PyObject *violation(PyObject *self, PyObject *args)
     if (!get_array(o[0], &a[0], 'd', 0, "A") || !get_array(o[1], &a[1], 'd', 0, "upper") ||
         !get_array(o[2], &a[2], 'd', 0, "lower") || !get_array(o[3], &a[3], 'd', clip, "x"))
         goto done;
-    Py_ssize_t nx = a[3].n, mA = a[1].n - nx;
-    if (!need(mA >= 0 && a[2].n == a[1].n && a[0].n == mA * nx, "violation: shapes")) goto done;
+    Py_ssize_t nx = a[3].n, mA = rows_of(&a[0]);
+    if (!need(dims(&a[0], 2, mA, mA ? nx : -1) && dims(&a[1], 1, nx + mA, -1) &&
+                  dims(&a[2], 1, nx + mA, -1) && dims(&a[3], 1, nx, -1),
+              "violation: shapes"))
+        goto done;
     const double *A = D(a[0]), *up = D(a[1]), *lo = D(a[2]);
     double *x = D(a[3]), worst = -INFINITY;
-    for (Py_ssize_t i = 0; clip && i < nx; i++) x[i] = fmin(fmax(x[i], lo[i]), up[i]);
     int nan = 0;
+    for (Py_ssize_t i = 0; clip && i < nx; i++) /* a NaN stays NaN (and the answer NaN) */
+        if (!isnan(x[i])) x[i] = fmin(fmax(x[i], lo[i]), up[i]);
     for (Py_ssize_t i = 0; i < nx + mA; i++) {
         double v = 0.0; /* x_i, or row i − n of A times x */
         if (i < nx)
@@ -247,7 +269,7 @@ static PyObject *violation(PyObject *self, PyObject *args)
         else
             for (Py_ssize_t j = 0; j < nx; j++) v += A[(i - nx) * nx + j] * x[j];
         double e = fmax(v - up[i], lo[i] - v);
-        nan |= isnan(v) || isnan(e);
+        nan |= isnan(v) || isnan(up[i]) || isnan(lo[i]);
         if (e > worst) worst = e;
     }
     result = PyFloat_FromDouble(nan ? NAN : worst);
@@ -274,8 +296,9 @@ static PyObject *bounds(PyObject *self, PyObject *args)
         !get_array(o[4], &a[4], 'd', 1, "lb") || !get_array(o[5], &a[5], 'd', 1, "ub"))
         goto done;
     Py_ssize_t n = a[0].n, outside = -1;
-    if (!need(a[1].n == n && a[2].n == n && a[3].n == n && a[4].n == n && a[5].n == n,
-              "bounds: shapes"))
+    int ok = 1;
+    for (int i = 0; i < 6; i++) ok &= dims(&a[i], 1, n, -1);
+    if (!need(ok, "bounds: shapes"))
         goto done;
     const double *q = D(a[0]), *g_lo = D(a[1]), *g_hi = D(a[2]), *v_max = D(a[3]);
     double *lb = D(a[4]), *ub = D(a[5]);
@@ -291,8 +314,8 @@ done:
     return result;
 }
 
-/* inputs_ok(q (n,), u (n,), limit (n,)) -> bool: every q_i finite and every |u_i| ≤ limit_i
- * (False on NaN). */
+/* inputs_ok(q (n,), u (n,), limit (n,)) -> bool: every q_i and u_i finite and every
+ * |u_i| ≤ limit_i (False on NaN, and on a wrong shape). */
 static PyObject *inputs_ok(PyObject *self, PyObject *args)
 {
     PyObject *o[3];
@@ -303,9 +326,10 @@ static PyObject *inputs_ok(PyObject *self, PyObject *args)
         !get_array(o[2], &a[2], 'd', 0, "limit"))
         goto done;
     Py_ssize_t n = a[0].n;
-    int ok = a[1].n == n && a[2].n == n;
+    int ok = dims(&a[0], 1, n, -1) && dims(&a[1], 1, n, -1) && dims(&a[2], 1, n, -1);
     const double *q = D(a[0]), *u = D(a[1]), *limit = D(a[2]);
-    for (Py_ssize_t i = 0; ok && i < n; i++) ok = isfinite(q[i]) && fabs(u[i]) <= limit[i];
+    for (Py_ssize_t i = 0; ok && i < n; i++)
+        ok = isfinite(q[i]) && isfinite(u[i]) && fabs(u[i]) <= limit[i];
     result = PyBool_FromLong(ok);
 done:
     release(a, 3);

@@ -76,7 +76,7 @@ class Polytope:
         norms = np.linalg.norm(A, axis=1)
         if np.any(norms < 1e-12):
             raise ValueError(f"Polytope rows {np.flatnonzero(norms < 1e-12).tolist()} are zero")
-        A, b = A / norms[:, None], b / norms
+        A, b = np.ascontiguousarray(A / norms[:, None]), b / norms  # C order: for the kernels
         if not _bounded(A):
             raise ValueError("Polytope is unbounded: {p : A p <= b} must be a bounded set")
         center, radius = _chebyshev(A, b)
@@ -135,7 +135,8 @@ class Polytope:
         P, Jt = _contiguous(P), _contiguous(np.asarray(J).T)
         if P.ndim != 2 or P.shape[1] != 3 or Jt.shape[1] != 6:
             raise ValueError(f"need P (k, 3) and J (6, nv), got {P.shape} and {Jt.T.shape}")
-        pairs = np.arange(len(P) * len(self.b)) if flat is None else np.asarray(flat, np.int64)
+        pairs = np.arange(len(P) * len(self.b)) if flat is None else flat
+        pairs = np.ascontiguousarray(pairs, dtype=np.int64)
         rows = np.empty((len(pairs), len(Jt)))
         _kernels.polytope_rows(P, Jt, self.A, pairs, rows)
         return rows
