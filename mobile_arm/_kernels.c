@@ -51,6 +51,20 @@ static int dims(const Array *a, int ndim, Py_ssize_t d0, Py_ssize_t d1)
 
 static Py_ssize_t rows_of(const Array *a) { return a->view.ndim ? a->view.shape[0] : 0; }
 
+/* get_array for each of o[i] by spec[i]: 'd' float64, 'w' writable float64, 'q' int64,
+ * 'Q' writable int64; names[i] for the error. Returns 0 (the ones got are released by the
+ * caller's `release`) on the first failure. */
+static int get_arrays(PyObject **o, Array *a, const char *spec, const char *const *names)
+{
+    for (int i = 0; spec[i]; i++) {
+        char c = spec[i];
+        if (!get_array(o[i], &a[i], c == 'd' || c == 'w' ? 'd' : 'q', c == 'w' || c == 'Q',
+                       names[i]))
+            return 0;
+    }
+    return 1;
+}
+
 static int need(int ok, const char *what)
 {
     if (!ok) PyErr_Format(PyExc_ValueError, "kernel: %s", what);
@@ -73,10 +87,7 @@ static PyObject *barriers(PyObject *self, PyObject *args)
     Array a[5] = {0};
     if (!PyArg_ParseTuple(args, "OOOOO", &o[0], &o[1], &o[2], &o[3], &o[4])) return NULL;
     PyObject *result = NULL;
-    if (!get_array(o[0], &a[0], 'd', 0, "P") || !get_array(o[1], &a[1], 'd', 0, "A") ||
-        !get_array(o[2], &a[2], 'd', 0, "b") || !get_array(o[3], &a[3], 'd', 0, "radii") ||
-        !get_array(o[4], &a[4], 'd', 1, "out"))
-        goto done;
+    if (!get_arrays(o, a, "ddddw", (const char *[]){"P", "A", "b", "radii", "out"})) goto done;
     Py_ssize_t k = a[3].n, m = a[2].n;
     if (!need(dims(&a[0], 2, k, 3) && dims(&a[1], 2, m, 3) && dims(&a[2], 1, m, -1) &&
                   dims(&a[3], 1, k, -1) && dims(&a[4], 2, k, m),
@@ -106,10 +117,7 @@ static PyObject *polytope_rows(PyObject *self, PyObject *args)
     Array a[5] = {0};
     if (!PyArg_ParseTuple(args, "OOOOO", &o[0], &o[1], &o[2], &o[3], &o[4])) return NULL;
     PyObject *result = NULL;
-    if (!get_array(o[0], &a[0], 'd', 0, "P") || !get_array(o[1], &a[1], 'd', 0, "Jt") ||
-        !get_array(o[2], &a[2], 'd', 0, "A") || !get_array(o[3], &a[3], 'q', 0, "flat") ||
-        !get_array(o[4], &a[4], 'd', 1, "out"))
-        goto done;
+    if (!get_arrays(o, a, "dddqw", (const char *[]){"P", "Jt", "A", "flat", "out"})) goto done;
     Py_ssize_t k = rows_of(&a[0]), nv = rows_of(&a[1]), m = rows_of(&a[2]), n = a[3].n;
     if (!need(dims(&a[0], 2, k, 3) && dims(&a[1], 2, nv, 6) && dims(&a[2], 2, m, 3) &&
                   dims(&a[3], 1, n, -1) && dims(&a[4], 2, n, nv),
@@ -144,9 +152,7 @@ static PyObject *candidates(PyObject *self, PyObject *args)
     Array a[3] = {0};
     if (!PyArg_ParseTuple(args, "OOO", &o[0], &o[1], &o[2])) return NULL;
     PyObject *result = NULL;
-    if (!get_array(o[0], &a[0], 'd', 0, "h") || !get_array(o[1], &a[1], 'd', 0, "reach") ||
-        !get_array(o[2], &a[2], 'q', 1, "flat"))
-        goto done;
+    if (!get_arrays(o, a, "ddQ", (const char *[]){"h", "reach", "flat"})) goto done;
     Py_ssize_t k = a[1].n, m = a[0].view.ndim == 2 ? a[0].view.shape[1] : -1, n = 0;
     if (!need(dims(&a[0], 2, k, m) && dims(&a[1], 1, k, -1) && dims(&a[2], 1, -1, -1) &&
                   a[2].n >= a[0].n,
@@ -163,15 +169,16 @@ done:
     return result;
 }
 
-/* stack(C (n,nv), n, flat (≥ n,), h (k·m,), m, support (k,nv), gamma, v_max (nv,), noise,
+/* stack(C (≥ n,nv), n, flat (≥ n,), h (k,m), m, support (k,nv), gamma, v_max (nv,), noise,
  *       rows (cap,nv), upper (cap,), W (3, w·nv), w_up (w,), cos_yaw, sin_yaw)
  *   -> (kept, total, worst, worst_d, worst_reach)
  *
  * Barrier rows: c_i = C_i ∘ support_k (k = flat_i // m), d_i = γ h[flat_i], reach_i =
  * |c_i|·v_max. If some reach_i + d_i < −noise the rows cannot hold: worst is the pair flat_i of
- * the smallest reach_i + d_i (else −1), with its d_i and reach_i. Rows with reach_i > max(d_i, noise) are written unit-norm
- * to rows/upper (c_i/‖c_i‖ ≤ d_i/‖c_i‖) and their pairs compacted into flat[:kept]; then the w
- * wheel rows (cos, sin, 1) · W and their bounds w_up follow, total = kept + w. */
+ * the smallest reach_i + d_i (else −1), with its d_i and reach_i. Rows with
+ * reach_i > max(d_i, noise) are written unit-norm to rows/upper (c_i/‖c_i‖ ≤ d_i/‖c_i‖) and
+ * their pairs compacted into flat[:kept]; then the w wheel rows (cos, sin, 1) · W and their
+ * bounds w_up follow, total = kept + w. */
 static PyObject *stack(PyObject *self, PyObject *args)
 {
     PyObject *o[9];
@@ -182,11 +189,9 @@ static PyObject *stack(PyObject *self, PyObject *args)
                           &o[4], &noise, &o[5], &o[6], &o[7], &o[8], &cy, &sy))
         return NULL;
     PyObject *result = NULL;
-    if (!get_array(o[0], &a[0], 'd', 0, "C") || !get_array(o[1], &a[1], 'q', 1, "flat") ||
-        !get_array(o[2], &a[2], 'd', 0, "h") || !get_array(o[3], &a[3], 'd', 0, "support") ||
-        !get_array(o[4], &a[4], 'd', 0, "v_max") || !get_array(o[5], &a[5], 'd', 1, "rows") ||
-        !get_array(o[6], &a[6], 'd', 1, "upper") || !get_array(o[7], &a[7], 'd', 0, "W") ||
-        !get_array(o[8], &a[8], 'd', 0, "w_up"))
+    if (!get_arrays(o, a, "dQdddwwdd",
+                    (const char *[]){"C", "flat", "h", "support", "v_max", "rows", "upper", "W",
+                                     "w_up"}))
         goto done;
     Py_ssize_t nv = a[4].n, k = rows_of(&a[3]), w = a[8].n;
     if (!need(dims(&a[0], 2, -1, nv) && n >= 0 && n <= rows_of(&a[0]) && dims(&a[1], 1, -1, -1) &&
@@ -249,8 +254,7 @@ static PyObject *violation(PyObject *self, PyObject *args)
     Array a[4] = {0};
     if (!PyArg_ParseTuple(args, "OOOOp", &o[0], &o[1], &o[2], &o[3], &clip)) return NULL;
     PyObject *result = NULL;
-    if (!get_array(o[0], &a[0], 'd', 0, "A") || !get_array(o[1], &a[1], 'd', 0, "upper") ||
-        !get_array(o[2], &a[2], 'd', 0, "lower") || !get_array(o[3], &a[3], 'd', clip, "x"))
+    if (!get_arrays(o, a, clip ? "dddw" : "dddd", (const char *[]){"A", "upper", "lower", "x"}))
         goto done;
     Py_ssize_t nx = a[3].n, mA = rows_of(&a[0]);
     if (!need(dims(&a[0], 2, mA, mA ? nx : -1) && dims(&a[1], 1, nx + mA, -1) &&
@@ -291,9 +295,7 @@ static PyObject *bounds(PyObject *self, PyObject *args)
                           &o[5]))
         return NULL;
     PyObject *result = NULL;
-    if (!get_array(o[0], &a[0], 'd', 0, "q") || !get_array(o[1], &a[1], 'd', 0, "g_lo") ||
-        !get_array(o[2], &a[2], 'd', 0, "g_hi") || !get_array(o[3], &a[3], 'd', 0, "v_max") ||
-        !get_array(o[4], &a[4], 'd', 1, "lb") || !get_array(o[5], &a[5], 'd', 1, "ub"))
+    if (!get_arrays(o, a, "ddddww", (const char *[]){"q", "g_lo", "g_hi", "v_max", "lb", "ub"}))
         goto done;
     Py_ssize_t n = a[0].n, outside = -1;
     int ok = 1;
@@ -322,9 +324,7 @@ static PyObject *inputs_ok(PyObject *self, PyObject *args)
     Array a[3] = {0};
     if (!PyArg_ParseTuple(args, "OOO", &o[0], &o[1], &o[2])) return NULL;
     PyObject *result = NULL;
-    if (!get_array(o[0], &a[0], 'd', 0, "q") || !get_array(o[1], &a[1], 'd', 0, "u") ||
-        !get_array(o[2], &a[2], 'd', 0, "limit"))
-        goto done;
+    if (!get_arrays(o, a, "ddd", (const char *[]){"q", "u", "limit"})) goto done;
     Py_ssize_t n = a[0].n;
     int ok = dims(&a[0], 1, n, -1) && dims(&a[1], 1, n, -1) && dims(&a[2], 1, n, -1);
     const double *q = D(a[0]), *u = D(a[1]), *limit = D(a[2]);
