@@ -75,8 +75,7 @@ class Recorder:
 
     `path`: ``.rrd`` file to write; `live`: a ``--live`` value (see `add_arguments`); an empty
     string is the same as None.
-    ``stream`` is the `rerun.RecordingStream` (None when off) that packages log into with their
-    own functions (e.g. ``perception.recording.log_frame(rec.stream, ...)``).
+    ``stream`` is the `rerun.RecordingStream` (None when off).
     """
 
     def __init__(self, path: str | Path | None = None, live: str | None = None,
@@ -89,7 +88,7 @@ class Recorder:
         self.stream: Any = None
         self._warned: set[str] = set()
         self._models: dict[int, Any] = {}  # robots whose model is logged (kept: ids stay unique)
-        self._obstacles: Any = None
+        self._boxes: dict[str, Any] = {}  # path -> the boxes last logged there
         self._corridor_size = 0
         self._brake: tuple[str, str, int] | None = None  # (status, conflict, first tick)
         self._tick, self._time = 0, 0.0
@@ -289,18 +288,21 @@ class Recorder:
                    previous=self._corridor_size)
         self._corridor_size = len(regions)
 
-    def log_obstacles(self, boxes: Sequence[Any], path: str = "world/obstacles") -> None:
-        """Oriented boxes; logged only when they differ from the last ones logged."""
+    def log_obstacles(self, boxes: Sequence[Any], path: str = "world/obstacles",
+                      color: Sequence[int] | None = None) -> None:
+        """Oriented boxes at `path` (default colour `rerun_log.OBSTACLE_COLOR`); logged only when
+        they differ from the last ones logged there."""
         if self.stream is None:
             return
         from mobile_arm import rerun_log
 
-        key = (path, [(tuple(b.center), tuple(b.half_sizes), b.rotation.tobytes())
-                      for b in boxes])
-        if key == self._obstacles:
+        color = rerun_log.OBSTACLE_COLOR if color is None else tuple(color)
+        key = (color, [(tuple(b.center), tuple(b.half_sizes), b.rotation.tobytes())
+                       for b in boxes])
+        if key == self._boxes.get(path):
             return
-        self._obstacles = key
-        rerun_log.log_boxes(self._timed(), list(boxes), path)
+        self._boxes[path] = key
+        rerun_log.log_boxes(self._timed(), list(boxes), path, color)
 
     def log_goal_region(self, goal: Any, poses: np.ndarray | None = None) -> None:
         """The base (x, y) goal region (static): an object with ``convex_piece()`` or ``A``,

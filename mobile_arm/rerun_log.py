@@ -1,5 +1,6 @@
-"""Rerun logging for the model and planning layers: small functions that log into a stream they
-are given (the runtime's `Recorder` owns the stream; perception logs its own data the same way).
+"""Rerun logging for the model, planning and perception layers: small functions that log into a
+stream they are given (the run's `Recorder` owns the stream and calls them; perception logs
+through the recorder's methods, `perception.recording`).
 
 Entity paths (README "Recordings"; a path that changes is a breaking change):
 
@@ -44,6 +45,7 @@ import rerun.blueprint as rrb
 
 from mobile_arm.box import Box
 from mobile_arm.cbf import FilterResult, Status
+from mobile_arm.regions import polytope_vertices
 from mobile_arm.robot import MobileArm
 from mobile_arm.safe_sets import Ellipsoid, Polytope
 
@@ -523,16 +525,12 @@ def log_points(stream: rr.RecordingStream, path: str, points: np.ndarray,
 
 
 def polygon(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(v, 2) vertices of the bounded polygon {x : A x ≤ b}, counter-clockwise."""
+    """(v, 2) vertices of the bounded polygon {x : A x ≤ b} (`regions.polytope_vertices`),
+    counter-clockwise."""
     A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float)
-    i, j = np.triu_indices(len(b), 1)
-    M = np.stack([A[i], A[j]], axis=1)
-    ok = np.abs(np.linalg.det(M)) > 1e-12
-    X = np.linalg.solve(M[ok], np.stack([b[i[ok]], b[j[ok]]], axis=1)[..., None])[..., 0]
-    X = X[np.all(b + 1e-9 >= X @ A.T, axis=1)]
+    X = polytope_vertices(A, b)
     if len(X) < 3:
         raise ValueError(f"the goal region {{x : A x <= b}} is empty or unbounded (A {A.tolist()})")
-    X = np.unique(np.round(X, 12), axis=0)
     c = X.mean(axis=0)
     return X[np.argsort(np.arctan2(X[:, 1] - c[1], X[:, 0] - c[0]))]
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     import numpy as np
@@ -132,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from mobile_arm.recording import Recorder
+    from perception import recording
     from perception.loop import PerceptionLoop
 
     if args.frames < 1:
@@ -151,7 +152,8 @@ def run(args: argparse.Namespace) -> int:
             if not args.quiet:
                 print(line)
             if rec.enabled and step.frame is not None and step.world_T_camera is not None:
-                _record(rec, i, step, config, line)
+                rec.set_time(i, float(step.frame.timestamp))
+                recording.log_step(rec, step, config, line.split("\n")[0])
             if step.frame is None and args.source != "realsense":
                 break  # a recorded source has ended
         rec.log_outcome("ok", _summary(steps, _totals(steps)), {"frames": len(steps)})
@@ -188,20 +190,6 @@ def _frame_report(step: Step) -> str:
     if step.message:
         lines.append(f"    {step.message}")
     return "\n".join(lines)
-
-
-def _record(rec: Any, i: int, step: Step, config: PerceptionConfig, line: str) -> None:
-    from perception import recording
-
-    frame = step.frame
-    assert frame is not None and step.world_T_camera is not None
-    rec.set_time(i, float(frame.timestamp))
-    if rec.camera_due():  # pose and images at [recording] image_rate_hz, encoded off-thread
-        rec.log_camera(step.world_T_camera, frame.intrinsics, frame.color_bgr, frame.depth_m,
-                       recording.class_mask(frame.color_bgr, config))
-    timing = step.detection.timing if step.detection is not None else {}
-    recording.log_detection(rec.stream, step.obstacles, step.target,
-                            recording.ground_truth(frame, config), timing, line.split("\n")[0])
 
 
 def _totals(steps: list[Step]) -> list[dict[str, float]]:

@@ -1,4 +1,4 @@
-"""Rerun logging of perception into a stream it is given (the runtime's `Recorder` owns it).
+"""Rerun logging of perception through the run's `mobile_arm.recording.Recorder`.
 
 Entity paths (README "Recordings", via `mobile_arm.rerun_log`): ``world/camera`` (pose and
 pinhole), ``world/camera/rgb``, ``world/camera/depth``, ``world/camera/mask`` (class ids of
@@ -10,19 +10,21 @@ synthetic source the ground truth beside them: ``world/truth/obstacles``, ``worl
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
-import rerun as rr
 
-from mobile_arm import rerun_log
 from mobile_arm.box import Box
 from perception.config import PerceptionConfig
 from perception.frame import Frame
 from perception.segmentation import color_mask, open_mask, to_hsv
 
+if TYPE_CHECKING:
+    from mobile_arm.recording import Recorder
+    from perception.loop import Step
+
 TRUTH_COLOR = (200, 200, 200)  # ground-truth boxes: light grey beside the red detections
+TRUTH_PATHS = ("world/truth/obstacles", "world/truth/target")  # of `ground_truth`'s two lists
 OBSTACLE_ID, TARGET_ID = 1, 2  # class ids of the mask (rerun_log.MASK_CLASSES)
 
 
@@ -39,34 +41,24 @@ def class_mask(color_bgr: np.ndarray, config: PerceptionConfig) -> np.ndarray:
     return mask
 
 
-def log_frame(stream: Any, frame: Frame, world_T_camera: np.ndarray,
-              mask: np.ndarray | None = None, *, depth_decimation: int = 4,
-              jpeg_quality: int = 80) -> None:
-    """The camera pose (4, 4), its pinhole, colour (JPEG), decimated depth and the class
-    `mask` (H, W) if given, at the stream's current time."""
-    k = frame.intrinsics
-    rerun_log.log_camera_pose(stream, world_T_camera, (k.fx, k.fy, k.ppx, k.ppy, k.width,
-                                                       k.height), depth_decimation)
-    rerun_log.log_camera_images(stream, frame.color_bgr, frame.depth_m, mask, depth_decimation,
-                                jpeg_quality)
-
-
-def log_detection(stream: Any, obstacles: Sequence[Box], target: np.ndarray | None,
-                  truth: tuple[Sequence[Box], Sequence[Box]] | None = None,
-                  timing: dict[str, float] | None = None, message: str = "") -> None:
-    """Obstacle boxes, the target point (3,), and — from a synthetic source — the ground truth
-    (obstacle boxes, target boxes) beside them; per-stage `timing` (ms) and a `message` line."""
-    rerun_log.log_boxes(stream, list(obstacles), "world/obstacles")
-    if target is not None:
-        rerun_log.log_points(stream, "world/target", np.asarray(target)[None],
-                             rerun_log.TARGET_COLOR, 0.01)
+def log_step(rec: Recorder, step: Step, config: PerceptionConfig, message: str = "") -> None:
+    """One loop step through the recorder, at its current time: the camera with the class mask
+    (at ``[recording] image_rate_hz``), the map's boxes, the target, a synthetic frame's ground
+    truth, the stage timings (ms) and a `message` line."""
+    frame = step.frame
+    if frame is not None and step.world_T_camera is not None and rec.camera_due():
+        rec.log_camera(step.world_T_camera, frame.intrinsics, frame.color_bgr, frame.depth_m,
+                       class_mask(frame.color_bgr, config))
+    rec.log_obstacles(step.obstacles)
+    if step.target is not None:
+        rec.log_target(step.target)
+    truth = None if frame is None else ground_truth(frame, config)
     if truth is not None:
-        rerun_log.log_boxes(stream, list(truth[0]), "world/truth/obstacles", TRUTH_COLOR)
-        rerun_log.log_boxes(stream, list(truth[1]), "world/truth/target", TRUTH_COLOR)
-    for stage, ms in (timing or {}).items():
-        stream.log(f"timing/{stage}_ms", rr.Scalars(ms))
+        for boxes, path in zip(truth, TRUTH_PATHS, strict=True):
+            rec.log_obstacles(boxes, path, TRUTH_COLOR)
+    rec.log_timing(step.detection.timing if step.detection is not None else {})
     if message:
-        rerun_log.log_text(stream, message)
+        rec.log_text(message)
 
 
 def ground_truth(frame: Frame, config: PerceptionConfig) -> tuple[list[Box], list[Box]] | None:

@@ -97,10 +97,7 @@ def test_rerun_recording_reads_back(tmp_path):
             step = loop.step()
             rec.set_time(i, step.frame.timestamp)
             mask = recording.class_mask(step.frame.color_bgr, config)
-            recording.log_frame(rec.stream, step.frame, step.world_T_camera, mask)
-            recording.log_detection(rec.stream, step.obstacles, step.target,
-                                    recording.ground_truth(step.frame, config),
-                                    step.detection.timing, "ok")
+            recording.log_step(rec, step, config, "ok")
     chunks = _chunks(path)
     for entity in ("/world/obstacles", "/world/target", "/world/camera", "/world/camera/rgb",
                    "/world/camera/depth", "/world/camera/mask", "/world/truth/obstacles",
