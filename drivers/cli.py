@@ -15,7 +15,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 if TYPE_CHECKING:
     from drivers.config import DriversConfig
@@ -31,6 +31,7 @@ STILL = 1e-3  # m/s, rad/s: a measured (or commanded) speed below this is standi
 MOVE_CHECK_AFTER = 0.3  # s of driving after which no measured motion is a failure (20 Hz, ramp)
 MOTORS_DISABLED = "DISABLED by the controller (enable switch off or fault)"
 UNLOCK_HINT = "run `mobile-arm arm home` (or `mobile-arm arm unlock` to move without homing)"
+D = TypeVar("D")  # a driver (`_session`)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -140,6 +141,29 @@ def _say(args: argparse.Namespace, text: str) -> None:
         print(f"mobile-arm {args.command}: {text}", file=sys.stderr, flush=True)
 
 
+@contextlib.contextmanager
+def _session(args: argparse.Namespace, driver: D, stop: Callable[[], bool],
+             said: Callable[[str, bool], str], passes: tuple[type[BaseException], ...] = ()
+             ) -> Iterator[D]:
+    """`driver`, closed on every exit; on an exception or signal inside (other than `passes`),
+    `stop()` (whether the stop was written) and the line `said(cause, sent)`, with the
+    interrupting signals deferred meanwhile (a second Ctrl-C fires after the line, not instead
+    of it)."""
+    from mobile_arm.cli.common import signals_deferred
+
+    try:
+        yield driver
+    except passes:
+        raise
+    except BaseException as e:
+        cause = _cause(e)
+        with signals_deferred():
+            _say(args, said(cause, stop()))
+        raise
+    finally:
+        driver.close()
+
+
 # -- simulators -----------------------------------------------------------------------------------
 
 def _sim_hw(args: argparse.Namespace) -> int:
@@ -160,33 +184,22 @@ def _sim_hw(args: argparse.Namespace) -> int:
 
 # -- arm ------------------------------------------------------------------------------------------
 
-@contextlib.contextmanager
-def _arm_session(args: argparse.Namespace) -> Iterator[MirobotDriver]:
+def _arm_session(args: argparse.Namespace) -> contextlib.AbstractContextManager[MirobotDriver]:
     """The open arm driver; on any exception or signal inside, stop the arm and say so."""
     from drivers.errors import JointLimitError
     from drivers.mirobot import MirobotDriver
 
     arm = MirobotDriver(args.port, baud=args.baud, config=_drivers_config(args))
-    try:
-        yield arm
-    except (JointLimitError, Refused):
-        raise  # refused before anything was sent
-    except BaseException as e:
-        cause = _cause(e)
-        _stop_arm(arm, lambda sent: _report_stop(args, arm.port, cause, sent))
-        raise
-    finally:
-        arm.close()
 
+    def said(cause: str, sent: bool) -> str:
+        if sent:
+            return (f"arm stopped after {cause} (feed hold, then soft reset); if the axes are "
+                    f"locked, {UNLOCK_HINT}")
+        return (f"the stop could NOT be sent after {cause} (port {arm.port} lost): the arm may "
+                "still be moving; use its emergency stop or power switch")
 
-def _report_stop(args: argparse.Namespace, port: str, cause: str, sent: bool) -> None:
-    """Say whether the arm was stopped after `cause`, or that the stop could not be sent."""
-    if sent:
-        _say(args, f"arm stopped after {cause} (feed hold, then soft reset); if the axes are "
-             f"locked, {UNLOCK_HINT}")
-    else:
-        _say(args, f"the stop could NOT be sent after {cause} (port {port} lost): the arm may "
-             "still be moving; use its emergency stop or power switch")
+    return _session(args, arm, lambda: _stop_arm(arm), said,
+                    passes=(JointLimitError, Refused))  # refused before anything was sent
 
 
 class Refused(RuntimeError):
@@ -204,10 +217,9 @@ def _cause(e: BaseException) -> str:
     return "the output closed (broken pipe)" if isinstance(e, BrokenPipeError) else "an error"
 
 
-def _stop_arm(arm: MirobotDriver, report: Callable[[bool], None] | None = None) -> bool:
-    """Feed hold, then the driver's stop sequence, and `report(sent)`, with the interrupting
-    signals deferred meanwhile (a second Ctrl-C fires after the report, not instead of it);
-    whether the stop bytes were written."""
+def _stop_arm(arm: MirobotDriver) -> bool:
+    """Feed hold, then the driver's stop sequence, with the interrupting signals deferred
+    meanwhile; whether the stop bytes were written."""
     from drivers.errors import DriverError
     from mobile_arm.cli.common import signals_deferred
 
@@ -216,10 +228,7 @@ def _stop_arm(arm: MirobotDriver, report: Callable[[bool], None] | None = None) 
             arm.hold()
         stops = arm.stats["stops"]
         arm.stop()
-        sent = arm.stats["stops"] > stops
-        if report is not None:
-            report(sent)
-    return sent
+        return arm.stats["stops"] > stops
 
 
 def _print_status(st: ArmStatus) -> None:
@@ -381,29 +390,25 @@ def _arm_tool(args: argparse.Namespace) -> int:
 
 # -- base -----------------------------------------------------------------------------------------
 
-@contextlib.contextmanager
-def _base_session(args: argparse.Namespace) -> Iterator[MecanumDriver]:
+def _base_session(args: argparse.Namespace) -> contextlib.AbstractContextManager[MecanumDriver]:
     """The open base driver; zero velocity on every exit (close), said when interrupted."""
     from drivers.mecanum import MecanumDriver
-    from mobile_arm.cli.common import signals_deferred
 
     base = MecanumDriver(args.port, baud=args.baud, config=_drivers_config(args))
-    try:
-        yield base
-    except BaseException as e:
-        cause = _cause(e)
-        with signals_deferred():
-            before = base.last_stop
-            base.close()
-            if base.last_stop != before:
-                _say(args, f"base stopped after {cause} (zero velocity sent)")
-            else:
-                _say(args, f"zero velocity could NOT be sent after {cause} (port {base.port} "
-                     "lost): the controller's watchdog stops the base within ~1 s; use its "
-                     "emergency stop if it does not")
-        raise
-    finally:
+
+    def stop() -> bool:
+        before = base.last_stop
         base.close()
+        return base.last_stop != before
+
+    def said(cause: str, sent: bool) -> str:
+        if sent:
+            return f"base stopped after {cause} (zero velocity sent)"
+        return (f"zero velocity could NOT be sent after {cause} (port {base.port} lost): the "
+                "controller's watchdog stops the base within ~1 s; use its emergency stop if "
+                "it does not")
+
+    return _session(args, base, stop, said)
 
 
 def _print_feedback(fb: BaseFeedback) -> None:

@@ -9,7 +9,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -274,9 +274,7 @@ def test_move_of_a_locked_arm_is_one_line_and_sends_nothing(
 def test_arm_stop_never_claims_a_stop_it_could_not_send(
         arm_sim: MirobotSim, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
-    def write_fails(arm: MirobotDriver, report: Callable[[bool], None] | None = None) -> bool:
-        if report is not None:
-            report(False)
+    def write_fails(arm: MirobotDriver) -> bool:
         return False
 
     monkeypatch.setattr(drivers.cli, "_stop_arm", write_fails)
