@@ -1,9 +1,9 @@
 """One TOML file configures the robot; every entry has a default.
 
 Sections are frozen dataclasses. A section owned by another package (``perception``, ``drivers``)
-defines its own dataclass and reads it with :func:`load_section`, so every package shares one
-file, one parser and one kind of error. Units are SI (m, rad, s) unless a field's name says
-otherwise.
+defines its own dataclass and builds it with :meth:`Config.section` from the file `Config.load`
+read (or reads it alone with :func:`load_section`), so every package shares one file, one parser
+and one kind of error. Units are SI (m, rad, s) unless a field's name says otherwise.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -155,25 +156,42 @@ class MecanumConfig:
 
 @dataclass(frozen=True)
 class Config:
-    """The sections the core library owns; other packages read theirs with `load_section`."""
+    """The sections the core library owns, and the file they were read from: other packages'
+    sections come from it with `section`, without reading the file again."""
 
     robot: RobotConfig = field(default_factory=RobotConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     mecanum: MecanumConfig = field(default_factory=MecanumConfig)
     source: Path | None = None  # file the config was read from, None for defaults
+    # The file's tables as `read_toml` parsed them, and the sections `section` built from them.
+    tables: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    _sections: dict[tuple[str, type], Any] = field(
+        default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> Config:
         """Read `path` (TOML); missing entries keep their defaults. None gives all defaults."""
-        data = read_toml(path)
+        return cls.from_tables(read_toml(path), path)
+
+    @classmethod
+    def from_tables(cls, tables: Mapping[str, Any], path: str | Path | None = None) -> Config:
+        """The config of a file `read_toml` parsed into `tables` (from `path`)."""
         hints = typing.get_type_hints(cls)
         sections = {
-            f.name: build_section(hints[f.name], data.get(f.name, {}), f.name)
+            f.name: build_section(hints[f.name], tables.get(f.name, {}), f.name)
             for f in dataclasses.fields(cls)
-            if f.name != "source"
+            if f.name in SECTIONS
         }
-        return cls(**sections, source=Path(path) if path is not None else None)
+        return cls(**sections, source=Path(path) if path is not None else None, tables=tables)
+
+    def section(self, name: str, cls: type[T]) -> T:
+        """Another package's section `name` of the file as dataclass `cls` (its defaults when
+        absent), built and checked on the first call only."""
+        key = (name, cls)
+        if key not in self._sections:
+            self._sections[key] = build_section(cls, self.tables.get(name, {}), name)
+        return self._sections[key]
 
 
 def read_toml(path: str | Path | None) -> dict[str, Any]:

@@ -53,7 +53,7 @@ def run_grasp_task(
                          f"kind {scene.kind!r} and joints {list(scene.joints)}")
     if scene.goal_target is None:
         raise ValueError(f"scene {scene.name} has no [goal] target to grasp")
-    cfg = GraspConfig.load(config.source)
+    cfg = config.section("grasp", GraspConfig)
     robot = scene.robot(config)
     target = np.asarray(scene.goal_target, dtype=float)
     tbox = scene.target_box
@@ -102,6 +102,7 @@ def plan_grasp(robot: MobileArm, scene: Scene, target: np.ndarray, others: list[
     first, then the three other quarter turns (the dock turns the base), until the planner
     finds a travel path to the staging square; the first reachable region when none does."""
     yaw0 = float(scene.start_q[robot.index("base_yaw")])
+    planner = config.section("planner", PlannerConfig)
     first: tuple[GoalRegion, np.ndarray, Goal | None] | None = None
     at_start = None
     for turn in (0.0, math.pi / 2, -math.pi / 2, math.pi):
@@ -111,7 +112,7 @@ def plan_grasp(robot: MobileArm, scene: Scene, target: np.ndarray, others: list[
         if not region.reachable:
             continue
         dock = _dock_pose(region)
-        staging, ok = _staging(robot, region, dock, scene, config)
+        staging, ok = _staging(robot, region, dock, scene, planner)
         if ok:
             return region, dock, staging
         first = first or (region, dock, staging)
@@ -134,7 +135,7 @@ def _dock_pose(region: GoalRegion) -> np.ndarray:
 
 
 def _staging(robot: MobileArm, region: GoalRegion, dock: np.ndarray, scene: Scene,
-             config: Config) -> tuple[Goal, bool]:
+             planner: PlannerConfig) -> tuple[Goal, bool]:
     """The navigation's goal: a square of half side STAGING_HALF backed off from the dock pose.
 
     X_goal hugs the obstacle the target stands on, closer than the corridor planner's
@@ -145,7 +146,6 @@ def _staging(robot: MobileArm, region: GoalRegion, dock: np.ndarray, scene: Scen
     away = dock[:2] - region.target[:2]
     n = float(np.linalg.norm(away))
     heading = math.atan2(away[1], away[0]) if n > 1e-9 else dock[2] + math.pi
-    planner = PlannerConfig.load(config.source)
     goals = []
     for back in STAGING_BACK:
         for turn in (0.0, 0.5, -0.5, 1.0, -1.0):
@@ -166,12 +166,12 @@ def _staging(robot: MobileArm, region: GoalRegion, dock: np.ndarray, scene: Scen
 def _camera(robot: MobileArm, scene: Scene, target_box: Box, others: list[Box],
             config: Config) -> Callable[[np.ndarray], np.ndarray | None]:
     """The eye-in-hand camera on a synthetic scene: q ↦ the detected target (world) or None."""
-    from perception import Detector, Intrinsics, NoiseModel, SceneObject, load_config, render
+    from perception import Detector, Intrinsics, NoiseModel, PerceptionConfig, SceneObject, render
     from perception import Scene as View
 
     red = [SceneObject(b.to_3d(scene.lower[2], scene.upper[2]), "red") for b in others]
     view = View((*red, SceneObject(target_box, "green")))
-    detector = Detector(load_config(config.source))
+    detector = Detector(config.section("perception", PerceptionConfig))
     rng = np.random.default_rng(PERCEPTION_SEED)
 
     def look(q: np.ndarray) -> np.ndarray | None:

@@ -452,8 +452,7 @@ class ReachAvoidPlanner:
         self.robot, self.goal = robot, goal
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.body = _Body(robot, len(self.lower))
-        self.cfg = planner or (PlannerConfig.load(config.source) if config and config.source
-                               else PlannerConfig())
+        self.cfg = planner or (config or robot.config).section("planner", PlannerConfig)
         self.dt = (config or robot.config).filter.dt
         self.filter_margin = (config or robot.config).filter.margin
         self.rho = self.body.radius + self.cfg.margin

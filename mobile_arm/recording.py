@@ -102,8 +102,11 @@ class Recorder:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace, application_id: str = "mobile_arm") -> Recorder:
-        """From ``--record``, ``--live`` (`add_arguments`) and ``[recording]`` of ``--config``."""
-        config = load_section("recording", RecordingConfig, getattr(args, "config", None))
+        """From ``--record``, ``--live`` (`add_arguments`) and ``[recording]`` of ``--config``
+        (taken from the file the command line already read, ``args.config_file``, if any)."""
+        file = getattr(args, "config_file", None)
+        config = (file.core.section("recording", RecordingConfig) if file is not None
+                  else load_section("recording", RecordingConfig, getattr(args, "config", None)))
         return cls(getattr(args, "record", None), getattr(args, "live", None), application_id,
                    config)
 

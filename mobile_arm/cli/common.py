@@ -15,6 +15,7 @@ import os
 import re
 import signal
 import sys
+import typing
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -40,24 +41,26 @@ EXIT_SIGINT = 130
 
 @dataclasses.dataclass(frozen=True)
 class ConfigFile:
-    """A config file read and checked as a whole: the core `Config` and every other section
-    present in the file (`section(name)` builds the defaults of one that is absent)."""
+    """A config file read and checked as a whole: the core `Config`, which holds every other
+    section present in the file (`section(name)` builds the defaults of one that is absent)."""
 
     core: Any  # mobile_arm.config.Config
-    sections: dict[str, Any]
-    path: Path | None
+
+    @property
+    def path(self) -> Path | None:
+        """The file (None: defaults)."""
+        return self.core.source
 
     def section(self, name: str) -> Any:
         """The dataclass of section `name` (from the file, or its defaults)."""
-        if name not in self.sections:
-            self.sections[name] = _schema(name)()
-        return self.sections[name]
+        return self.core.section(name, _schema(name))
 
 
 def load_config_file(path: str | Path | None) -> ConfigFile:
     """Read `path` (None: defaults) and validate every section in it; ConfigError names the
-    first bad key and value. Nothing is printed and no port is opened before this passes."""
-    from mobile_arm.config import Config, ConfigError, build_section, read_toml
+    first bad key and value. The file is read here only (its sections are kept in the `Config`,
+    see `Config.section`); nothing is printed and no port is opened before this passes."""
+    from mobile_arm.config import Config, ConfigError, read_toml
 
     try:
         data = read_toml(path)
@@ -65,15 +68,20 @@ def load_config_file(path: str | Path | None) -> ConfigFile:
         raise ConfigError(f"config file {path} is not UTF-8 text (a TOML file is)") from None
     except IsADirectoryError:
         raise ConfigError(f"config file {path} is a folder, expected a TOML file") from None
-    core = Config.load(path)
-    sections = {}
-    for name, values in data.items():
+    core = Config.from_tables(data, path)
+    for name in data:
         if name in SECTION_SCHEMAS and (cls := _schema(name, missing_ok=True)) is not None:
-            sections[name] = build_section(cls, values, name)
-    return ConfigFile(core, sections, Path(path) if path is not None else None)
+            core.section(name, cls)
+    return ConfigFile(core)
 
 
 def _schema(name: str, missing_ok: bool = False) -> Any:
+    """The dataclass of section `name`; with `missing_ok`, None when its module or class does
+    not exist yet (a module that exists but fails to import still raises)."""
+    if name not in SECTION_SCHEMAS:  # a core section: a field of mobile_arm.config.Config
+        from mobile_arm.config import Config
+
+        return typing.get_type_hints(Config)[name]
     module, cls = SECTION_SCHEMAS[name]
     try:
         return getattr(importlib.import_module(module), cls)

@@ -7,11 +7,7 @@
 from __future__ import annotations
 
 import argparse
-
-#: The core library's sections (mobile_arm.config), printed first.
-CORE_SECTIONS = {name: ("mobile_arm.config", cls) for name, cls in (
-    ("robot", "RobotConfig"), ("limits", "LimitsConfig"), ("filter", "FilterConfig"),
-    ("mecanum", "MecanumConfig"))}
+from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,36 +23,28 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def schemas() -> tuple[dict[str, type], list[str]]:
-    """(section name → dataclass for every section with one, names of sections without)."""
-    import importlib
-
-    from mobile_arm.cli.common import SECTION_SCHEMAS
+    """(section name → dataclass for every section with one, names of sections without), in
+    the order of `mobile_arm.config.SECTIONS`."""
+    from mobile_arm.cli.common import _schema
     from mobile_arm.config import SECTIONS
 
-    homes = {**CORE_SECTIONS, **SECTION_SCHEMAS}
-    found, missing = {}, []
-    for name in SECTIONS:
-        module, cls = homes[name]
-        try:
-            found[name] = getattr(importlib.import_module(module), cls)
-        except (ImportError, AttributeError):
-            missing.append(name)
-    return found, missing
+    found = {name: _schema(name, missing_ok=True) for name in SECTIONS}
+    return ({name: cls for name, cls in found.items() if cls is not None},
+            [name for name, cls in found.items() if cls is None])
 
 
 def run(args: argparse.Namespace) -> int:
-    from mobile_arm.config import build_section, read_toml
-    from mobile_arm.runtime.config import default_toml, load_settings
+    from mobile_arm.cli.common import load_config_file
+    from mobile_arm.runtime.config import default_toml, settings_from
 
     found, missing = schemas()
     if args.print_default:
         print(default_toml(found, missing), end="")
         return 0
-    data = read_toml(args.check)
-    for name, cls in found.items():
-        build_section(cls, data.get(name, {}), name)
-    load_settings(args.check)
-    unchecked = sorted(set(data) & set(missing))
+    same = args.config is not None and Path(args.config) == Path(args.check)
+    file = args.config_file if same else load_config_file(args.check)
+    settings_from(file.core)  # the checks across sections
+    unchecked = sorted(set(file.core.tables) & set(missing))
     note = f"; sections without a schema yet (not checked): {unchecked}" if unchecked else ""
     print(f"{args.check}: ok ({len(found)} sections checked{note})")
     return 0

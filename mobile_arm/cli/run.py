@@ -43,9 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mobile_arm.runtime.config import load_settings
+    from mobile_arm.runtime.config import settings_from
 
-    settings = load_settings(getattr(args, "config", None))  # before anything connects
+    settings = settings_from(args.config_file.core)  # cross-checked before anything connects
     from mobile_arm.robot import MobileArm
     from mobile_arm.runtime.launch import launch
 

@@ -1,9 +1,10 @@
 """The daemon's `[daemon]` section, the sections it runs on checked together, and the default
 config file as text.
 
-`load_settings(path)` reads every section the daemon relies on and cross-checks them before
-anything connects; `default_toml(sections)` writes sections' defaults as TOML with each key's
-comment from its dataclass source (`mobile-arm config --print-default`).
+`settings_from(config)` takes every section the daemon relies on from the file `config` was
+read from (`load_settings(path)` reads the file first) and cross-checks them before anything
+connects; `default_toml(sections)` writes sections' defaults as TOML with each key's comment
+from its dataclass source (`mobile-arm config --print-default`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mobile_arm.config import Config, ConfigError, load_section, require
+from mobile_arm.config import Config, ConfigError, require
 
 CAMERAS = ("realsense", "file", "synthetic")
 
@@ -71,7 +72,8 @@ class DaemonConfig:
 
 @dataclass(frozen=True)
 class Settings:
-    """Every section the daemon uses, read from one file and cross-checked."""
+    """The sections the daemon runs on, read from one file and cross-checked; the mission's
+    (`grasp`, `planner`) and `recording` come from the same file with `core.section`."""
 
     core: Config
     daemon: DaemonConfig
@@ -83,20 +85,25 @@ class Settings:
 def load_settings(path: str | Path | None = None) -> Settings:
     """Read and validate the sections the daemon uses from `path` (None: defaults), with the
     checks across sections; ConfigError names the first bad key and its value."""
+    return settings_from(Config.load(path))
+
+
+def settings_from(config: Config) -> Settings:
+    """The sections the daemon uses, from the file `config` was read from (`Config.section`:
+    not read again), with the checks across sections; ConfigError names the first bad key and
+    its value."""
     from drivers.config import DriversConfig
     from perception.config import PerceptionConfig
 
-    daemon = load_section("daemon", DaemonConfig, path)
-    core = Config.load(path)
-    f = core.filter
+    daemon = config.section("daemon", DaemonConfig)
+    f = config.filter
     gamma = max(f.gamma, f.joint_gamma)
     require("filter", "dt", f.dt, gamma * f.dt <= 1.0 + 1e-12,
             f"≤ 1 / max(filter.gamma, filter.joint_gamma) = {1.0 / gamma:g} s (γ dt ≤ 1)")
     require("daemon", "supervisor_period", daemon.supervisor_period,
             daemon.supervisor_period <= 0.25 * f.dt, f"≤ filter.dt / 4 = {0.25 * f.dt:g} s")
-    return Settings(core, daemon, load_section("drivers", DriversConfig, path),
-                    load_section("perception", PerceptionConfig, path),
-                    Path(path) if path is not None else None)
+    return Settings(config, daemon, config.section("drivers", DriversConfig),
+                    config.section("perception", PerceptionConfig), config.source)
 
 
 # -- printing the default file -------------------------------------------------------------

@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from mobile_arm.box import Box
-from mobile_arm.config import load_section
 from mobile_arm.dh import ARM_JOINTS
 from mobile_arm.grasp import GraspConfig, GraspIK, grasp_safe_set, pregrasp_point
 from mobile_arm.robot import MobileArm
@@ -59,7 +58,7 @@ class GraspPhase:
         """Postures and safe sets for grasping `target` (3,) from q (nq,) among `obstacles`
         (the perceived map), first driving the base to `dock` (x, y, yaw) if given; a
         `FailedGrasp` (done at its first step) when there are none."""
-        cfg = load_section("grasp", GraspConfig, settings.source)
+        cfg = settings.core.section("grasp", GraspConfig)
         t = np.asarray(target, dtype=float)
         a = np.asarray(cfg.approach, dtype=float) / np.linalg.norm(cfg.approach)
         lo = np.r_[q[:2] - 2.0, -0.01]

@@ -65,13 +65,11 @@ def launch(robot: MobileArm, scene: Scene, settings: Settings, *, sim: bool, see
            grasp: bool = True, record: str | None = None, live: str | None = None,
            stream: TextIO | None = None) -> RunResult:
     """Run `scene`'s mission to its end; never raises once the run has started."""
-    from mobile_arm.config import load_section
     from mobile_arm.recording import Recorder, RecordingConfig
 
     cfg = settings.daemon
     mission = scene_mission(robot, scene, settings, grasp=grasp)  # checks the scene first
-    recorder = Recorder(record, live, config=load_section("recording", RecordingConfig,
-                                                          settings.source))
+    recorder = Recorder(record, live, config=settings.core.section("recording", RecordingConfig))
     world = None
     try:
         if sim:

@@ -16,9 +16,8 @@ from typing import Any
 import numpy as np
 
 from mobile_arm.box import Box
-from mobile_arm.config import load_section
 from mobile_arm.grasp import GraspConfig
-from mobile_arm.planner import Goal, ReachAvoidPlanner
+from mobile_arm.planner import Goal, PlannerConfig, ReachAvoidPlanner
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.config import Settings
 from mobile_arm.runtime.daemon import Controller, Mission
@@ -39,7 +38,8 @@ def scene_mission(robot: MobileArm, scene: Scene, settings: Settings, *,
 
     def navigator(obstacles: Sequence[Box], target: np.ndarray | None) -> Controller:
         goal, dock[0] = scene_goal(robot, scene, obstacles, target, settings)
-        planner = ReachAvoidPlanner(robot, goal, scene.lower, scene.upper, settings.core)
+        planner = ReachAvoidPlanner(robot, goal, scene.lower, scene.upper, settings.core,
+                                    settings.core.section("planner", PlannerConfig))
         planner.update_obstacles(tuple(obstacles))
         return planner
 
@@ -72,7 +72,7 @@ def scene_goal(robot: MobileArm, scene: Scene, obstacles: Sequence[Box],
         raise ValueError("no grasp target: no goal region to plan into")
     from mobile_arm.grasp_task import plan_grasp
 
-    cfg = load_section("grasp", GraspConfig, settings.source)
+    cfg = settings.core.section("grasp", GraspConfig)
     t = np.asarray(target, float)
     seen = replace(scene, obstacles=tuple(obstacles))
     region, dock, staging = plan_grasp(robot, seen, t, list(obstacles), None, settings.core, cfg)
