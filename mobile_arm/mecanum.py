@@ -10,6 +10,7 @@ of the safety filter and the drivers' command and odometry conversions.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,3 +75,10 @@ class MecanumKinematics:
         v = np.asarray(body_velocity, dtype=float)
         peak = float(np.max(np.abs(self.wheel_speeds(v))))
         return v if peak <= self.max_wheel_speed + tol else v * (self.max_wheel_speed / peak)
+
+
+def compose(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Planar pose (3,) = x, y, yaw followed by `delta` expressed in its frame."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.array([pose[0] + c * delta[0] - s * delta[1],
+                     pose[1] + s * delta[0] + c * delta[1], pose[2] + delta[2]])

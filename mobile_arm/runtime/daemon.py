@@ -33,6 +33,7 @@ from drivers.errors import DriverError, DriverTimeout
 from mobile_arm.box import Box
 from mobile_arm.cbf import SafetyFilter
 from mobile_arm.dh import ARM_JOINTS
+from mobile_arm.mecanum import compose
 from mobile_arm.planner import Goal
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.camera import CameraImages, CameraSpec, CameraThread, MapSnapshot
@@ -459,11 +460,9 @@ class Daemon:
                 raise Fault("state", f"{name} is {now - stamp:.3f} s old, limit {limit} s")
         pose = self.base.odometry()
         lag = max(0.0, self.clock() - fb.stamp)
-        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        vx, vy, wz = fb.velocity
         q = np.zeros(self.robot.nq)
-        q[self._base_idx] = (pose.x + (c * vx - s * vy) * lag, pose.y + (s * vx + c * vy) * lag,
-                             pose.yaw + wz * lag)
+        q[self._base_idx] = compose(np.array((pose.x, pose.y, pose.yaw)),
+                                    np.asarray(fb.velocity, float) * lag)
         q[self._arm_idx] = status.joints
         self._check_jump(q, now)
         self.q, self._q_time = q, now

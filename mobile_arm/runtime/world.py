@@ -21,20 +21,13 @@ from drivers.sim.mecanum import MecanumSim
 from drivers.sim.mirobot import MirobotSim
 from mobile_arm.box import Box
 from mobile_arm.dh import ARM_JOINTS
-from mobile_arm.mecanum import MecanumKinematics
+from mobile_arm.mecanum import MecanumKinematics, compose
 from mobile_arm.robot import MobileArm
 from mobile_arm.runtime.camera import CameraSpec
 from mobile_arm.urdf import BASE_JOINTS
 from perception.config import PerceptionConfig
 from perception.frame import Intrinsics
 from perception.synthetic import NoiseModel, Scene, SceneObject
-
-
-def compose(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """Planar pose (3,) = x, y, yaw followed by `delta` expressed in its frame."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.array([pose[0] + c * delta[0] - s * delta[1],
-                     pose[1] + s * delta[0] + c * delta[1], pose[2] + delta[2]])
 
 
 class SimWorld:
