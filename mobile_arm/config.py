@@ -164,8 +164,9 @@ class Config:
     filter: FilterConfig = field(default_factory=FilterConfig)
     mecanum: MecanumConfig = field(default_factory=MecanumConfig)
     source: Path | None = None  # file the config was read from, None for defaults
-    # The file's tables as `read_toml` parsed them, and the sections `section` built from them.
-    tables: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    # The file's tables as `read_toml` parsed them (None: not read yet; `section` reads them
+    # from `source` on first use), and the sections `section` built from them.
+    tables: Mapping[str, Any] | None = field(default=None, repr=False, compare=False)
     _sections: dict[tuple[str, type], Any] = field(
         default_factory=dict, init=False, repr=False, compare=False)
 
@@ -190,8 +191,16 @@ class Config:
         absent), built and checked on the first call only."""
         key = (name, cls)
         if key not in self._sections:
-            self._sections[key] = build_section(cls, self.tables.get(name, {}), name)
+            self._sections[key] = build_section(cls, self.file_tables().get(name, {}), name)
         return self._sections[key]
+
+    def file_tables(self) -> Mapping[str, Any]:
+        """The tables of `source` ({} for defaults), read once (a config built in code that
+        names its file reads it here)."""
+        if self.tables is None:
+            object.__setattr__(self, "tables", read_toml(self.source))
+        assert self.tables is not None
+        return self.tables
 
 
 def read_toml(path: str | Path | None) -> dict[str, Any]:

@@ -19,17 +19,19 @@ Handler = Callable[[int, FrameType | None], Any]
 
 
 @contextmanager
-def handled(signals: Iterable[int], handler: Handler) -> Iterator[dict[int, Any]]:
-    """Within the block `handler` handles each of `signals` except those the caller ignores
-    (``nohup``, a background job: they stay ignored); the previous handlers are restored after
-    it, also on an exception. Yields the previous handlers. Elsewhere than in the main thread
-    (where handlers cannot be set) nothing is installed and it yields {}."""
+def handled(signals: Iterable[int], handler: Handler, *, keep_ignored: bool = True
+            ) -> Iterator[dict[int, Any]]:
+    """Within the block `handler` handles each of `signals`, except, with `keep_ignored`,
+    those the caller ignores (``nohup``, a background job: a command leaves them ignored; the
+    daemon, which must stop on any stop signal, passes False); the previous handlers are
+    restored after it, also on an exception. Yields the previous handlers. Elsewhere than in
+    the main thread (where handlers cannot be set) nothing is installed and it yields {}."""
     if threading.current_thread() is not threading.main_thread():
         yield {}
         return
     old = {s: signal.getsignal(s) for s in signals}
     for s, previous in old.items():
-        if previous is not signal.SIG_IGN:
+        if previous is not signal.SIG_IGN or not keep_ignored:
             signal.signal(s, handler)
     try:
         yield old

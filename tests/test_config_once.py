@@ -32,7 +32,7 @@ sim_camera_height = 120
 [planner]
 max_replans = 2
 [grasp]
-gain = 2.0
+gain = 3.5
 [recording]
 batch_ticks = 10
 """
@@ -109,7 +109,7 @@ def test_the_grasp_mission_reads_no_file(reads: list[Path], config_file: Path,
     q[:3] = dock  # at X_goal's dock pose, as after docking
     assert mission.grasper is not None
     grasp = mission.grasper(q, others, target, None)
-    assert isinstance(grasp, GraspPhase) and grasp.cfg.gain == 2.0  # [grasp] of the file
+    assert isinstance(grasp, GraspPhase) and grasp.cfg.gain == 3.5  # [grasp] of the file
     assert reads == [config_file]
 
 

@@ -143,10 +143,13 @@ def signals_deferred() -> Iterator[None]:
     not: the OS hands the signal to another thread). Elsewhere than in the main thread, a
     no-op."""
     pending: list[int] = []
-    with handled(INTERRUPTS, lambda signum, frame: pending.append(signum)) as old:
-        yield
-    if pending and callable(handler := old[pending[0]]):
-        handler(pending[0], None)
+    old: dict[int, Any] = {}
+    try:
+        with handled(INTERRUPTS, lambda signum, frame: pending.append(signum)) as old:
+            yield
+    finally:  # also when the block raised: the signal, with that error as its context
+        if pending and callable(handler := old.get(pending[0])):
+            handler(pending[0], None)
 
 
 _API_HINTS = (  # Python API advice in library messages → what an operator types

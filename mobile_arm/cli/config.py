@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     same = args.config is not None and Path(args.config) == Path(args.check)
     file = args.config_file if same else load_config_file(args.check)
     settings_from(file.core)  # the checks across sections
-    unchecked = sorted(set(file.core.tables) & set(missing))
+    unchecked = sorted(set(file.core.file_tables()) & set(missing))
     note = f"; sections without a schema yet (not checked): {unchecked}" if unchecked else ""
     print(f"{args.check}: ok ({len(found)} sections checked{note})")
     return 0

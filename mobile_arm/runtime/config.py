@@ -79,7 +79,11 @@ class Settings:
     daemon: DaemonConfig
     drivers: Any  # drivers.config.DriversConfig
     perception: Any  # perception.config.PerceptionConfig
-    source: Path | None = None
+
+    @property
+    def source(self) -> Path | None:
+        """The file the sections come from (the core config's; None: defaults)."""
+        return self.core.source
 
 
 def load_settings(path: str | Path | None = None) -> Settings:
@@ -103,7 +107,7 @@ def settings_from(config: Config) -> Settings:
     require("daemon", "supervisor_period", daemon.supervisor_period,
             daemon.supervisor_period <= 0.25 * f.dt, f"≤ filter.dt / 4 = {0.25 * f.dt:g} s")
     return Settings(config, daemon, config.section("drivers", DriversConfig),
-                    config.section("perception", PerceptionConfig), config.source)
+                    config.section("perception", PerceptionConfig))
 
 
 # -- printing the default file -------------------------------------------------------------

@@ -54,8 +54,6 @@ TARGET_SHIFT = 0.05  # m: a measured target farther than this from the expected 
 GC_SLACK = 0.5
 GC_OLD_EVERY = 50
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
-# Signals that are a graceful stop (a safe stop, exit 128 + signum): the service manager's
-# SIGTERM, Ctrl-C, the terminal hanging up, Ctrl-\.
 
 
 @dataclass
@@ -656,7 +654,8 @@ class Daemon:
 
     @contextlib.contextmanager
     def _signals(self, enabled: bool) -> Iterator[None]:
-        """`INTERRUPTS` request a stop (the supervisor acts on it within its period)."""
+        """`INTERRUPTS` request a stop (the supervisor acts on it within its period), also
+        those the caller ignores (a background job ignores SIGINT): a daemon stops on any."""
         if not enabled:
             yield
             return
@@ -667,7 +666,7 @@ class Daemon:
             else:
                 raise _SignalStop(signum)
 
-        with handled(INTERRUPTS, handler):
+        with handled(INTERRUPTS, handler, keep_ignored=False):
             yield
 
 
