@@ -100,8 +100,10 @@ class MirobotDriver(SerialLink):
         self._inflight: deque[_InFlight] = deque()
         self._latest: ArmStatus | None = None
         self._status_seq = 0
-        self._banner = threading.Event()
+        self._banner = threading.Event()  # set when every expected reset has announced itself
+        self._reset_lock = threading.Lock()
         self._expect_reset_until = 0.0
+        self._resets_due = 0  # banners (boot or soft reset) expected before that time
         self._stream: _Stream | None = None
         self._last_poll = 0.0
         self._speed_warned = False
@@ -111,8 +113,7 @@ class MirobotDriver(SerialLink):
 
     def _open(self) -> None:
         self._open_port(write_timeout=self.cfg.reply_timeout)
-        self._banner.clear()
-        self._expect_reset_until = time.monotonic() + self.cfg.banner_timeout
+        self._expect_reset(self.cfg.banner_timeout)
         self._start_threads(reader=self._read_loop)
         try:
             # End any partial line another program left in the firmware's receive buffer as a
@@ -383,8 +384,7 @@ class MirobotDriver(SerialLink):
         """Feed hold + soft reset, if the line is alive; with `wait`, also wait (up to
         `_RESET_GRACE`) for the reset banner, so replies from before the reset are consumed.
         Never raises."""
-        self._expect_reset_until = time.monotonic() + _RESET_GRACE
-        self._banner.clear()
+        self._expect_reset(_RESET_GRACE)
         try:
             self._write(gcode.FEED_HOLD + gcode.SOFT_RESET)
         except DriverError:
@@ -393,6 +393,31 @@ class MirobotDriver(SerialLink):
         self.stats["stops"] += 1
         if wait:
             self._banner.wait(_RESET_GRACE)
+
+    def _expect_reset(self, seconds: float) -> None:
+        """One more banner is due within `seconds` (our soft reset, or the boot banner on open):
+        two stops in quick succession (a fault's, then recover's) give two banners, and the
+        first must not end the wait for the second."""
+        now = time.monotonic()
+        with self._reset_lock:
+            if now >= self._expect_reset_until:
+                self._resets_due = 0  # the earlier ones never came: their window is over
+            self._resets_due += 1
+            self._expect_reset_until = now + seconds
+            self._banner.clear()
+
+    def _reset_announced(self, kind: ReplyKind, now: float) -> bool:
+        """Whether a banner line received at `now` is one we expect; the last line (RESET) of
+        the last expected one sets `_banner`."""
+        with self._reset_lock:
+            if now >= self._expect_reset_until:
+                return False
+            if kind is ReplyKind.RESET:
+                self._resets_due -= 1
+                if self._resets_due <= 0:
+                    self._expect_reset_until = 0.0
+                    self._banner.set()
+            return True
 
     # -- internals: faults ---------------------------------------------------------------------
 
@@ -463,10 +488,7 @@ class MirobotDriver(SerialLink):
             return
         if kind in (ReplyKind.BANNER, ReplyKind.RESET):
             self.stats["banners"] += 1
-            if now < self._expect_reset_until:
-                if kind is ReplyKind.RESET:  # last banner line: the expected reset is over
-                    self._expect_reset_until = 0.0
-                    self._banner.set()
+            if self._reset_announced(kind, now):
                 return
             self._set_fault(ArmError(f"Mirobot restarted unexpectedly ({text!r}); axes are "
                                      "locked: call recover(), then home() or unlock()", text))
