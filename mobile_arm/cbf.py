@@ -54,7 +54,7 @@ ROW_NOISE = 1e-12  # m/s: rounding level of a barrier row's value; reach below i
 JOINT_TOL = 1e-9  # rad or m: a joint this close past a limit is at the limit (rounding)
 MAX_NOMINAL = 1e3  # |u_p| beyond this many velocity limits is rejected as bad input
 NO_JOINT_MOVES_IT = " is within the margin and no joint moves it"
-_min, _max = np.minimum.reduce, np.maximum.reduce
+_min = np.minimum.reduce
 
 
 class Status(enum.Enum):

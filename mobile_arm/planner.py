@@ -452,9 +452,10 @@ class ReachAvoidPlanner:
         self.robot, self.goal = robot, goal
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.body = _Body(robot, len(self.lower))
-        self.cfg = planner or (config or robot.config).section("planner", PlannerConfig)
-        self.dt = (config or robot.config).filter.dt
-        self.filter_margin = (config or robot.config).filter.margin
+        config = config or robot.config
+        self.cfg = planner or config.section("planner", PlannerConfig)
+        self.dt = config.filter.dt
+        self.filter_margin = config.filter.margin
         self.rho = self.body.radius + self.cfg.margin
         self.obstacles: tuple[Box, ...] = ()
         self.corridor: Corridor | None = None
