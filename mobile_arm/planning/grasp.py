@@ -283,6 +283,9 @@ def solve_ik(
 
 #: Outcomes of `run_grasp`.
 OUTCOMES = ("grasped", "unreachable", "no_safe_set", "stalled", "collision", "timeout", "missed")
+#: The grasp motion's timing stages in run summaries and recordings: ``grasp_filter``,
+#: ``grasp_check`` (the navigation's are ``filter``, ``check``).
+TIMING_PREFIX = "grasp_"
 STALL_S = 1.0  # no progress toward the phase's posture for this long: stalled (s)
 #: A phase that stalls this close (m or rad, largest joint) to its posture has arrived: the dock
 #: and pre-grasp need not be exact, and the final approach is judged by the tool's error.
@@ -625,7 +628,9 @@ class _GraspRun:
         if self.recorder is not None:
             self.recorder.set_time(self.tick, self.tick * self.dt)
             self.recorder.log_robot(self.robot, self.q, res.margins)
-            self.recorder.log_filter(self.robot, u_p, res, self.timing["filter"][-1])
+            self.recorder.log_filter(self.robot, u_p, res, self.timing["filter"][-1],
+                                     stage=f"{TIMING_PREFIX}filter")
+            self.recorder.log_timing({f"{TIMING_PREFIX}check": self.timing["check"][-1]})
         if c < 0:
             self.collisions += 1
             return self.end("collision", f"clearance {c:.4f} m at tick {self.tick} (coal)")

@@ -1,11 +1,12 @@
 """Read a run's recording back with Rerun's own reader and summarise it for a person or a script.
 
-`inspect_recording(path)` gives a JSON-ready dict: ticks and duration, the outcome and reason
-(``run/summary``), whether the file is complete (has its footer) and holds what the summary
-says was recorded (``consistent``), the smallest margin of each edge point with the tick, time
-and position where it happened, every braking event with its conflict (``log``), the filter
-statuses, per-stage timing statistics (``timing/<stage>_ms``) and the count of log entries per
-level. `format_text` renders it for a terminal. Nothing here needs a display.
+`inspect_recording(path)` gives a JSON-ready dict: ticks (the run's own count, from its summary;
+without one, the ticks the file holds) and duration, the outcome and reason (``run/summary``),
+whether the file is complete (has its footer) and holds what the summary says was recorded
+(``consistent``), the smallest margin of each edge point with the tick, time and position where
+it happened, every braking event with its conflict (``log``), the filter statuses, per-stage
+timing statistics (``timing/<stage>_ms``) and the count of log entries per level.
+`format_text` renders it for a terminal. Nothing here needs a display.
 """
 
 from __future__ import annotations
@@ -146,11 +147,13 @@ def inspect_recording(path: str | Path) -> dict[str, Any]:
     ticks = np.unique(np.concatenate(rec.ticks)) if rec.ticks else np.zeros(0, dtype=int)
     lo, hi = rec.time_range
     margins, events = _min_margins(rec), _braking_events(rec)
+    ran = summary.get("ticks")
     return {
         "path": str(path),
         "complete": rec.complete,
         "recordings": rec.recordings,
-        "ticks": len(ticks),
+        "ticks": ran if isinstance(ran, int) and not isinstance(ran, bool) else len(ticks),
+        "recorded_ticks": len(ticks),
         "first_tick": int(ticks[0]) if len(ticks) else None,
         "last_tick": int(ticks[-1]) if len(ticks) else None,
         "duration_s": hi - lo if hi >= lo else 0.0,
@@ -239,8 +242,11 @@ def _statuses(rec: _Recording) -> dict[str, int]:
     return dict(counts)
 
 
-def _timing(rec: _Recording) -> dict[str, dict[str, float]]:
-    """Per stage: count, median, p99, max and mean (ms)."""
+def _timing(rec: _Recording) -> dict[str, dict[str, Any]]:
+    """Per stage: count, median and p99 (`mobile_arm.stats.median_p99`, as the run's summary
+    gives them), max and mean (ms)."""
+    from mobile_arm.stats import median_p99
+
     out = {}
     for entity, s in sorted(rec.series.items()):
         if not entity.startswith(TIMING_PREFIX):
@@ -249,8 +255,7 @@ def _timing(rec: _Recording) -> dict[str, dict[str, float]]:
         ms = s.scalars()[2]
         ms = ms[np.isfinite(ms)]
         if len(ms):
-            out[stage] = {"count": len(ms), "median": float(np.median(ms)),
-                          "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
+            out[stage] = {"count": len(ms), **median_p99(ms), "max": float(ms.max()),
                           "mean": float(ms.mean())}
     return out
 
@@ -261,8 +266,8 @@ def format_text(report: dict[str, Any]) -> str:
              + ("" if report["complete"] else " (no footer: cut short or captured live)")
              + ("" if report["recordings"] <= 1
                 else f" (the first of {report['recordings']} recordings)"),
-             f"  ticks {report['ticks']} ({report['first_tick']}..{report['last_tick']}), "
-             f"duration {report['duration_s']:.3f} s"]
+             f"  ticks {report['ticks']} (recorded at {report['first_tick']}.."
+             f"{report['last_tick']}), duration {report['duration_s']:.3f} s"]
     outcome = report["outcome"] or "(none recorded)"
     lines.append(f"  outcome {outcome}" + (f": {report['reason']}" if report["reason"] else ""))
     if report["consistent"] is not None:

@@ -7,8 +7,9 @@ entity paths are listed in `rerun_log`. Per-tick series are buffered and sent in
 columns every ``[recording] batch_ticks`` ticks, so a tick costs little; a default blueprint
 (3-D view, camera, margins, timing, log) goes with the recording.
 
-The per-tick methods (`set_time`, `log_robot`, `log_filter`, `log_timing`) belong to the control
-loop's thread; the others may be called from any thread and land on the loop's current tick.
+The per-tick methods (`set_time`, `log_robot`, `log_filter`, `log_timing`, `log_samples`)
+belong to the control loop's thread; the others may be called from any thread and land on the
+loop's current tick.
 
 A sink that fails (a bad path, a full disk, a viewer that goes away) never stops the run: the
 recorder warns once (logger ``mobile_arm.recording``) and goes on without it.
@@ -277,14 +278,16 @@ class Recorder:
         rerun_log.robot_rows(self._cols, robot, q, margins)
 
     @_guarded
-    def log_filter(self, robot: Any, u_nominal: np.ndarray, res: Any, step_ms: float) -> None:
-        """Commands, margins, status, active constraints and solve time of one filter step; a
-        braking event (start, change of conflict, release) as a ``log`` entry."""
+    def log_filter(self, robot: Any, u_nominal: np.ndarray, res: Any, step_ms: float,
+                   stage: str = "filter") -> None:
+        """Commands, margins, status, active constraints and solve time (ms, the timing stage
+        `stage`: the run summary's name for it) of one filter step; a braking event (start,
+        change of conflict, release) as a ``log`` entry."""
         if self.stream is None:
             return
         from mobile_arm.recording import rerun_log
 
-        margins = rerun_log.filter_rows(self._cols, robot, u_nominal, res, step_ms)
+        margins = rerun_log.filter_rows(self._cols, robot, u_nominal, res, step_ms, stage)
         self._tally.margins(tuple(robot.edge_names), margins, self._tick)
         self._braking_event(res)
 
@@ -309,6 +312,16 @@ class Recorder:
         from mobile_arm.recording import rerun_log
 
         rerun_log.timing_rows(self._cols, timing_ms)
+
+    @_guarded
+    def log_samples(self, stage: str, samples_ms: Sequence[float]) -> None:
+        """``timing/<stage>_ms``: several samples (ms) of one stage at this tick (a stage that
+        runs per event, not per tick: the IRIS regions of a corridor built now)."""
+        if self.stream is None or not len(samples_ms):
+            return
+        from mobile_arm.recording import rerun_log
+
+        rerun_log.log_samples(self._timed(), stage, samples_ms)
 
     # -- scene ------------------------------------------------------------------------------
     @_guarded

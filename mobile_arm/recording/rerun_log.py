@@ -385,9 +385,10 @@ def _margin_paths(edge_names: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def filter_rows(cols: TickColumns, robot: MobileArm, u_nominal: np.ndarray, res: FilterResult,
-                step_ms: float) -> np.ndarray:
+                step_ms: float, stage: str = "filter") -> np.ndarray:
     """u_nominal and u_safe (nv,) as named series, the margin of each edge point (m), the
-    status, the active constraints and the filter's solve time (ms); returns the margins (k,)."""
+    status, the active constraints and the filter's solve time (ms, at ``timing/<stage>_ms``);
+    returns the margins (k,)."""
     names = list(robot.joint_names)
     commands = {"control/u_nominal": _shaped("u_nominal", u_nominal, robot.nv),
                 "control/u_safe": _shaped("u_safe", res.u, robot.nv)}
@@ -401,7 +402,7 @@ def filter_rows(cols: TickColumns, robot: MobileArm, u_nominal: np.ndarray, res:
     status = np.array([STATUS_CODES[res.status.name]], dtype=float)
     cols.row("control/status", {"Scalars:scalars": status})
     cols.row("control/active", {"active": [",".join(f"{p}:{j}" for p, j in res.active)]})
-    cols.row("timing/filter_ms", {"Scalars:scalars": np.array([step_ms], dtype=float)})
+    cols.row(f"timing/{stage}_ms", {"Scalars:scalars": np.array([step_ms], dtype=float)})
     return margins
 
 
@@ -417,6 +418,14 @@ def timing_rows(cols: TickColumns, timing_ms: dict[str, float]) -> None:
     """``timing/<stage>_ms`` for each stage of one tick."""
     for stage, ms in timing_ms.items():
         cols.row(f"timing/{stage}_ms", {"Scalars:scalars": np.array([ms], dtype=float)})
+
+
+def log_samples(stream: rr.RecordingStream, stage: str, samples_ms: Sequence[float]) -> None:
+    """``timing/<stage>_ms``: several samples (ms) at the stream's current tick, one row each
+    (e.g. one per IRIS region of a corridor built in one tick; per-tick series keep one row
+    per tick)."""
+    for ms in samples_ms:
+        stream.log(f"timing/{stage}_ms", rr.Scalars(float(ms)))
 
 
 # -- sets, boxes, points ------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from mobile_arm.geometry.box import Box, same_box
 from mobile_arm.model.dh import ARM_JOINTS
 from mobile_arm.model.robot import MobileArm
 from mobile_arm.planning.goal_region import GoalRegion
-from mobile_arm.planning.grasp import GraspConfig, GraspResult, run_grasp
+from mobile_arm.planning.grasp import TIMING_PREFIX, GraspConfig, GraspResult, run_grasp
 from mobile_arm.planning.grasp_plan import plan_grasp
 from mobile_arm.planning.scene import Scene
 from mobile_arm.planning.workspace import Workspace
@@ -84,7 +84,7 @@ def run_grasp_task(
     out.update(_grasp_json(grasp, nav.time_s, safety.dt))
     for stage, ms in grasp.timing_ms.items():
         if ms:
-            out["timing_ms"][f"grasp_{stage}"] = median_p99(ms)
+            out["timing_ms"][f"{TIMING_PREFIX}{stage}"] = median_p99(ms)
     out["collisions"] = nav.collisions + grasp.collisions
     out["min_clearance_m"] = min(nav.min_clearance_m, grasp.min_clearance_m)
     if not perceive or tbox is None:

@@ -201,6 +201,7 @@ class _Run:
         self.collisions = 0
         self._corridor: object = None
         self._region = -1
+        self._iris = 0  # IRIS regions whose time is recorded
 
     def full(self, q: np.ndarray) -> np.ndarray:
         self.q_full[self.idx] = q
@@ -218,10 +219,13 @@ class _Run:
 
     def corridor(self, tick: int, t: float, planner: ReachAvoidPlanner) -> None:
         """Start tick `tick` (time t, s) of the recording; record the corridor when it is
-        rebuilt and the current set when it switches."""
+        rebuilt (and the time of each IRIS region built) and the current set when it
+        switches."""
         if self.recorder is None:
             return
         self.recorder.set_time(tick, t)
+        self.recorder.log_samples("iris", planner.iris_ms[self._iris:])
+        self._iris = len(planner.iris_ms)
         if planner.corridor is None:
             return
         regions = planner.corridor.regions

@@ -7,6 +7,7 @@ of a braking run, numpy statistics of the timings that were logged, and hand-bro
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -34,7 +35,9 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory):
 
 def test_inspect_reports_the_simulations_own_margins(sim_run) -> None:
     _, result, report = sim_run
-    assert report["ticks"] == result.ticks + 1  # tick k starts at trajectory[k]; the last pose
+    assert report["ticks"] == result.ticks  # the run's own count, as its summary prints it
+    assert report["recorded_ticks"] == result.ticks + 1  # tick k starts at trajectory[k]; and
+    assert (report["first_tick"], report["last_tick"]) == (0, result.ticks)  # the last pose
     assert report["outcome"] == result.outcome and report["reason"] == result.reason
     assert report["complete"]
     assert report["duration_s"] == pytest.approx(result.time_s, abs=1e-9)
@@ -58,14 +61,16 @@ def test_inspect_positions_are_the_trajectorys_edge_points(sim_run) -> None:
         np.testing.assert_allclose(e["position"], P[robot.edge_names.index(name)], atol=1e-6)
 
 
-def test_inspect_timing_statistics_are_numpys(sim_run) -> None:
+def test_inspect_timing_statistics_are_the_runs(sim_run) -> None:
+    """Every stage the run's summary times (IRIS per region too), with the summary's median
+    and p99 exactly, and numpy's max of the very samples."""
     _, result, report = sim_run
-    for stage in ("planner", "filter", "check"):
-        ms = result.samples_ms[stage]
+    assert set(report["timing_ms"]) == set(result.timing_ms) == {"planner", "filter", "check",
+                                                                  "iris"}
+    for stage, ms in result.samples_ms.items():
         t = report["timing_ms"][stage]
         assert t["count"] == len(ms)
-        assert t["median"] == pytest.approx(np.median(ms), rel=1e-12)
-        assert t["p99"] == pytest.approx(np.percentile(ms, 99), rel=1e-12)
+        assert {k: t[k] for k in ("median", "p99")} == result.timing_ms[stage]
         assert t["max"] == pytest.approx(ms.max(), rel=1e-12)
 
 
@@ -75,7 +80,8 @@ def test_inspect_cli_text_and_json(sim_run, capsys) -> None:
     assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(report))
     assert main(["inspect", str(path)]) == 0
     text = capsys.readouterr().out
-    assert f"ticks {result.ticks + 1}" in text and f"outcome {result.outcome}" in text
+    assert f"ticks {result.ticks} (recorded at 0..{result.ticks})" in text
+    assert f"outcome {result.outcome}" in text
     assert "smallest margin per edge point" in text and "braking events: 0" in text
     assert "planner" in text and "rerun" not in text.lower().split("recording")[0]
 
@@ -266,3 +272,24 @@ def test_data_lost_on_the_way_is_a_mismatch(tmp_path: Path, robot: MobileArm, mo
     report = inspect_recording(path)
     assert report["consistent"] is False
     assert "MISMATCH" in format_text(report)
+
+
+def test_inspect_prints_the_demos_own_summary(tmp_path: Path, capsys) -> None:
+    """`mobile-arm demo` and `mobile-arm inspect demo.rrd` print the same tick count and the
+    same median and p99 for every stage the demo times: navigation (planner, filter, check,
+    IRIS per region) and grasp (grasp_filter, grasp_check) apart, as the demo prints them."""
+    path = tmp_path / "demo.rrd"
+    assert main(["demo", "--record", str(path)]) == 0
+    demo = capsys.readouterr().out
+    assert main(["inspect", str(path)]) == 0
+    shown = capsys.readouterr().out
+
+    def stages(text: str, pattern: str) -> dict[str, tuple[str, str]]:
+        return {m[1]: (m[2], m[3]) for m in re.finditer(pattern, text, re.M)}
+
+    printed = stages(demo, r"^  (\w+) \(per (?:tick|region)\)\s+([\d.]+)\s+([\d.]+)$")
+    read = stages(shown, r"^    (\w+)\s+([\d.]+)\s+([\d.]+)\s+[\d.]+\s+\d+$")
+    assert set(printed) == {"planner", "filter", "check", "iris", "grasp_filter", "grasp_check"}
+    assert read == printed
+    ticks = int(re.search(r"^  ticks\s+(\d+)$", demo, re.M)[1])
+    assert f"ticks {ticks} (recorded at 0..{ticks})" in shown
