@@ -261,20 +261,24 @@ def _print_status(st: ArmStatus) -> None:
 
 
 class _Progress:
-    """Prints a status line at most every PRINT_PERIOD s while a command runs."""
+    """A progress line on stderr (`_say`: stdout keeps the result) at most every PRINT_PERIOD
+    s while a command runs; called with an arm status, or `line` with the command's own text."""
 
-    def __init__(self, what: str) -> None:
-        self.what = what
+    def __init__(self, args: argparse.Namespace, what: str) -> None:
+        self.args, self.what = args, what
         self.t0 = self.last = time.monotonic()
 
     def __call__(self, st: ArmStatus) -> None:
+        joints = " ".join(f"{math.degrees(v):7.2f}" for v in st.joints)
+        self.line(f"{st.state.value:<5}  J1..J6 {joints} deg")
+
+    def line(self, text: str) -> None:
+        """`what: T s  text`, if a line is due."""
         now = time.monotonic()
         if now - self.last < PRINT_PERIOD:
             return
         self.last = now
-        joints = " ".join(f"{math.degrees(v):7.2f}" for v in st.joints)
-        print(f"{self.what}: {now - self.t0:5.1f} s  {st.state.value:<5}  J1..J6 {joints} deg",
-              flush=True)
+        _say(self.args, f"{self.what}: {now - self.t0:5.1f} s  {text}")
 
 
 def _require_still(status: ArmStatus) -> None:
@@ -299,7 +303,7 @@ def _arm_home(args: argparse.Namespace) -> int:
         _require_still(arm.status())
         t0 = time.monotonic()
         print(f"homing (up to {arm.cfg.homing_timeout:g} s) ...", flush=True)
-        arm.home(progress=_Progress("homing"))
+        arm.home(progress=_Progress(args, "homing"))
         print(f"homed in {time.monotonic() - t0:.1f} s")
         _print_status(arm.status())
     return 0
@@ -380,7 +384,7 @@ def _arm_move(args: argparse.Namespace) -> int:
             speed = _capped_speed(args, arm, target - start, speed)
         arm.move_joints(np.radians(joints), relative=args.relative,
                         speed=None if speed is None else math.radians(speed),
-                        wait=not args.no_wait, progress=_Progress("moving"))
+                        wait=not args.no_wait, progress=_Progress(args, "moving"))
         if args.no_wait:
             print("move sent (not waiting for it to finish)")
         _print_status(arm.status())
@@ -469,9 +473,13 @@ def _drive(args: argparse.Namespace, base: MecanumDriver, velocity: Any,
 
     peak = 0.0
     end = time.monotonic() + duration
+    progress = _Progress(args, "driving")
     while time.monotonic() < end:
         base.send_velocity(velocity)
-        peak = max(peak, float(np.max(np.abs(base.feedback().velocity))))
+        v = base.feedback().velocity
+        peak = max(peak, float(np.max(np.abs(v))))
+        progress.line(f"of {duration:g} s; measured vx={v[0]:+.3f} vy={v[1]:+.3f} m/s  "
+                      f"wz={v[2]:+.3f} rad/s")
         time.sleep(min(DRIVE_PERIOD, max(0.0, end - time.monotonic())))
     last = base.feedback().velocity
     base.stop()

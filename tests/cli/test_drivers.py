@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -109,3 +110,22 @@ def test_tool_on_a_locked_arm_is_refused(arm_sim: MirobotSim,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "the axes are locked (Alarm), nothing sent" in err, err
     assert arm_sim.pump == 0 and not arm_sim.event_times("line", "M3S1000")
+
+
+def test_progress_goes_to_stderr(base_sim: MecanumSim, tmp_path: Path,
+                                 capsys: pytest.CaptureFixture[str],
+                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """`base drive` and `arm home` say how far they are on stderr, never in their result on
+    stdout (PRINT_PERIOD shortened so a short drive has some)."""
+    from mobile_arm.cli import drivers as cli_drivers
+
+    monkeypatch.setattr(cli_drivers, "PRINT_PERIOD", 0.1)
+    assert main(["base", "--port", base_sim.path, "drive", "0.2", "0", "0", "--duration",
+                 "0.6"]) == 0
+    out, err = capsys.readouterr()
+    assert "mobile-arm base: driving:" in err and "of 0.6 s; measured vx=" in err
+    assert "driving:" not in out and "odometry" in out
+    with MirobotSim(homing_time=0.8, link=tmp_path / "arm") as arm_sim:
+        assert main(["arm", "--port", arm_sim.path, "home"]) == 0
+    out, err = capsys.readouterr()
+    assert "mobile-arm arm: homing:" in err and "homing:" not in out and "homed in" in out
