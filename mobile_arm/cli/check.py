@@ -10,7 +10,7 @@ from typing import Any
 from mobile_arm.cli.common import count
 from mobile_arm.exit_codes import ExitCode
 
-PROGRESS_STEPS = 10_000  # runs this long print a progress line every tenth of the way
+PROGRESS_PERIOD = 1.0  # s (wall time) between progress lines on stderr
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,9 +69,10 @@ def _closed_loop(args: argparse.Namespace, robot: Any, f: Any, box: Any, rec: An
     phase = np.linspace(0.0, np.pi, robot.nv)
     times, worst, statuses = [], np.inf, {}
     brakes: list[tuple[int, str]] = []  # (tick, conflict) of every braking tick
-    every = args.steps // 10 if args.steps >= PROGRESS_STEPS else 0
+    shown = time.monotonic()
     for k in range(args.steps):
-        if every and k and k % every == 0:
+        if time.monotonic() - shown >= PROGRESS_PERIOD:
+            shown = time.monotonic()
             print(f"check: tick {k} of {args.steps}", file=sys.stderr, flush=True)
         u_p = 1.5 * robot.velocity_limit * np.sin(0.7 * t[k] + phase)
         t0 = time.perf_counter_ns()

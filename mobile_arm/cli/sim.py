@@ -155,16 +155,18 @@ def _grasp(args: argparse.Namespace, scene: Any, title: str, progress: bool) -> 
 
 class _Progress:
     """A status line on stderr while the run goes: rewritten in place on a terminal (every 0.5 s
-    simulated), one line every 2 s simulated otherwise (logs)."""
+    simulated), one line every 2 s simulated otherwise (logs). Called with the tick, the full
+    q and the stage: the planner's step (its region) or the grasp's phase name."""
 
     def __init__(self, scene: Any) -> None:
         self.scene, self.width = scene, 0
         self.tty = sys.stderr.isatty()
 
-    def __call__(self, tick: int, q: Any, plan: Any) -> None:
+    def __call__(self, tick: int, q: Any, stage: Any) -> None:
         if tick % (25 if self.tty else 100):
             return
-        line = (f"tick {tick:5d}  base ({q[0]:+.2f}, {q[1]:+.2f}) m  region {plan.region_index}")
+        where = f"grasp: {stage}" if isinstance(stage, str) else f"region {stage.region_index}"
+        line = f"tick {tick:5d}  base ({q[0]:+.2f}, {q[1]:+.2f}) m  {where}"
         if self.tty:
             self.width = max(self.width, len(line))
             line = "\r" + line.ljust(self.width)

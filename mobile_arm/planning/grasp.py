@@ -427,6 +427,7 @@ def run_grasp(
     upper: np.ndarray | None = None, start_tick: int = 0,
     look: Callable[[np.ndarray], np.ndarray | None] | None = None,
     dock: np.ndarray | None = None,
+    progress: Callable[[int, np.ndarray, str], None] | None = None,
 ) -> GraspResult:
     """Grasp `target` (3,) from configuration q (nq,): pre-grasp, final approach, gripper.
 
@@ -436,6 +437,7 @@ def run_grasp(
     q ↦ measured target (3,) or None), the arm first turns the camera onto the target (J1, J3,
     through the filter) and grasps the measured target (`target_source` "perception"). With
     `dock` (x, y, yaw), the base first drives straight there (arm held), through the filter.
+    `progress(tick, q, phase)` is called every tick (the phase's name: dock, look, ...).
     """
     cfg = config or GraspConfig()
     q = robot.check_configuration(q).copy()
@@ -445,7 +447,7 @@ def run_grasp(
     others = [b for b in obstacles if target_box is None or not same_box(b, target_box)]
     lo = np.r_[q[:2] - 2.0, -0.01] if lower is None else np.asarray(lower, float)
     hi = np.r_[q[:2] + 2.0, 2.0] if upper is None else np.asarray(upper, float)
-    run = _GraspRun(robot, safety_filter, q, t, others, recorder, cfg, start_tick)
+    run = _GraspRun(robot, safety_filter, q, t, others, recorder, cfg, start_tick, progress)
     with_target = [*others, target_box] if target_box is not None else others
     if dock is not None:
         goal = run.q.copy()
@@ -522,12 +524,14 @@ def _straight_line(ik: GraspIK, start: np.ndarray, end: np.ndarray, q_start: np.
 class _GraspRun:
     """The state of one grasp motion: q, trajectory, clearance, recording."""
 
-    def __init__(self, robot, safety_filter, q, target, obstacles, recorder, cfg, start_tick):
+    def __init__(self, robot, safety_filter, q, target, obstacles, recorder, cfg, start_tick,
+                 progress=None):
         self.robot, self.filter, self.q, self.target = robot, safety_filter, q, target
         self.obstacles, self.cfg = obstacles, cfg
         self.recorder = recorder if recorder is not None and recorder.enabled else None
         self.dt = safety_filter.dt
         self.tick0, self.tick = start_tick, start_tick
+        self.progress, self.name = progress, ""  # `run_grasp`'s; the phase running
         self.trajectory = [q.copy()]
         self.clearance = math.inf
         self.collisions = 0
@@ -576,6 +580,7 @@ class _GraspRun:
         there (or stalled within `NEAR[name]` of it: the filter holds it off a face by its
         margin), else the ending result."""
         cfg, robot = self.cfg, self.robot
+        self.name = name
         if self.recorder is not None:
             self.recorder.log_safe_set(S.sets[-1])
             self.recorder.log_text(f"grasp: {name} phase")
@@ -631,12 +636,17 @@ class _GraspRun:
             self.recorder.log_filter(self.robot, u_p, res, self.timing["filter"][-1],
                                      stage=f"{TIMING_PREFIX}filter")
             self.recorder.log_timing({f"{TIMING_PREFIX}check": self.timing["check"][-1]})
+        self._progress()
         if c < 0:
             self.collisions += 1
             return self.end("collision", f"clearance {c:.4f} m at tick {self.tick} (coal)")
         return None
 
     last_status = "nominal"
+
+    def _progress(self) -> None:
+        if self.progress is not None:
+            self.progress(self.tick, self.q, self.name)
 
     def _clearance(self) -> float:
         c = self.robot.clearance(self.q, self.obstacles)
@@ -645,9 +655,11 @@ class _GraspRun:
 
     def close_gripper(self) -> None:
         """Hold still while the gripper closes."""
+        self.name = "close_gripper"
         for _ in range(max(1, round(self.cfg.gripper_close_s / self.dt))):
             self.tick += 1
             self.trajectory.append(self.q.copy())
+            self._progress()
             if self.recorder is not None:
                 self.recorder.set_time(self.tick, self.tick * self.dt)
                 self.recorder.log_robot(self.robot, self.q)

@@ -45,7 +45,8 @@ def run_grasp_task(
     progress: Any = None,
 ) -> dict[str, Any]:
     """Reach and grasp `scene.goal_target`; the run's JSON plus `trajectory` (see module).
-    `progress(tick, q, plan)` is called during the navigation, as by `sim.simulate`."""
+    `progress(tick, q, stage)` is called every tick: during the navigation as by
+    `sim.simulate` (the stage: its `PlanStep`), then by `run_grasp` (the grasp phase's name)."""
     config = config or Config()
     if scene.kind != "mobile_arm" or tuple(scene.joints) != ARM_JOINTS:
         raise ValueError(f"the grasp task needs the full mobile arm; scene {scene.name} has "
@@ -80,7 +81,7 @@ def run_grasp_task(
     safety = SafetyFilter(robot, config=config)
     grasp = run_grasp(robot, safety, q, target, others, tbox, recorder=recorder, config=cfg,
                       lower=scene.lower, upper=scene.upper, start_tick=nav.ticks, look=look,
-                      dock=dock)
+                      dock=dock, progress=progress)
     out.update(_grasp_json(grasp, nav.time_s, safety.dt))
     for stage, ms in grasp.timing_ms.items():
         if ms:

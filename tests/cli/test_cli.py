@@ -41,3 +41,26 @@ def test_console_script_help_lists_the_commands() -> None:
     ).stdout
     for command in ("check", "sim-hw", "arm", "base", "perceive"):
         assert command in out
+
+
+def test_long_work_says_how_far_it_is_on_stderr(capsys: pytest.CaptureFixture[str],
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """`demo` (through the grasp, not only the navigation), `sim maze` and `check` print
+    progress on stderr only: stdout holds the result (with --json, one JSON object)."""
+    import json
+
+    from mobile_arm.cli import check
+
+    assert main(["demo", "--no-record", "--json"]) == 0
+    out, err = capsys.readouterr()
+    result = json.loads(out)  # nothing but the result
+    ticks = [int(line.split()[1]) for line in err.splitlines() if line.startswith("tick ")]
+    assert max(ticks) > result["navigation"]["ticks"] and "grasp: approach" in err
+    assert max(ticks) == result["ticks"] // 100 * 100  # every 100 ticks to the end
+    assert main(["sim", "maze"]) == 0
+    out, err = capsys.readouterr()
+    assert "tick   100  base" in err and "tick " not in out
+    monkeypatch.setattr(check, "PROGRESS_PERIOD", 0.0)  # a line every tick
+    assert main(["check", "--steps", "30"]) == 0
+    out, err = capsys.readouterr()
+    assert "check: tick 29 of 30" in err and "check: tick" not in out
