@@ -53,6 +53,8 @@ from mobile_arm.safety.safe_sets import Polytope
 FLOOR_DEPTH = 0.1  # m: regions reach this far below z = 0 (the floor carries the base)
 LIFT_Z = 1.0  # m: a planar (rod) region is lifted to a prism over |z| ≤ this
 GRID_NODES = 90  # at most this many grid steps across the workspace (the step grows beyond)
+FINE_STEP = 0.015  # m, the refined travel-path grid (when the coarse one finds no path)
+FINE_NODES = 60_000  # at most this many nodes (x, y, heading) on the refined grid
 LOOK_TOLERANCE = 0.05  # rad: a frontier look turns the base when J1 leaves more than this
 # rad: a frontier look's camera bearings, in turn, from the goal's (the camera's field of view
 # is ±35°: the robot's footprint at the goal spans more)
@@ -202,22 +204,54 @@ def travel_path(
     upper: np.ndarray,
     config: PlannerConfig | None = None,
     unknown: Sequence[Box] = (),
+    refine: bool = True,
 ) -> TravelPath:
     """Grid path of the robot, posture fixed at q, from q's base pose into `goal` (see module),
     clear of `obstacles` and of the boxes of space not observed free (`unknown`). When only
     the unknown space blocks it, the path to the reachable pose nearest the goal (in grid steps
     through poses clear of the obstacles alone; if that is no nearer the goal's centre than the
-    start, the one nearest it): a `frontier` path, from whose end the camera sees on."""
+    start, the one nearest it): a `frontier` path, from whose end the camera sees on.
+
+    The grid step is `grid_step` (coarser for large workspaces: `GRID_NODES`) with the regions'
+    full clearance. When that finds no path and `refine`, a fine grid (`FINE_STEP`, coarser
+    beyond `FINE_NODES` nodes) keeps only `waypoint_margin` beyond the robot's bodies (the
+    regions then shrink their radius to the path's clearance), in height as in the plane, and
+    checks tilted boxes exactly (3-D separating axes): narrow doors, low tables, tilted beams."""
     cfg = config or PlannerConfig()
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     body = _Body(robot, len(lower))
     q = robot.check_configuration(q)
-    center, half, z_lo, z_hi = body.footprint(q)
+    _, _, z_lo, z_hi = body.footprint(q)
     if len(lower) == 3 and not (z_lo >= lower[2] - FLOOR_DEPTH and z_hi + cfg.margin <= upper[2]):
         return TravelPath(False, f"the robot (z from {z_lo:.3f} to {z_hi:.3f} m with its radii) "
                           f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]} "
                           f"with the planner's {cfg.margin:g} m margin")
-    step = max(cfg.grid_step, float(np.max(upper[:2] - lower[:2])) / GRID_NODES)
+    span = upper[:2] - lower[:2]
+    coarse = max(cfg.grid_step, float(np.max(span)) / GRID_NODES)
+    args = (body, q, goal, tuple(obstacles), tuple(unknown), lower, upper, cfg)
+    path = _grid_path(*args, coarse, tight=False)
+    if path.ok or not refine:
+        return path
+    turns = 1 if body.heading is None else 2 * math.pi / cfg.heading_step
+    fine = max(FINE_STEP, math.sqrt(float(np.prod(span)) * turns / FINE_NODES))
+    if fine > coarse / 2:
+        return path
+    refined = _grid_path(*args, fine, tight=True)
+    return refined if refined.ok else TravelPath(
+        False, f"{refined.reason} (the refined grid's clearance: [planner] waypoint_margin "
+        f"and half a step's sweep); on the {coarse:.3g} m grid with the regions' full "
+        f"clearance: {path.reason}")
+
+
+def _grid_path(body: _Body, q: np.ndarray, goal: Goal, obstacles: tuple[Box, ...],
+               unknown: tuple[Box, ...], lower: np.ndarray, upper: np.ndarray,
+               cfg: PlannerConfig, step: float, tight: bool) -> TravelPath:
+    """`travel_path` on one grid of `step` (m): keeping the regions' radius plus the sweep
+    beyond the robot's bounding boxes in the plane and in height, tilted boxes by their
+    bounding boxes; or, `tight`, `waypoint_margin` plus the sweep in the plane and
+    `waypoint_margin` in height, tilted boxes exactly."""
+    robot = body.robot
+    center, half, _, _ = body.footprint(q)
     axes = [_axis(q[i], lower[k], upper[k], step) for k, i in enumerate(body.xy)]
     reach = float(np.linalg.norm(np.abs(center) + half))  # farthest point of the box from xy
     sweep = step * math.sqrt(2.0)
@@ -228,27 +262,27 @@ def travel_path(
         axes.append(_axis(q[j], max(robot.lower[j], q[j] - math.pi),
                           min(robot.upper[j], q[j] + math.pi), cfg.heading_step))
         sweep += reach * cfg.heading_step
-    clearance = body.radius + cfg.margin + sweep / 2  # beyond the box, which holds the radii
+    # beyond the box, which holds the radii
+    least = cfg.waypoint_margin if tight else body.radius + cfg.margin
+    clearance = least + sweep / 2
+    height = least if tight else clearance
     # The workspace is convex: a translation between two poses inside it stays inside, so only
     # a turn (the rod's heading steps) needs room beyond `margin` at the bounds.
     room = cfg.margin + (0.0 if body.heading is None else reach * cfg.heading_step / 2)
     parts = body.parts(q)
-    obstacles = tuple(obstacles)
-    unknown = tuple(unknown)
-    free = _free_poses(axes, center, half, parts, clearance, room, obstacles + unknown,
-                       lower, upper)
+    sat = _Clearance(axes, center, half, parts, room, lower, upper, exact=tight)
+    free = sat.free(obstacles + unknown, clearance, height)
     here = [q[i] for i in body.xy] + [body.yaw(q)]
     start = tuple(int(np.argmin(np.abs(a - x))) for a, x in zip(axes, here, strict=True))
     cramped = "" if free[start] else (
         f" (the start itself is within the planning clearance, {clearance:.3f} m beyond the "
         "robot's bounding box, of an obstacle or the workspace bounds)")
     if not free[start]:  # the robot is there (coal checks its real clearance): let it step
-        # to a neighbour that keeps only the regions' radius, without the sweep allowance
-        tight = _free_poses(axes, center, half, parts, body.radius + cfg.margin, room,
-                            obstacles + unknown, lower, upper)
+        # to a neighbour that keeps only the least clearance, without the sweep allowance
+        tight_free = sat.free(obstacles + unknown, least, min(least, height))
         near = np.zeros_like(free)
         near[start] = True
-        free |= _shifted_or(near) & tight
+        free |= _shifted_or(near) & tight_free
         free[start] = True
     xy = np.stack(np.meshgrid(axes[0], axes[1], indexing="ij"), axis=-1)
     in_goal = _in_goal(goal, xy, cfg.goal_margin)[..., None]
@@ -264,23 +298,23 @@ def travel_path(
     dist = _wavefront(free, goal_nodes)
     frontier = False
     if not np.isfinite(dist[start]) and unknown:
-        seen = _free_poses(axes, center, half, parts, clearance, room, obstacles, lower, upper)
+        seen = sat.free(obstacles, clearance, height)
         hope = _wavefront(seen | free, (seen | free) & in_goal)
-        reach = np.isfinite(_wavefront(free, _at(free.shape, start)))
-        if np.isfinite(hope[reach]).any():
-            nearest = np.where(reach, hope, np.inf)
+        reach_ = np.isfinite(_wavefront(free, _at(free.shape, start)))
+        if np.isfinite(hope[reach_]).any():
+            nearest = np.where(reach_, hope, np.inf)
             end = np.unravel_index(int(np.argmin(nearest)), free.shape)
             aim = xy[in_goal[..., 0]].mean(axis=0)
             crow = np.linalg.norm(xy - aim, axis=-1)[..., None] + np.zeros(free.shape)
             if crow[end] >= crow[start]:  # the hoped-for way leads away: as the crow flies
-                end = np.unravel_index(int(np.argmin(np.where(reach, crow, np.inf))),
+                end = np.unravel_index(int(np.argmin(np.where(reach_, crow, np.inf))),
                                        free.shape)
             dist, frontier = _wavefront(free, _at(free.shape, end)), True
     if not np.isfinite(dist[start]):
         return TravelPath(False, "no collision-free path for the robot (in its travel posture) "
                           f"from the start to the goal region on the {step:.3g} m grid keeping "
-                          f"{clearance:.3f} m beyond its bounding box from every obstacle (a "
-                          "narrower passage needs a smaller [planner] grid_step)" + cramped)
+                          f"{clearance:.3f} m beyond its bounding box from every obstacle"
+                          + cramped)
     nodes = np.array(_descend(dist, start))
     Q = np.repeat(q[None], len(nodes), axis=0)
     for a, i, column in zip(axes, body.guide, nodes.T, strict=False):
@@ -338,37 +372,79 @@ def _footprints(obstacles: Sequence[Box]) -> tuple[np.ndarray, np.ndarray, np.nd
             np.array(rots).reshape(n, 2, 2), np.array(zs).reshape(n, 2))
 
 
-def _free_poses(axes: list[np.ndarray], center: np.ndarray, half: np.ndarray,
-                parts: np.ndarray, clearance: float, room: float, obstacles: Sequence[Box],
-                lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Bool grid (nx, ny, nh) over axes x (nx,), y (ny,), heading (nh,): the rectangle
-    (`center`, `half` in the body frame) at that pose grown by `room` inside the workspace, and
-    for every obstacle the rectangle around the `parts` (Body.parts) within its height range
-    (± clearance), grown by `clearance`, disjoint from its footprint (separating axes, exact)."""
-    x, y = axes[0][:, None, None], axes[1][None, :, None]
-    c, s = np.cos(axes[2]), np.sin(axes[2])
-    R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (nh, 2, 2)
-    offset = R @ center  # (nh, 2)
-    extent = np.abs(R) @ (half + room)  # (nh, 2) half widths along x, y
-    free = ((x + offset[:, 0] - extent[:, 0] >= lower[0]) & (x + offset[:, 0] + extent[:, 0]
-            <= upper[0]) & (y + offset[:, 1] - extent[:, 1] >= lower[1])
-            & (y + offset[:, 1] + extent[:, 1] <= upper[1]))
-    oc, oh, oR, oz = _footprints(obstacles)
-    for j in range(len(oc)):
-        near = parts[(parts[:, 4] <= oz[j, 1] + clearance) & (parts[:, 5] >= oz[j, 0] - clearance)]
-        if not len(near):
-            continue  # above or below every body of the robot
-        lo, hi = near[:, 0:2].min(axis=0), near[:, 2:4].max(axis=0)
-        offset = R @ ((lo + hi) / 2)  # (nh, 2)
-        half = (hi - lo) / 2 + clearance
-        # Separating axes (nh, 4, 2): the robot's two and the obstacle's two.
-        axis = np.concatenate([np.swapaxes(R, 1, 2), np.broadcast_to(oR[j].T, R.shape)], 1)
-        reach = np.abs(axis @ R) @ half + np.abs(axis @ oR[j]) @ oh[j]  # (nh, 4)
-        base = np.einsum("hki,hi->hk", axis, oc[j] - offset)  # axis · (c_obstacle − offset)
-        gap = np.abs(base[None, None] - x[..., None] * axis[:, :, 0] - y[..., None]
-                     * axis[:, :, 1])  # (nx, ny, nh, 4)
-        free &= np.any(gap > reach, axis=-1)
-    return free
+def _tilted(box: Box) -> bool:
+    """Whether a 3-D box is turned about more than the z axis."""
+    return box.dim == 3 and abs(box.rotation[2, 2]) <= 1 - 1e-9
+
+
+class _Clearance:
+    """Grid poses (x (nx,), y (ny,), heading (nh,) axes) of the robot: its rectangle (`center`,
+    `half` in the body frame) grown by `room` inside the workspace, and its bodies' boxes
+    (`parts`, Body.parts) clear of boxes (`free`). With `exact`, a tilted box is tested
+    against the bodies' box by 3-D separating axes; else by its footprint and height range."""
+
+    def __init__(self, axes: list[np.ndarray], center: np.ndarray, half: np.ndarray,
+                 parts: np.ndarray, room: float, lower: np.ndarray, upper: np.ndarray,
+                 exact: bool) -> None:
+        self.x, self.y = axes[0][:, None, None], axes[1][None, :, None]
+        c, s = np.cos(axes[2]), np.sin(axes[2])
+        self.R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (nh, 2, 2)
+        offset = self.R @ center  # (nh, 2)
+        extent = np.abs(self.R) @ (half + room)  # (nh, 2) half widths along x, y
+        x, y = self.x, self.y
+        self.inside = ((x + offset[:, 0] - extent[:, 0] >= lower[0])
+                       & (x + offset[:, 0] + extent[:, 0] <= upper[0])
+                       & (y + offset[:, 1] - extent[:, 1] >= lower[1])
+                       & (y + offset[:, 1] + extent[:, 1] <= upper[1]))
+        self.parts, self.exact = parts, exact
+
+    def free(self, obstacles: Sequence[Box], clearance: float, height: float) -> np.ndarray:
+        """Bool grid (nx, ny, nh): inside the workspace, and for every obstacle the box around
+        the parts within its height range (± `height`), grown by `clearance` in the plane
+        (and `height` in z for an exactly tested tilted box), disjoint from it."""
+        free = self.inside.copy()
+        oc, oh, oR, oz = _footprints(obstacles)
+        parts = self.parts
+        for j, box in enumerate(obstacles):
+            near = parts[(parts[:, 4] <= oz[j, 1] + height) & (parts[:, 5] >= oz[j, 0] - height)]
+            if not len(near):
+                continue  # above or below every body of the robot
+            lo, hi = near[:, 0:2].min(axis=0), near[:, 2:4].max(axis=0)
+            half = (hi - lo) / 2 + clearance
+            if self.exact and _tilted(box):
+                z = np.array([near[:, 4].min(), near[:, 5].max()])
+                free &= self._apart(box, np.r_[(lo + hi) / 2, z.mean()],
+                                    np.r_[half, (z[1] - z[0]) / 2 + height])
+                continue
+            offset = self.R @ ((lo + hi) / 2)  # (nh, 2)
+            # Separating axes (nh, 4, 2): the robot's two and the obstacle's two.
+            axis = np.concatenate([np.swapaxes(self.R, 1, 2),
+                                   np.broadcast_to(oR[j].T, self.R.shape)], 1)
+            reach = np.abs(axis @ self.R) @ half + np.abs(axis @ oR[j]) @ oh[j]  # (nh, 4)
+            base = np.einsum("hki,hi->hk", axis, oc[j] - offset)  # axis · (c_obstacle − offset)
+            free &= self._separated(base, axis, reach)
+        return free
+
+    def _apart(self, box: Box, center: np.ndarray, half: np.ndarray) -> np.ndarray:
+        """Bool grid: the box (`center`, `half` (3,) in the body frame) disjoint from the 3-D
+        `box` (15 separating axes: each box's three and their nine cross products)."""
+        nh = len(self.R)
+        R = np.zeros((nh, 3, 3))
+        R[:, :2, :2], R[:, 2, 2] = self.R, 1.0
+        B = np.broadcast_to(box.rotation, R.shape)
+        cross = np.cross(np.swapaxes(R, 1, 2)[:, :, None], np.swapaxes(B, 1, 2)[:, None])
+        axis = np.concatenate([np.swapaxes(R, 1, 2), np.swapaxes(B, 1, 2),
+                               cross.reshape(nh, 9, 3)], 1)  # (nh, 15, 3)
+        reach = np.abs(axis @ R) @ half + np.abs(axis @ B) @ box.half_sizes  # (nh, 15)
+        base = np.einsum("hki,hi->hk", axis, box.center - R @ center)
+        return self._separated(base, axis, reach)
+
+    def _separated(self, base: np.ndarray, axis: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """Bool grid: some axis (nh, a, ≥2) with |base − (x, y)·axis| > reach (base, reach
+        (nh, a): the obstacle's centre and both extents along each axis)."""
+        gap = np.abs(base[None, None] - self.x[..., None] * axis[:, :, 0]
+                     - self.y[..., None] * axis[:, :, 1])  # (nx, ny, nh, a)
+        return np.any(gap > reach, axis=-1)
 
 
 def _shifted_or(mask: np.ndarray) -> np.ndarray:
@@ -646,7 +722,7 @@ class ReachAvoidPlanner:
                 seeds = np.vstack([seeds, current[:, :dim]])
             t0 = time.perf_counter()
             try:
-                region = self._region(everything, seeds, first=not regions)
+                region = self._region(everything, seeds)
             except NoRegionError as e:
                 return Corridor([], path.configurations, points, f"region {len(regions)}: {e}")
             ms = 1e3 * (time.perf_counter() - t0)
@@ -670,13 +746,11 @@ class ReachAvoidPlanner:
                                 f"region {len(regions) - 1} holds no further pose of the path")
             k = j
 
-    def _region(self, boxes: tuple[Box, ...], seeds: np.ndarray, first: bool) -> Region:
-        """The IRIS region around `seeds` (k, dim) with radius ρ; for the `first` region (the
-        robot's points where it is among the seeds) half the seeds' clearance when that is
-        less, halved again up to `RADIUS_HALVINGS` times while the seeds' hull comes closer
-        than that to a box (the safe set keeps every box out all the same)."""
-        if not first:
-            return iris(boxes, seeds, self._iris_lower(), self.upper, self.rho)
+    def _region(self, boxes: tuple[Box, ...], seeds: np.ndarray) -> Region:
+        """The IRIS region around `seeds` (k, dim) with radius ρ, or half the seeds' clearance
+        when that is less (the robot where it is, close to a wall, or a path through a narrow
+        passage), halved again up to `RADIUS_HALVINGS` times while the seeds' hull comes
+        closer than that to a box (the safe set keeps every box out all the same)."""
         radius = seed_radius(seeds, boxes, self.rho)
         for _ in range(RADIUS_HALVINGS):
             try:

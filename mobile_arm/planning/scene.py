@@ -34,6 +34,7 @@ JOINT_CASES = {
 }
 KINDS = ("mobile_arm", "rod")
 MAX_COORDINATE = 1e4  # m (or rad): any larger scene number is a mistake
+ROTATION_TOLERANCE = 1e-5  # |RᵀR − I| of a rotation written to 5-6 decimals (re-orthonormalised)
 MAX_ROD_LENGTH = 10.0  # m, the longest rod a scene (and `sim maze --length`) may have
 _KEYS = {
     "robot": {"kind", "joints", "length"},
@@ -263,10 +264,12 @@ def _obstacle(o: Any, key: str, n: int) -> Box:
         _expect(isinstance(rows, list) and len(rows) == n, f"{key}.rotation", rows,
                 f"{n} rows of {n} numbers")
         R = np.array([_vector(r, f"{key}.rotation[{i}]", n) for i, r in enumerate(rows)])
-        ok = np.allclose(R.T @ R, np.eye(n), atol=1e-6) and np.linalg.det(R) > 0
-        _expect(bool(ok), f"{key}.rotation", R.tolist(), "a proper rotation matrix")
-        if np.abs(R.T @ R - np.eye(n)).max() > 1e-13:  # rows rounded in the file: the nearest
-            U, _, Vt = np.linalg.svd(R)  # rotation, so that the box is not sheared
+        error = float(np.abs(R.T @ R - np.eye(n)).max())
+        ok = error <= ROTATION_TOLERANCE and np.linalg.det(R) > 0
+        _expect(bool(ok), f"{key}.rotation", R.tolist(),
+                f"a proper rotation matrix (|RᵀR − I| ≤ {ROTATION_TOLERANCE:g}; here {error:.2g})")
+        if error > 1e-13:  # rows rounded in the file: the nearest rotation, so that the box is
+            U, _, Vt = np.linalg.svd(R)  # not sheared
             R = U @ Vt
         return Box(center, half, R)
     return Box.from_yaw(center, half, _number(o.get("yaw", 0.0), f"{key}.yaw"))
@@ -315,7 +318,8 @@ def random_room(seed: int, joints: int | str | tuple[str, ...] = "full",
     goal = Goal.from_box(*ROOM_GOAL)
     for _ in range(MAX_DRAWS):
         obstacles = _draw_boxes(rng, start_q)
-        path = travel_path(robot, start_q, goal, obstacles, ROOM_LOWER, ROOM_UPPER)
+        path = travel_path(robot, start_q, goal, obstacles, ROOM_LOWER, ROOM_UPPER,
+                           refine=False)  # the coarse grid: each seed's room as drawn
         if path.ok and _path_clear(robot, path.configurations, obstacles):
             return Scene("mobile_arm", free, 0.0, ROOM_LOWER.copy(), ROOM_UPPER.copy(), start_q,
                          ROOM_GOAL, None, obstacles, name=f"room-{seed}")

@@ -218,11 +218,12 @@ def test_frontier_look_turns_the_base_beyond_j1_and_sweeps(arm: MobileArm) -> No
     assert u[j1] > 0 and u[yaw] == 0.0
 
 
-def test_first_region_radius_shrinks_for_a_hull_near_a_box(arm: MobileArm) -> None:
-    """The first region's seeds (the robot where it is, the path's first poses) each 15 cm
-    from a box whose face comes 3.5 cm from their hull: IRIS with radius ρ refused it and
-    the run ended no_corridor; the first region shrinks its radius (a later one does not)."""
+def test_region_radius_shrinks_for_a_hull_near_a_box(arm: MobileArm) -> None:
+    """A region's seeds (the robot where it is, or path poses through a narrow passage) each
+    15 cm from a box whose face comes 3.5 cm from their hull: IRIS with radius ρ refuses it
+    (the run ended no_corridor); the planner's region shrinks its radius."""
     from mobile_arm.errors import NoRegionError
+    from mobile_arm.planning.regions import iris
 
     planner = ReachAvoidPlanner(arm, Goal.from_box([1.0, 1.0], [1.2, 1.2]),
                                 np.array([-1.0, -1.0, -0.01]), np.array([2.0, 2.0, 1.2]))
@@ -230,6 +231,6 @@ def test_first_region_radius_shrinks_for_a_hull_near_a_box(arm: MobileArm) -> No
     box = Box(np.array([0.2, 0.135, 0.3]), np.array([0.05, 0.1, 0.05]))
     assert 0.035 < planner.rho < float(np.min(box.distance(seeds)))
     with pytest.raises(NoRegionError):
-        planner._region((box,), seeds, first=False)
-    region = planner._region((box,), seeds, first=True)
+        iris((box,), seeds, planner._iris_lower(), planner.upper, planner.rho)
+    region = planner._region((box,), seeds)
     assert region.contains(seeds).all()

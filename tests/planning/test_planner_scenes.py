@@ -285,15 +285,20 @@ def test_goal_near_a_wall_is_reached(capsys, tmp_path: Path) -> None:
 
 def test_blocked_goal_reason_names_the_grid_and_clearance(capsys, tmp_path: Path) -> None:
     """Regression: a goal the planner's grid cannot use was reported as one where no pose is
-    collision-free, though one is (base at (3.6, 2.78): 0.08 m from the box, inside the walls).
-    The reason must say what was checked: the grid and the clearance."""
+    collision-free, though one is (base at (3.6, 2.78): 0.08 m from the box, inside the walls);
+    the refined grid now reaches it. A goal a box does cover is refused with a reason that
+    says what was checked: the grid and the clearance."""
     text = ROOM.replace("lower = [3.5, 2.5], upper = [3.75, 2.75]",
                         "lower = [3.2, 2.2], upper = [3.8, 2.8]") + """
 [[obstacles]]
 center = [3.3, 2.3, 0.3]
 half_sizes = [0.2, 0.2, 0.3]
 """
-    rc, data, _ = run_scene(capsys, tmp_path, text)
+    rc, data, csv = run_scene(capsys, tmp_path, text)
+    assert rc == 0 and data["outcome"] == "reached", data["reason"]
+    assert_safe_and_reached(data, csv, text)
+    covered = text.replace("half_sizes = [0.2, 0.2, 0.3]", "half_sizes = [0.6, 0.6, 0.3]")
+    rc, data, _ = run_scene(capsys, tmp_path, covered)
     assert rc == 3 and data["outcome"] == "no_corridor"
     assert "grid" in data["reason"] and "clear of every obstacle" in data["reason"]
 
@@ -360,8 +365,9 @@ def test_rounded_rotation_rows_become_an_exact_rotation() -> None:
 
 def test_too_narrow_passage_reason_says_what_was_checked(capsys, tmp_path: Path) -> None:
     """Regression: a 0.5 m passage the 0.4 m wide robot fits through physically was "no
-    collision-free path", which is untrue; the reason must name the grid and the clearance
-    the planner keeps, and the knob that changes them."""
+    collision-free path" (the coarse grid's clearance); the refined grid reaches it. A 0.42 m
+    one (1 cm a side) is refused, the reason naming the grids, the clearance the planner
+    keeps and the knob that changes it."""
     text = """
 [robot]
 joints = ["J1", "J2"]
@@ -377,9 +383,13 @@ half_sizes = [0.3, 0.375, 0.5]
 center = [1.6, -0.625, 0.5]
 half_sizes = [0.3, 0.375, 0.5]
 """
-    rc, data, _ = run_scene(capsys, tmp_path, text)
+    rc, data, csv = run_scene(capsys, tmp_path, text)
+    assert rc == 0 and data["outcome"] == "reached", data["reason"]
+    assert_safe_and_reached(data, csv, text)
+    narrow = text.replace("0.625", "0.585")
+    rc, data, _ = run_scene(capsys, tmp_path, narrow)
     assert rc == 3 and data["outcome"] == "no_corridor"
-    assert "grid" in data["reason"] and "grid_step" in data["reason"]
+    assert "0.015 m grid" in data["reason"] and "waypoint_margin" in data["reason"]
 
 
 @pytest.mark.parametrize("wall", [

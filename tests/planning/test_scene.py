@@ -155,3 +155,22 @@ def test_grasp_room_target() -> None:
     assert s.goal_region is None and s.target_box is not None
     assert s.target_box.contains(s.goal_target[None])[0]
     assert any(b is s.target_box for b in s.obstacles)
+
+
+#: A rotation written to 6 decimals: |RᵀR − I| = 1.26e-6 (refused when the tolerance was 1e-6).
+ROUNDED = [[0.704466, -0.603183, 0.37403], [0.593364, 0.789688, 0.155926],
+           [-0.389418, 0.112091, 0.914215]]
+
+
+def test_a_rotation_rounded_to_6_decimals_is_reorthonormalised(tmp_path: Path) -> None:
+    R = np.array(ROUNDED)
+    assert 1e-6 < np.abs(R.T @ R - np.eye(3)).max() < 1e-5
+    text = DESIGN_SCENE.replace("[[0, -1, 0], [1, 0, 0], [0, 0, 1]]", str(ROUNDED))
+    box = load_scene(write(tmp_path, text)).obstacles[1]
+    np.testing.assert_allclose(box.rotation.T @ box.rotation, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(box.rotation, R, atol=2e-6)
+    sheared = R.copy()
+    sheared[0, 0] += 3e-5  # beyond the 1e-5 a rounding leaves: not a rotation
+    text = DESIGN_SCENE.replace("[[0, -1, 0], [1, 0, 0], [0, 0, 1]]", str(sheared.tolist()))
+    with pytest.raises(SceneError, match=r"obstacles\[1\]\.rotation.*proper rotation"):
+        load_scene(write(tmp_path, text))

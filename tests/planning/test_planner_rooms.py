@@ -1,0 +1,107 @@
+"""Hard rooms written in the scene format (tests/planning/rooms/*.toml): doors 1.2x and 1.25x
+the base's width off the start's grid, an S-shaped detour, a table to pass under, a tilted
+beam above the arm, staggered pillars, a 4 x 4 cm goal region. Each comes with a witness path
+checked by coal (the room is provably feasible); the simulation must reach every one with no
+true collision (coal on every sample of its trajectory)."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobile_arm.geometry.box import Box
+from mobile_arm.model.robot import MobileArm
+from mobile_arm.planning.planner import Goal, PlannerConfig, travel_path
+from mobile_arm.planning.scene import Scene, load_scene
+from mobile_arm.sim.kinematic import simulate
+
+ROOMS = Path(__file__).parent / "rooms"
+WITNESS_CLEARANCE = 0.02  # m: every witness keeps this much (coal) from every obstacle
+#: Base x, y waypoints of a witness per room (yaw and arm as at the start).
+WITNESSES = {
+    "door_048": [(0, 0), (0.9, 0.037), (2.45, 0.037)],
+    "door_050": [(0, 0), (0.9, 0.037), (2.45, 0.037)],
+    "detour": [(0, 0), (0.5, 1.11), (1.42, 1.11), (1.42, -0.91), (2.6, -0.91), (3.05, 0)],
+    "under_table": [(0, 0), (2.55, 0)],
+    "beam": [(0, 0), (2.45, 0)],
+    "clutter": [(0, 0), (0.3, 0.39), (1.4, 0.39), (1.4, 0), (2.35, 0), (2.35, 0.41),
+                (3.6, 0.41), (3.6, 0)],
+    "goal_small": [(0, 0), (0.5, 0.6), (2.033, 0.6), (2.033, 0.337)],
+}
+
+
+def witness(scene: Scene, step: float = 0.005) -> np.ndarray:
+    """(T, 9) the scene's witness path sampled every `step` (m) or less."""
+    points = np.array(WITNESSES[scene.name], dtype=float)
+    rows = []
+    for a, b in itertools.pairwise(points):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+        rows += [a + (b - a) * t for t in np.linspace(0.0, 1.0, n, endpoint=False)]
+    Q = np.repeat(scene.start_q[None], len(rows) + 1, axis=0)
+    Q[:, :2] = np.vstack([*rows, points[-1]])
+    return Q
+
+
+def coal_clearance(robot: MobileArm, scene: Scene, Q: np.ndarray) -> np.ndarray:
+    """(T,) the least coal distance from every body to every obstacle at each q."""
+    return np.array([robot.distances(q, scene.obstacles).min() for q in Q])
+
+
+def inside_workspace(robot: MobileArm, scene: Scene, Q: np.ndarray) -> bool:
+    r = robot.edge_radii[:, None]
+    lower = scene.lower.copy()
+    lower[2] = min(lower[2], 0.0)
+    return all(np.all((robot.positions(q) - r >= lower) & (robot.positions(q) + r <= scene.upper))
+               for q in Q)
+
+
+@pytest.fixture(scope="module")
+def arm() -> MobileArm:
+    return MobileArm.load()
+
+
+@pytest.mark.parametrize("name", sorted(WITNESSES))
+def test_room_has_a_witness_and_is_reached_without_collision(name: str, arm: MobileArm) -> None:
+    scene = load_scene(ROOMS / f"{name}.toml")
+    assert scene.name == name and scene.goal_region is not None
+    W = witness(scene)
+    assert np.all(np.abs(np.diff(W[:, :2], axis=0)) <= 0.005 + 1e-12)
+    assert coal_clearance(arm, scene, W).min() >= WITNESS_CLEARANCE
+    assert inside_workspace(arm, scene, W)
+    assert Goal.from_box(*scene.goal_region).contains(W[-1, :2])
+    result = simulate(scene)
+    assert result.outcome == "reached", result.reason
+    assert result.collisions == 0
+    assert coal_clearance(arm, scene, result.trajectory).min() >= 0.0
+
+
+@pytest.mark.parametrize("name", ["door_048", "under_table", "beam", "goal_small"])
+def test_refined_path_keeps_the_waypoint_margin(name: str, arm: MobileArm) -> None:
+    """The coarse grid alone (what random rooms are drawn with) finds none of these; the
+    refined grid does, every pose `waypoint_margin` clear of every obstacle (coal)."""
+    scene = load_scene(ROOMS / f"{name}.toml")
+    goal = Goal.from_box(*scene.goal_region)
+    args = (arm, scene.start_q, goal, scene.obstacles, scene.lower, scene.upper)
+    coarse = travel_path(*args, refine=False)
+    assert not coarse.ok and "0.1 m grid" in coarse.reason
+    path = travel_path(*args)
+    assert path.ok, path.reason
+    Q = path.configurations
+    assert goal.contains(Q[-1, :2])
+    assert np.abs(np.diff(Q[:, :2], axis=0)).max() < 0.02
+    assert coal_clearance(arm, scene, Q).min() >= PlannerConfig().waypoint_margin
+
+
+def test_a_door_narrower_than_the_base_is_refused_with_the_reason(arm: MobileArm) -> None:
+    scene = load_scene(ROOMS / "door_048.toml")
+    shift = np.array([0.0, 0.05, 0.0])  # each wall 5 cm into the door: 0.38 m
+    low, high = scene.obstacles
+    walls = [Box(low.center + shift, low.half_sizes), Box(high.center - shift, high.half_sizes)]
+    path = travel_path(arm, scene.start_q, Goal.from_box(*scene.goal_region), walls,
+                       scene.lower, scene.upper)
+    assert not path.ok
+    assert "no collision-free path" in path.reason and "0.015 m grid" in path.reason
+    assert "0.1 m grid with the regions' full clearance" in path.reason
