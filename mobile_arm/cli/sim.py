@@ -20,6 +20,7 @@ from mobile_arm.recording.live import add_arguments
 
 DEMO_SEED = 1  # the built-in demo room: random_room(DEMO_SEED)
 DEMO_RECORDING = "demo.rrd"  # demo writes its run here unless --record says otherwise
+WORLD_KINDS = {"maze": "rod", "arm": "mobile_arm"}  # the scene kind each `sim` world runs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -78,13 +79,15 @@ def run_sim(args: argparse.Namespace) -> int:
     config = args.config_file.core
     if args.scene:
         scene = load_scene(args.scene)
+        wanted = WORLD_KINDS[args.world]
+        if scene.kind != wanted:
+            other = next(w for w, k in WORLD_KINDS.items() if k == scene.kind)
+            raise ValueError(f"{args.scene} is a {scene.kind} scene ([robot] kind = "
+                             f"{scene.kind!r}); sim {args.world} runs {wanted} scenes: run it "
+                             f"with sim {other} --scene {args.scene}")
         if args.world == "maze" and args.length is not None:
-            if scene.kind != "rod":
-                raise ValueError(f"--length is for rod scenes; {args.scene} is a {scene.kind}")
             scene = replace(scene, length=args.length)
         if args.world == "arm" and args.joints is not None:
-            if scene.kind == "rod":
-                raise ValueError(f"--joints is for mobile-arm scenes; {args.scene} is a rod")
             scene = replace(scene, joints=JOINT_CASES[args.joints])
     elif args.world == "maze":
         scene = maze_scene(1.4 if args.length is None else args.length)

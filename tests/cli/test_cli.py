@@ -64,3 +64,25 @@ def test_long_work_says_how_far_it_is_on_stderr(capsys: pytest.CaptureFixture[st
     assert main(["check", "--steps", "30"]) == 0
     out, err = capsys.readouterr()
     assert "check: tick 29 of 30" in err and "check: tick" not in out
+
+
+@pytest.mark.parametrize(("world", "kind", "other"), [("maze", "mobile_arm", "arm"),
+                                                       ("arm", "rod", "maze")])
+def test_sim_refuses_a_scene_of_the_other_kind(world: str, kind: str, other: str,
+                                                tmp_path: Path, capsys) -> None:
+    """`sim maze --scene` given an arm scene (or `sim arm` a rod) ran it anyway: one line
+    naming the scene's kind, the kind the world runs and the command that runs it; exit 1."""
+    scene = tmp_path / "scene.toml"
+    rod = kind == "rod"
+    scene.write_text(("[robot]\nkind = \"rod\"\nlength = 0.5\n" if rod else "")
+                     + f"[workspace]\nlower = {[0, 0] if rod else [0, 0, -0.01]}\n"
+                     f"upper = {[3, 3] if rod else [3, 3, 1.2]}\n"
+                     f"[start]\nq = {[0.5] * 2 + [0] if rod else [0.5, 0.5] + [0] * 7}\n"
+                     "[goal]\nregion = { lower = [2.2, 2.2], upper = [2.8, 2.8] }\n")
+    assert main(["sim", other, "--scene", str(scene), "--json"]) in (0, 3)  # its own world
+    capsys.readouterr()
+    assert main(["sim", world, "--scene", str(scene)]) == 1
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert f"is a {kind} scene" in err and f"sim {world} runs" in err
+    assert f"sim {other} --scene {scene}" in err

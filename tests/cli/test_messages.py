@@ -188,9 +188,9 @@ def test_long_move_prints_progress(arm_sim: MirobotSim,
     assert main([*port, "home"]) == 0
     capsys.readouterr()
     assert main([*port, "move", "40", "0", "0", "0", "0", "0", "--speed", "30"]) == 0
-    progress = [line for line in capsys.readouterr().out.splitlines()
-                if line.startswith("moving:")]
-    assert progress and "Run" in progress[0]
+    out, err = capsys.readouterr()
+    progress = [line for line in err.splitlines() if line.startswith("mobile-arm arm: moving:")]
+    assert progress and "Run" in progress[0] and "moving:" not in out  # stdout: the result
 
 
 def test_tool_says_what_it_did(arm_sim: MirobotSim, capsys: pytest.CaptureFixture[str]) -> None:
