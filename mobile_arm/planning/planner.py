@@ -9,16 +9,19 @@ set switching, one `ReachAvoidPlanner.step(q)` per control tick (simulation and 
    clear of the obstacle's footprint (exact separating-axis test), and the robot is inside
    the workspace by `margin` (a turn of the rod: plus its sweep): consecutive poses then sweep
    free space, with room for the regions. A start closer than that to a box may step to a
-   neighbour that keeps only ρ (below) from the boxes.
+   neighbour that keeps only ρ (below) from the boxes. When that grid has no path, a refined
+   one (`FINE_STEP`) keeps only `waypoint_margin` (plus the sweep in the plane) beyond the
+   bodies, in height as in the plane, and separates tilted boxes from the bodies' box exactly
+   (3-D separating axes, not by their bounding boxes): narrow doors, low tables, beams.
 2. Corridor. Region C_0 is grown by `regions.iris` around the edge points at the first two path
-   poses and the robot where it is, with radius ρ = max edge radius + `margin` (half the
-   robot's clearance when that is less than ρ); the farthest path pose whose edge points
-   all lie in it is the overlap pose, whose edge points seed C_1 (with the pose after it), and
-   so on until a region holds the path's last pose: consecutive regions share a pose of the
-   whole robot. The safe set the filter gets is the region with each obstacle's face moved back
-   by the clearance it has (≤ ρ; faces that keep no obstacle out stay), intersected with the
-   workspace: it is still free of obstacles, and an edge point of radius r inside the region has
-   its ball inside it with ≥ ρ − r to spare.
+   poses and the robot where it is, with radius ρ = max edge radius + `margin` (half the seeds'
+   clearance when that is less than ρ, as on a refined path); the farthest path pose whose edge
+   points all lie in it is the overlap pose, whose edge points seed C_1 (with the pose after
+   it), and so on until a region holds the path's last pose: consecutive regions share a pose of
+   the whole robot. The safe set the filter gets is the region with each obstacle's face moved
+   back by the clearance it has (≤ ρ; faces that keep no obstacle out stay), intersected with
+   the workspace: it is still free of obstacles, and an edge point of radius r inside the region
+   has its ball inside it with ≥ ρ − r to spare.
 3. Per tick. In C_i, QP1 puts each edge point's waypoint x_{i+1} in C_i ∩ C_{i+1} (eroded by the
    point's radius and `waypoint_margin`) nearest to that point at the path pose `lookahead`
    beyond the overlap; u_p = k_p (x_{i+1} − x_i) is mapped to joint and base velocities by
@@ -138,7 +141,7 @@ class Goal:
 # -- the robot seen by the planner ---------------------------------------------------------------
 class _Body:
     """Which joints of `robot` move it over the plane (base x, y; the rod's heading), its edge
-    points in n = 2 or 3 dimensions and its bounding box in the body frame."""
+    points in n = 2 or 3 dimensions and its bodies' boxes in the body frame."""
 
     def __init__(self, robot: MobileArm, dim: int) -> None:
         names = robot.joint_names
@@ -158,13 +161,6 @@ class _Body:
         """(k, dim) edge points at q."""
         return self.robot.positions(q)[:, : self.dim]
 
-    def footprint(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """Bounding box of the edge points with their radii in the body frame at q: (centre
-        (2,) and half sizes (2,) in the plane, z range lo, hi)."""
-        parts = self.parts(q)
-        lo, hi = parts[:, 0:2].min(axis=0), parts[:, 2:4].max(axis=0)
-        return (lo + hi) / 2, (hi - lo) / 2, float(parts[:, 4].min()), float(parts[:, 5].max())
-
     def parts(self, q: np.ndarray) -> np.ndarray:
         """(p, 6) bounding boxes in the body frame at q of the robot's bodies (each link, each
         box of corner points, each other edge point), with the edge points' radii: x lo, y lo,
@@ -181,6 +177,12 @@ class _Body:
         groups += [np.array([k]) for k in range(len(P)) if k not in used]
         return np.array([np.r_[(local[g] - r[g]).min(axis=0), (local[g] + r[g]).max(axis=0),
                                (z[g] - r[g]).min(), (z[g] + r[g]).max()] for g in groups])
+
+
+def _bounds(parts: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The bounding box of `parts` (Body.parts): centre (2,), half sizes (2,), z lo, z hi."""
+    lo, hi = parts[:, 0:2].min(axis=0), parts[:, 2:4].max(axis=0)
+    return (lo + hi) / 2, (hi - lo) / 2, float(parts[:, 4].min()), float(parts[:, 5].max())
 
 
 # -- travel path ----------------------------------------------------------------------------------
@@ -221,14 +223,15 @@ def travel_path(
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     body = _Body(robot, len(lower))
     q = robot.check_configuration(q)
-    _, _, z_lo, z_hi = body.footprint(q)
+    parts = body.parts(q)
+    _, _, z_lo, z_hi = _bounds(parts)
     if len(lower) == 3 and not (z_lo >= lower[2] - FLOOR_DEPTH and z_hi + cfg.margin <= upper[2]):
         return TravelPath(False, f"the robot (z from {z_lo:.3f} to {z_hi:.3f} m with its radii) "
                           f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]} "
                           f"with the planner's {cfg.margin:g} m margin")
     span = upper[:2] - lower[:2]
     coarse = max(cfg.grid_step, float(np.max(span)) / GRID_NODES)
-    args = (body, q, goal, tuple(obstacles), tuple(unknown), lower, upper, cfg)
+    args = (body, q, parts, goal, tuple(obstacles), tuple(unknown), lower, upper, cfg)
     path = _grid_path(*args, coarse, tight=False)
     if path.ok or not refine:
         return path
@@ -243,7 +246,8 @@ def travel_path(
         f"clearance: {path.reason}")
 
 
-def _grid_path(body: _Body, q: np.ndarray, goal: Goal, obstacles: tuple[Box, ...],
+def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
+               obstacles: tuple[Box, ...],
                unknown: tuple[Box, ...], lower: np.ndarray, upper: np.ndarray,
                cfg: PlannerConfig, step: float, tight: bool) -> TravelPath:
     """`travel_path` on one grid of `step` (m): keeping the regions' radius plus the sweep
@@ -251,7 +255,7 @@ def _grid_path(body: _Body, q: np.ndarray, goal: Goal, obstacles: tuple[Box, ...
     bounding boxes; or, `tight`, `waypoint_margin` plus the sweep in the plane and
     `waypoint_margin` in height, tilted boxes exactly."""
     robot = body.robot
-    center, half, _, _ = body.footprint(q)
+    center, half, _, _ = _bounds(parts)
     axes = [_axis(q[i], lower[k], upper[k], step) for k, i in enumerate(body.xy)]
     reach = float(np.linalg.norm(np.abs(center) + half))  # farthest point of the box from xy
     sweep = step * math.sqrt(2.0)
@@ -269,7 +273,6 @@ def _grid_path(body: _Body, q: np.ndarray, goal: Goal, obstacles: tuple[Box, ...
     # The workspace is convex: a translation between two poses inside it stays inside, so only
     # a turn (the rod's heading steps) needs room beyond `margin` at the bounds.
     room = cfg.margin + (0.0 if body.heading is None else reach * cfg.heading_step / 2)
-    parts = body.parts(q)
     sat = _Clearance(axes, center, half, parts, room, lower, upper, exact=tight)
     free = sat.free(obstacles + unknown, clearance, height)
     here = [q[i] for i in body.xy] + [body.yaw(q)]
