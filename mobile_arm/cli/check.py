@@ -9,6 +9,7 @@ from typing import Any
 
 from mobile_arm.cli.common import count
 from mobile_arm.exit_codes import ExitCode
+from mobile_arm.text import plural
 
 PROGRESS_PERIOD = 1.0  # s (wall time) between progress lines on stderr
 
@@ -89,11 +90,12 @@ def _closed_loop(args: argparse.Namespace, robot: Any, f: Any, box: Any, rec: An
         margins = box.barrier_values(robot.edge_points(q), robot.edge_radii)
         worst = float(np.min([worst, np.min(margins)]))  # NaN propagates: a fault, never "ok"
     us = np.array(times[len(times) // 10 :]) / 1e3
-    print(f"filter: {args.steps} ticks, " + ", ".join(f"{n} {c}" for n, c in statuses.items()))
+    print(f"filter: {plural(args.steps, 'tick')}, "
+          + ", ".join(f"{n} {c}" for n, c in statuses.items()))
     print(f"filter step: median {np.median(us):.1f} µs, p99 {np.percentile(us, 99):.1f} µs")
     print(f"smallest edge-point margin over the run: {worst * 1000:.3f} mm")
     code = _verdict(worst, brakes, args.steps)
-    reason = (f"{len(brakes)} braking ticks" if brakes else "no braking tick") + (
+    reason = (plural(len(brakes), "braking tick") if brakes else "no braking tick") + (
         f", smallest margin after a step {worst * 1000:.3f} mm")
     rec.log_outcome("ok" if code == 0 else "fail", reason,
                     {"ticks": args.steps, "braking_ticks": len(brakes), "min_margin_m": worst})
@@ -106,7 +108,7 @@ def _verdict(worst: float, brakes: list[tuple[int, str]], steps: int) -> int:
     if brakes:
         tick, conflict = brakes[0]
         print(f"FAIL: the filter braked (u = 0, the robot did not move) on {len(brakes)} of "
-              f"{steps} ticks; first at tick {tick}: {conflict}")
+              f"{plural(steps, 'tick')}; first at tick {tick}: {conflict}")
         failed = True
     if not worst >= 0:  # negative or NaN
         print("FAIL: an edge point left the safe set" if worst < 0

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mobile_arm.cli.common import count
+from mobile_arm.text import plural
 
 if TYPE_CHECKING:
     import numpy as np
@@ -239,9 +240,9 @@ def _summary(steps: list[Step], totals: list[dict[str, float]]) -> str:
     last = steps[-1] if steps else None
     target = "none" if last is None or last.target is None else _fmt(last.target)
     median = f"{np.median([t['total'] for t in totals]):.2f} ms" if totals else "n/a"
-    return (f"perceive: {len(steps)} frames ("
+    return (f"perceive: {plural(len(steps), 'frame')} ("
             + ", ".join(f"{c} {name}" for name, c in counts.items())
-            + f"); final map {len(last.obstacles) if last else 0} obstacles"
+            + f"); final map {plural(len(last.obstacles) if last else 0, 'obstacle')}"
             + f"{' (STALE)' if last is not None and last.stale else ''}, target {target}; "
             f"median total {median}")
 

@@ -17,6 +17,7 @@ from mobile_arm.cli.common import UsageError, count, number, write_trajectory
 from mobile_arm.exit_codes import for_outcome
 from mobile_arm.jsonout import dumps
 from mobile_arm.recording.live import add_arguments
+from mobile_arm.text import plural
 
 DEMO_SEED = 1  # the built-in demo room: random_room(DEMO_SEED)
 DEMO_RECORDING = "demo.rrd"  # demo writes its run here unless --record says otherwise
@@ -186,8 +187,7 @@ def _summary(title: str, scene: Any, out: dict[str, Any], args: argparse.Namespa
     """A one-screen readable result."""
     robot = (f"rod, l = {scene.length:g} m" if scene.kind == "rod"
              else f"mobile arm, free joints {','.join(scene.joints)}")
-    n = len(scene.obstacles)
-    print(f"{title}: {robot}, {n} obstacle{'' if n == 1 else 's'}")
+    print(f"{title}: {robot}, {plural(len(scene.obstacles), 'obstacle')}")
     print(f"outcome: {out.get('outcome')} — {out.get('reason')}")
     keys = (("ticks", "ticks"), ("time_s", "simulated time (s)"), ("regions", "regions"),
             ("replans", "replans"), ("min_clearance_m", "min clearance (m, coal, every tick)"),

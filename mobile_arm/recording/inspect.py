@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from mobile_arm.text import plural
+
 MARGIN_PREFIX = "/control/margin/"
 TIMING_PREFIX = "/timing/"
 #: Image data inspect never reads: left in the file, so memory stays small for long runs.
@@ -289,7 +291,7 @@ def format_text(report: dict[str, Any]) -> str:
     events = report["braking_events"]
     lines.append(f"  braking events: {len(events)}")
     for e in events:
-        lasted = "until the end" if e["ticks"] is None else f"{e['ticks']} ticks"
+        lasted = "until the end" if e["ticks"] is None else plural(e["ticks"], "tick")
         lines.append(f"    tick {e['tick']} (t = {e['time_s']:.3f} s) {e['status']}, {lasted}: "
                      f"{e['conflict']}")
     if report["timing_ms"]:

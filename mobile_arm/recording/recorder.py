@@ -41,6 +41,7 @@ import numpy as np
 
 from mobile_arm.config import load_section, require
 from mobile_arm.recording.live import SERVE, SPAWN, add_arguments, parse_live
+from mobile_arm.text import plural
 
 _log = logging.getLogger(__name__)
 
@@ -295,7 +296,7 @@ class Recorder:
         state = (res.status.name, str(res.conflict)) if res.braking else None
         if self._brake is not None and state != self._brake[:2]:
             ticks = self._tick - self._brake[2]
-            self._text(f"brake released after {ticks} ticks", "INFO", event="release")
+            self._text(f"brake released after {plural(ticks, 'tick')}", "INFO", event="release")
             self._brake = None
         if state is not None and self._brake is None:
             self._brake = (*state, self._tick)

@@ -25,6 +25,7 @@ from mobile_arm.planning.planner import Goal, PlanStep, ReachAvoidPlanner
 from mobile_arm.planning.scene import Scene
 from mobile_arm.safety.cbf import SafetyFilter
 from mobile_arm.stats import median_p99
+from mobile_arm.text import plural
 
 OUTCOMES = ("reached", "no_corridor", "stalled", "infeasible", "collision", "timeout")
 MAX_TIME = 120.0  # s of simulated time before "timeout" unless max_ticks says otherwise
@@ -232,7 +233,7 @@ class _Run:
         if planner.corridor is not self._corridor:
             self._corridor, self._region = planner.corridor, -1
             self.recorder.log_corridor([r.safe_set for r in regions])
-            self.recorder.log_text(f"corridor of {len(regions)} regions "
+            self.recorder.log_text(f"corridor of {plural(len(regions), 'region')} "
                                    f"{planner.corridor.reason}".strip())
         if regions and planner.index != self._region:
             self._region = planner.index

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: Rank of each layer; a module may import a module of the same or a lower rank. `drivers` and
 #: `perception` sit beside geometry: they may use the base, the model and geometry only.
 BASE = ("mobile_arm.config", "mobile_arm.errors", "mobile_arm.exit_codes",
-        "mobile_arm.jsonout", "mobile_arm.signals", "mobile_arm.stats")
+        "mobile_arm.jsonout", "mobile_arm.signals", "mobile_arm.stats", "mobile_arm.text")
 LAYERS = {
     "mobile_arm.model": 1,
     "mobile_arm.geometry": 2,
