@@ -26,26 +26,28 @@ BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
 @dataclass(frozen=True)
 class DriversConfig:
-    """Serial settings, timeouts (s), streaming and watchdog parameters; the joint ranges (deg)
-    from `limits`, the file's `[limits]` section (not a key of `[drivers]`)."""
+    """Serial ports, timeouts, streaming and watchdog parameters of the arm and base drivers
+    (their joint ranges are [limits] joint_range_deg).
 
-    arm_port: str = "/dev/ttyUSB0"
-    arm_baud: int = 115200
-    base_port: str = "/dev/wheeltec_controller"
-    base_baud: int = 115200
-    reply_timeout: float = 2.0  # wait for `ok` / error of one command line
-    homing_timeout: float = 40.0  # wait for the homing `ok`
-    banner_timeout: float = 3.0  # wait for the boot banner after opening the arm port
-    move_feed_deg_min: float = 2000.0  # default feed of point-to-point joint moves
+    `limits` is the file's `[limits]` section, not a key of `[drivers]`."""
+
+    arm_port: str = "/dev/ttyUSB0"  # serial device of the Mirobot
+    arm_baud: int = 115200  # its baud rate (bit/s)
+    base_port: str = "/dev/wheeltec_controller"  # serial device of the Mecanum base
+    base_baud: int = 115200  # its baud rate (bit/s)
+    reply_timeout: float = 2.0  # wait for `ok` / error of one command line (s)
+    homing_timeout: float = 40.0  # wait for the homing `ok` (s)
+    banner_timeout: float = 3.0  # wait for the boot banner after opening the arm port (s)
+    move_feed_deg_min: float = 2000.0  # default feed of point-to-point joint moves (deg/min)
     max_unacked: int = 3  # lines in flight without an `ok` while streaming
-    ack_timeout: float = 0.25  # a streamed line unacknowledged this long is a stall
-    status_period: float = 0.1  # status polling period while streaming
-    stream_max_feed_deg_min: float = 6000.0  # feed cap of streamed segments
+    ack_timeout: float = 0.25  # a streamed line unacknowledged this long is a stall (s)
+    status_period: float = 0.1  # status polling period while streaming (s)
+    stream_max_feed_deg_min: float = 6000.0  # feed cap of streamed segments (deg/min)
     # Firmware max joint speeds $11x: the simulator's, and the driver's per-joint cap (streamed
     # velocities are scaled to it; point-to-point wait times use it). Set to the board's $11x.
     firmware_joint_speed_deg_min: tuple[float, ...] = FIRMWARE_SPEED_DEG_MIN
-    base_watchdog: float = 0.2  # host sends zero velocity after this long without a command
-    feedback_timeout: float = 0.3  # no valid base feedback frame this long is a stall
+    base_watchdog: float = 0.2  # host sends zero velocity after this long without a command (s)
+    feedback_timeout: float = 0.3  # no valid base feedback frame this long is a stall (s)
     limits: LimitsConfig = field(default_factory=LimitsConfig)  # the file's [limits]
 
     def __post_init__(self) -> None:

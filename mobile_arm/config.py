@@ -68,23 +68,23 @@ class RobotConfig:
     their capsules, and the base corners), leaving camera and gripper unprotected.
     """
 
-    base_size: tuple[float, float, float] = (0.42, 0.40, 0.20)  # box length x, width y, height z
-    arm_mount: tuple[float, float, float] = (0.10, 0.0, 0.20)  # arm base frame in base frame
+    base_size: tuple[float, float, float] = (0.42, 0.40, 0.20)  # length x, width y, height z (m)
+    arm_mount: tuple[float, float, float] = (0.10, 0.0, 0.20)  # arm's base in the base frame (m)
     link_radius: float = 0.03  # capsule radius of every arm link (m), unless link_radii is set
     # Per-link capsule radii J1-J2, J2-J3, J3-J5, J5-J6 (m); empty: link_radius for all four.
     link_radii: tuple[float, ...] = ()
     # Camera on the link between J3 and J4, as xyz (m) and rpy (rad) in the J3 frame: on top of
     # the forearm (x3 is "up" at the zero pose, y3 along the forearm), looking along the forearm
     # and tilted 30° down.
-    camera_xyz: tuple[float, float, float] = (0.045, 0.06, 0.0)
-    camera_rpy: tuple[float, float, float] = (-2 * math.pi / 3, math.pi / 2, 0.0)
+    camera_xyz: tuple[float, float, float] = (0.045, 0.06, 0.0)  # position in the J3 frame (m)
+    camera_rpy: tuple[float, float, float] = (-2 * math.pi / 3, math.pi / 2, 0.0)  # rpy (rad)
     # RealSense D435 body (m) along the camera axes x (width), y (height), z (depth); centred on
     # the optical frame in x and y, reaching from the front glass (z = 0) back to z = −depth.
     camera_size: tuple[float, float, float] = (0.090, 0.025, 0.025)
     # Gripper box (m): x and y across the J6 frame, and its length beyond J6 (away from J5).
     tool_size: tuple[float, float, float] = (0.05, 0.03, 0.06)
     tool_offset: float = 0.05  # tool point beyond J6 (along −z6), between the fingers (m)
-    protect: str = "whole_robot"  # "whole_robot" | "paper"
+    protect: str = "whole_robot"  # points kept clear: "whole_robot" | "paper" (see above)
 
     def __post_init__(self) -> None:
         _within("robot", self, {"base_size": (0.0, 5.0, "m"), "camera_size": (0.0, 0.5, "m"),
@@ -129,13 +129,14 @@ class LimitsConfig:
     and nothing is planned that the arm refuses. The firmware simulator takes them as its own.
     """
 
-    # The smaller of the datasheet and the firmware max speeds (above): the arm must
-    # follow every command the filter allows, or it lags behind the checked trajectory.
+    # Joint speed limits J1..J6 (rad/s): the smaller of the datasheet and firmware max speeds,
+    # as the arm must follow every command the filter allows (or it lags behind the checked
+    # trajectory).
     joint_velocity: tuple[float, ...] = tuple(
         math.radians(min(speeds))
         for speeds in zip(DATASHEET_SPEED_DEG_S, FIRMWARE_SPEED_DEG_S, strict=True)
     )
-    base_velocity: tuple[float, float, float] = (0.5, 0.5, 1.0)  # |x_dot|, |y_dot|, |yaw_dot|
+    base_velocity: tuple[float, float, float] = (0.5, 0.5, 1.0)  # |vx|, |vy| (m/s), |wz| (rad/s)
     base_travel: tuple[float, float, float] = (50.0, 50.0, 100.0)  # |x|, |y| (m), |yaw| (rad)
     # The firmware soft limits J1..J6 as [min, max] degrees (the board's $13x / −$14x).
     joint_range_deg: tuple[tuple[float, float], ...] = FIRMWARE_RANGE_DEG
@@ -190,7 +191,7 @@ class MecanumConfig:
 
     half_wheelbase: float = 0.156  # a: centre to front axle (m)
     half_track: float = 0.176  # b: centre to wheel contact, sideways (m)
-    wheel_radius: float = 0.05  # m
+    wheel_radius: float = 0.05  # radius of every wheel (m)
     max_wheel_speed: float = 0.6  # rim speed limit of every wheel (m/s)
 
     def __post_init__(self) -> None:

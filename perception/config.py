@@ -17,12 +17,15 @@ HsvRange = tuple[int, int, int, int, int, int]
 
 @dataclass(frozen=True)
 class ColorTable:
-    """HSV ranges of the colours the pipeline can segment, by name."""
+    """HSV ranges of the colours the pipeline can segment, by name: each a list of ranges
+    [h_lo, s_lo, v_lo, h_hi, s_hi, v_hi] (OpenCV's scale: hue 0-179, saturation and value
+    0-255)."""
 
+    # HSV ranges of red: two, as red wraps around hue 0.
     red: tuple[HsvRange, ...] = ((0, 120, 40, 8, 255, 255), (172, 120, 40, 179, 255, 255))
-    green: tuple[HsvRange, ...] = ((45, 120, 40, 80, 255, 255),)
-    blue: tuple[HsvRange, ...] = ((100, 120, 40, 130, 255, 255),)
-    yellow: tuple[HsvRange, ...] = ((22, 120, 40, 35, 255, 255),)
+    green: tuple[HsvRange, ...] = ((45, 120, 40, 80, 255, 255),)  # HSV ranges of green
+    blue: tuple[HsvRange, ...] = ((100, 120, 40, 130, 255, 255),)  # of blue
+    yellow: tuple[HsvRange, ...] = ((22, 120, 40, 35, 255, 255),)  # of yellow
 
     def ranges(self, name: str) -> tuple[HsvRange, ...]:
         """The HSV ranges of colour `name`."""
@@ -46,10 +49,10 @@ class MapConfig:
 
 @dataclass(frozen=True)
 class FreeSpaceConfig:
-    """Observed-free space (`perception.free_space`): the voxel grid the depth rays carve."""
+    """Observed-free space: the voxel grid the depth rays carve."""
 
     cell: float = 0.05  # voxel side (m)
-    ray_stride: int = 4  # every this many pixels (in u and in v) carves its ray
+    ray_stride: int = 4  # every this many pixels (px, in u and in v) carves its ray
     step: float = 1.0  # samples along a ray every step x cell (a voxel it skips stays unknown)
     surface_margin: float = 0.05  # a ray carves up to this short of its (off-ground) return (m)
     box_height: float = 0.1  # unknown boxes' heights are rounded (outward) to this (m)
@@ -80,18 +83,18 @@ PLAYBACK_SUFFIXES = (".db3", ".bag")
 class RealSenseConfig:
     """D435 streams and the SDK's depth post-processing filters (applied before alignment)."""
 
-    width: int = 640
-    height: int = 480
-    fps: int = 30
+    width: int = 640  # colour and depth stream width (px)
+    height: int = 480  # and height (px)
+    fps: int = 30  # stream frame rate (Hz)
     serial: str = ""  # a device's serial number; empty: the first camera found
     playback: str = ""  # a recording (.db3 or .bag) to play instead of a camera; empty: camera
     decimation: int = 1  # decimation filter magnitude; 1 disables it
     spatial: bool = True  # edge-preserving spatial filter (in disparity)
-    spatial_alpha: float = 0.5
-    spatial_delta: float = 20.0
+    spatial_alpha: float = 0.5  # its smoothing weight, 0.25..1 (1: no smoothing)
+    spatial_delta: float = 20.0  # its edge threshold: steps above it are kept (disparity, 1..50)
     temporal: bool = True  # temporal filter (in disparity)
-    temporal_alpha: float = 0.4
-    temporal_delta: float = 20.0
+    temporal_alpha: float = 0.4  # weight of the newest frame, 0..1 (1: no history)
+    temporal_delta: float = 20.0  # a step above this restarts the history (disparity, 1..100)
     hole_filling: int = -1  # hole-filling mode 0, 1 or 2; -1 disables it
 
     def __post_init__(self) -> None:
@@ -105,12 +108,12 @@ class PerceptionConfig:
     """Colour segmentation, depth filter, box fitting and obstacle map settings."""
 
     colors: ColorTable = field(default_factory=ColorTable)
-    obstacle_colors: tuple[str, ...] = ("red",)
-    target_color: str = "green"
+    obstacle_colors: tuple[str, ...] = ("red",)  # colours (of [perception.colors]) of obstacles
+    target_color: str = "green"  # colour (of [perception.colors]) of the grasp target
     min_blob_area: int = 60  # pixels, after the morphological opening
     morph_kernel: int = 3  # side of the square opening kernel (px); 1 disables it
     min_depth: float = 0.2  # range gate of the depth filter (m)
-    max_depth: float = 4.0
+    max_depth: float = 4.0  # far end of that range gate (m)
     outlier_mads: float = 4.0  # depth outliers: farther than this many MADs from the median
     outlier_floor: float = 0.03  # ... and farther than this from it (m)
     trim_quantile: float = 0.004  # extents are these quantiles of the points, not min/max
@@ -122,7 +125,7 @@ class PerceptionConfig:
     ground_contact: float = 0.03  # a blob whose lowest points are this close stands on it (m)
     min_half_size: float = 0.005  # floor on every fitted half size (m)
     inflation_sigmas: float = 3.0  # inflation = inflation_sigmas * uncertainty + margin
-    inflation_margin: float = 0.01  # m
+    inflation_margin: float = 0.01  # the margin in that sum (m)
     frame_timeout: float = 0.5  # a source that delivers nothing for this long has stopped (s)
     map: MapConfig = field(default_factory=MapConfig)
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)

@@ -47,7 +47,7 @@ from mobile_arm.safety.safe_sets import PartitionedSafeSet, Polytope
 
 @dataclass(frozen=True)
 class GraspConfig:
-    """``[grasp]``: approach, pre-grasp, IK tolerances, the gripper and the workspace grid."""
+    """Grasp motion: approach, pre-grasp, IK tolerances, the gripper and the workspace grid."""
 
     approach: tuple[float, float, float] = (0.0, 0.0, -1.0)  # tool axis at the grasp (world)
     pregrasp_height: float = 0.06  # pre-grasp: this far back along the approach (m)

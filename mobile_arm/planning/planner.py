@@ -67,7 +67,7 @@ RADIUS_HALVINGS = 4  # the first region's IRIS radius is halved at most this oft
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """`[planner]`: gains, margins and limits of the reach-avoid planner."""
+    """Reach-avoid planner: gains, margins and limits."""
 
     k_p: float = 2.0  # 1/s, u_p = k_p (x_{i+1} − x_i)
     posture_gain: float = 1.0  # 1/s, pull of the joints not on the path toward the travel posture
@@ -80,9 +80,9 @@ class PlannerConfig:
     heading_step: float = math.pi / 16  # rad, travel-path grid over the rod's heading
     goal_margin: float = 0.05  # m, the travel path ends this deep inside the goal region
     stall_time: float = 2.0  # s without `stall_progress` toward the waypoints is a stall
-    stall_progress: float = 0.01  # m
-    max_replans: int = 3
-    max_regions: int = 80
+    stall_progress: float = 0.01  # m, less progress than this within stall_time is a stall
+    max_replans: int = 3  # corridors rebuilt after stalls before the run gives up
+    max_regions: int = 80  # convex regions one corridor may have at most
     frontier_time: float = 30.0  # s on frontier paths (goal beyond unknown space) before giving up
 
     def __post_init__(self) -> None:

@@ -71,14 +71,14 @@ def _guarded(method: Callable[..., None]) -> Callable[..., None]:
 
 @dataclass(frozen=True)
 class RecordingConfig:
-    """``[recording]``: how much is recorded and how often."""
+    """Recordings (--record, --live, or [daemon] record): how much is recorded and how often."""
 
     batch_ticks: int = 50  # per-tick series are sent every this many ticks (1 s at 50 Hz)
     images: bool = True  # record colour, depth and mask images
     image_rate_hz: float = 5.0  # camera pose and images at most this often (Hz)
     depth_decimation: int = 4  # depth is recorded at 1/n resolution
     jpeg_quality: int = 80  # colour JPEG quality, 1..100
-    flush_timeout_s: float = 2.0  # close() waits at most this long for the sinks
+    flush_timeout_s: float = 2.0  # at the end, wait at most this long for the file or viewer (s)
     serve_memory_mb: int = 256  # --live serve keeps at most this much for late viewers (MiB)
 
     def __post_init__(self) -> None:

@@ -14,6 +14,7 @@ import inspect
 import json
 import math
 import re
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -130,7 +131,7 @@ def default_toml(sections: dict[str, type]) -> str:
 
 def _table(name: str, obj: Any) -> list[str]:
     cls = type(obj)
-    lines = [f"# {_first_line(cls)}", f"[{name}]"]
+    lines = [*(f"# {t}" for t in textwrap.wrap(_first_line(cls), 96)), f"[{name}]"]
     comments = field_comments(cls)
     nested = []
     for f in dataclasses.fields(obj):
@@ -142,7 +143,6 @@ def _table(name: str, obj: Any) -> list[str]:
             continue
         above, inline = comments.get(f.name, ([], ""))
         lines.extend(f"# {c}" for c in above)
-        inline = inline or ("" if above else _kind(value))
         text = _toml_value(value)
         entry = f"{f.name} = {text}" if text is not None else f"# {f.name} = (not set)"
         lines.append(f"{entry}  # {inline}" if inline else entry)
@@ -192,15 +192,6 @@ def _inline_comment(line: str) -> str:
         elif ch == "#":
             return line[i + 1:].strip()
     return ""
-
-
-def _kind(value: Any) -> str:
-    """A comment for a key its source leaves uncommented: the kind of value it takes."""
-    if isinstance(value, tuple | list):
-        kinds = sorted({_kind(v) for v in value}) or ["values"]
-        return f"list of {' / '.join(kinds)}"
-    return {bool: "true / false", int: "integer", float: "number", str: "text"}.get(
-        type(value), type(value).__name__)
 
 
 def _toml_value(value: Any) -> str | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import re
 import sys
 import tomllib
 from pathlib import Path
@@ -46,11 +47,17 @@ def test_print_default_round_trips_through_the_loader(capsys) -> None:
         assert build_section(cls, data[name], name) == cls()
 
 
-def test_every_printed_key_has_a_comment(capsys) -> None:
+def test_every_printed_key_says_what_it_means(capsys) -> None:
+    """Each key has its own comment, at the end of its line or on the lines above it, and none
+    is a placeholder for a key its source left uncommented ("# number", "# list of number")."""
+    placeholder = re.compile(r"^(list of )*(number|integer|text|true / false|values)$")
     lines = printed_default(capsys).splitlines()
     for i, line in enumerate(lines):
-        if "=" in line and not line.startswith("#"):
-            assert "#" in line or lines[i - 1].startswith("#"), line
+        if "=" in line and not line.startswith(("#", "[")):
+            inline = line.split("  # ", 1)[1] if "  # " in line else ""
+            above = lines[i - 1][2:] if lines[i - 1].startswith("# ") else ""
+            comment = inline or above
+            assert comment and not placeholder.match(comment), line
 
 
 def test_daemon_comments_come_from_the_source() -> None:
