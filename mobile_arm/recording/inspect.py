@@ -85,8 +85,10 @@ def read_recording(path: str | Path) -> _Recording:
             stream = reader.stream(store=stores[0] if stores else None)
             for chunk in stream.drop(components=list(IMAGE_COMPONENTS)):  # one at a time
                 _add_chunk(out, str(chunk.entity_path), chunk.to_record_batch(), chunk.is_static)
-    except (RuntimeError, ValueError, IndexError) as e:
-        raise OSError(f"{p} is not a readable Rerun recording: {e}") from None
+    except (RuntimeError, ValueError, IndexError):
+        raise OSError(f"{p} is not a Rerun recording this Rerun ({rr.__version__}) can read: "
+                      "not an .rrd file, cut short before its first data, or written by an "
+                      "incompatible Rerun version") from None
     out.complete = not any("footer" in str(w.message) for w in caught)
     return out
 

@@ -148,12 +148,13 @@ def test_bad_recordings_are_one_line_errors(tmp_path: Path, capsys, sim_run) -> 
     garbage.write_bytes(b"RRF2" + bytes(range(256)) * 10)
     for bad, message in ((tmp_path / "missing.rrd", "does not exist"),
                          (tmp_path, "not a file"),
-                         (empty, "not a readable Rerun recording"),
-                         (garbage, "not a readable Rerun recording")):
+                         (empty, "is not a Rerun recording this Rerun"),
+                         (garbage, "is not a Rerun recording this Rerun")):
         assert main(["inspect", str(bad)]) == 1
         err = capsys.readouterr().err.strip()
         assert err.startswith("mobile-arm inspect: error:") and message in err, err
         assert len(err.splitlines()) == 1
+        assert "Failed to" not in err and "RRD file" not in err  # our words, not Rerun's
     # a run cut short (no footer) is still read as far as it goes, and says so
     assert main(["inspect", str(truncated), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
