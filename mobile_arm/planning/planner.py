@@ -231,19 +231,37 @@ def travel_path(
                           f"with the planner's {cfg.margin:g} m margin")
     span = upper[:2] - lower[:2]
     coarse = max(cfg.grid_step, float(np.max(span)) / GRID_NODES)
-    args = (body, q, parts, goal, tuple(obstacles), tuple(unknown), lower, upper, cfg)
-    path = _grid_path(*args, coarse, tight=False)
-    if path.ok or not refine:
-        return path
     turns = 1 if body.heading is None else 2 * math.pi / cfg.heading_step
     fine = max(FINE_STEP, math.sqrt(float(np.prod(span)) * turns / FINE_NODES))
-    if fine > coarse / 2:
-        return path
-    refined = _grid_path(*args, fine, tight=True)
-    return refined if refined.ok else TravelPath(
-        False, f"{refined.reason} (the refined grid's clearance: [planner] waypoint_margin "
-        f"and half a step's sweep); on the {coarse:.3g} m grid with the regions' full "
-        f"clearance: {path.reason}")
+    steps = [(coarse, False)] + ([(fine, True)] if refine and fine <= coarse / 2 else [])
+    postures = _postures(robot, q) if refine else [q]
+    first = None
+    for posture in postures:
+        parts = body.parts(posture)
+        for step, tight in steps:
+            path = _grid_path(body, posture, parts, goal, tuple(obstacles), tuple(unknown),
+                              lower, upper, cfg, step, tight)
+            if path.ok:
+                path.configurations[0] = q
+                return path
+            first = path if first is None or (tight and posture is q) else first
+    assert first is not None
+    if len(steps) == 1 and len(postures) == 1:
+        return first
+    also = [f"none on the {coarse:.3g} m grid with the regions' full clearance either"]
+    also += ["nor with the arm folded (its joints at 0)"] if len(postures) > 1 else []
+    refined = " (the refined grid keeps [planner] waypoint_margin and half a step's sweep; "
+    return TravelPath(False, first.reason + (refined if len(steps) > 1 else " (")
+                      + ", ".join(also) + ")")
+
+
+def _postures(robot: MobileArm, q: np.ndarray) -> list[np.ndarray]:
+    """Travel postures to try from q (nq,): q's own, then (if different) the arm folded: its
+    joints at 0 (within their limits), the base where q has it."""
+    arm = [i for i, n in enumerate(robot.joint_names) if n.startswith("joint")]
+    folded = q.copy()
+    folded[arm] = np.clip(0.0, robot.lower[arm], robot.upper[arm])
+    return [q] if np.allclose(folded, q) else [q, folded]
 
 
 def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
@@ -678,6 +696,7 @@ class ReachAvoidPlanner:
                            self.filter_margin):
             return False
         self.corridor, self._limit, self._stale, self._looking = corridor, None, False, False
+        self._travel_posture()
         self.index, self._waypoints, self._lookahead = 0, None, self.cfg.lookahead
         self._reset_stall()
         return True
@@ -877,10 +896,19 @@ class ReachAvoidPlanner:
 
     def _rebuild(self, q: np.ndarray) -> bool:
         self.corridor = self.build(q)
+        self._travel_posture()
         self.index, self._waypoints, self._lookahead = 0, None, self.cfg.lookahead
         self._limit, self._looking = None, False
         self._reset_stall()
         return bool(self.corridor.regions)
+
+    def _travel_posture(self) -> None:
+        """The travel posture becomes the corridor's path's (the arm folded when its own
+        posture found no path) on the joints that do not move the base."""
+        c = self.corridor
+        if c is not None and c.regions and self.posture is not None:
+            rest = np.setdiff1d(np.arange(self.robot.nq), self.body.guide)
+            self.posture[rest] = c.path[-1, rest]
 
     def _end(self, outcome: str, reason: str, S: Polytope | None = None) -> PlanStep:
         if self.corridor is not None and self.corridor.frontier and outcome == "stalled":

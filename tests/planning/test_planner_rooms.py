@@ -1,8 +1,9 @@
 """Hard rooms written in the scene format (tests/planning/rooms/*.toml): doors 1.2x and 1.25x
-the base's width off the start's grid, an S-shaped detour, a table to pass under, a tilted
-beam above the arm, staggered pillars, a 4 x 4 cm goal region. Each comes with a witness path
-checked by coal (the room is provably feasible); the simulation must reach every one with no
-true collision (coal on every sample of its trajectory)."""
+the base's width off the start's grid (one with the arm reaching sideways, which must fold),
+an S-shaped detour, a table to pass under, a tilted beam above the arm, staggered pillars, a
+4 x 4 cm goal region. Each comes with a witness path checked by coal (the room is provably
+feasible); the simulation must reach every one with no true collision (coal on every sample
+of its trajectory)."""
 
 from __future__ import annotations
 
@@ -20,10 +21,13 @@ from mobile_arm.sim.kinematic import simulate
 
 ROOMS = Path(__file__).parent / "rooms"
 WITNESS_CLEARANCE = 0.02  # m: every witness keeps this much (coal) from every obstacle
-#: Base x, y waypoints of a witness per room (yaw and arm as at the start).
+#: Witness waypoints per room: base x, y (yaw as at the start), then J1, J2, ... if they move
+#: (else as at the start).
 WITNESSES = {
     "door_048": [(0, 0), (0.9, 0.037), (2.45, 0.037)],
     "door_050": [(0, 0), (0.9, 0.037), (2.45, 0.037)],
+    "arm_sideways": [(0, 0, 1.5708, 0.9, -0.5), (0, 0, 0, 0, 0), (0.9, 0.037, 0, 0, 0),
+                     (2.45, 0.037, 0, 0, 0)],
     "detour": [(0, 0), (0.5, 1.11), (1.42, 1.11), (1.42, -0.91), (2.6, -0.91), (3.05, 0)],
     "under_table": [(0, 0), (2.55, 0)],
     "beam": [(0, 0), (2.45, 0)],
@@ -33,16 +37,21 @@ WITNESSES = {
 }
 
 
-def witness(scene: Scene, step: float = 0.005) -> np.ndarray:
-    """(T, 9) the scene's witness path sampled every `step` (m) or less."""
-    points = np.array(WITNESSES[scene.name], dtype=float)
+def witness(scene: Scene, step: float = 0.005, turn: float = 0.01) -> np.ndarray:
+    """(T, 9) the scene's witness path sampled every `step` (m) of the base and `turn` (rad)
+    of a joint or less."""
+    poses = []
+    for w in WITNESSES[scene.name]:
+        q = scene.start_q.copy()
+        q[:2] = w[:2]
+        q[3:3 + len(w) - 2] = w[2:]
+        poses.append(q)
     rows = []
-    for a, b in itertools.pairwise(points):
-        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+    for a, b in itertools.pairwise(poses):
+        n = max(1, int(np.ceil(max(np.linalg.norm(b[:2] - a[:2]) / step,
+                                   np.abs(b[3:] - a[3:]).max() / turn))))
         rows += [a + (b - a) * t for t in np.linspace(0.0, 1.0, n, endpoint=False)]
-    Q = np.repeat(scene.start_q[None], len(rows) + 1, axis=0)
-    Q[:, :2] = np.vstack([*rows, points[-1]])
-    return Q
+    return np.vstack([*rows, poses[-1]])
 
 
 def coal_clearance(robot: MobileArm, scene: Scene, Q: np.ndarray) -> np.ndarray:
@@ -68,12 +77,14 @@ def test_room_has_a_witness_and_is_reached_without_collision(name: str, arm: Mob
     scene = load_scene(ROOMS / f"{name}.toml")
     assert scene.name == name and scene.goal_region is not None
     W = witness(scene)
-    assert np.all(np.abs(np.diff(W[:, :2], axis=0)) <= 0.005 + 1e-12)
+    assert np.all(np.abs(np.diff(W, axis=0)) <= 0.01 + 1e-12)
     assert coal_clearance(arm, scene, W).min() >= WITNESS_CLEARANCE
     assert inside_workspace(arm, scene, W)
     assert Goal.from_box(*scene.goal_region).contains(W[-1, :2])
     result = simulate(scene)
     assert result.outcome == "reached", result.reason
+    if name == "arm_sideways":  # the arm folded (the 0.52 m it reached across cannot pass)
+        np.testing.assert_allclose(result.q_final[3:6], 0.0, atol=0.1)
     assert result.collisions == 0
     assert coal_clearance(arm, scene, result.trajectory).min() >= 0.0
 
@@ -105,3 +116,4 @@ def test_a_door_narrower_than_the_base_is_refused_with_the_reason(arm: MobileArm
     assert not path.ok
     assert "no collision-free path" in path.reason and "0.015 m grid" in path.reason
     assert "0.1 m grid with the regions' full clearance" in path.reason
+    assert "arm folded" not in path.reason  # it is folded at the start
