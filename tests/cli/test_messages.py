@@ -382,3 +382,23 @@ def test_bench_verdict_prints_missed_and_fails(capsys: pytest.CaptureFixture[str
     assert bench["verdict"]("CPU 4.00 %", True, "≤ 5 %") == 0
     out = capsys.readouterr().out.splitlines()
     assert out == ["CPU 6.00 % (target ≤ 5 %): MISSED", "CPU 4.00 % (target ≤ 5 %): OK"]
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+@pytest.mark.parametrize("to", ["trajectory", "stdout"])
+def test_a_full_output_is_one_line_and_an_error(to: str, tmp_path: Path) -> None:
+    """`--trajectory /dev/full`, or standard output into /dev/full: one line saying what could
+    not be written and why, exit 1; no traceback."""
+    scene = tmp_path / "rod.toml"
+    scene.write_text("[robot]\nkind = \"rod\"\nlength = 0.5\n[workspace]\nlower = [0, 0]\n"
+                     "upper = [3, 3]\n[start]\nq = [0.5, 0.5, 0]\n"
+                     "[goal]\nregion = { lower = [2.2, 2.2], upper = [2.8, 2.8] }\n")
+    argv = [sys.executable, "-m", "mobile_arm.cli", "sim", "maze", "--scene", str(scene)]
+    with open("/dev/full", "w") as full:
+        done = subprocess.run(argv + (["--trajectory", "/dev/full"] if to == "trajectory" else []),
+                              stdout=subprocess.DEVNULL if to == "trajectory" else full,
+                              stderr=subprocess.PIPE, text=True, timeout=60)
+    errors = [line for line in done.stderr.splitlines() if not line.startswith("tick ")]
+    assert done.returncode == 1 and len(errors) == 1, done.stderr
+    assert errors[0].startswith("mobile-arm sim: error: ") and "No space left" in errors[0]
+    assert to == "stdout" or "cannot write the trajectory to /dev/full" in errors[0]
