@@ -15,6 +15,7 @@ Any other model names its edge points explicitly (the rod of the maze: two point
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import re
 import threading
@@ -136,6 +137,10 @@ class MobileArm:
         for k, fid in enumerate(self.edge_frame_ids):
             L[k, self._parent_joints[k]] = [*model.frames[fid].placement.translation, 1.0]
         self._lift = L.reshape(len(self.edge_names), -1)
+        #: The same edge points by parent joint (k,) and offset in its frame (k, 3): edge point
+        #: k = the placement of joint edge_parents[k] (`placements`) applied to edge_offsets[k].
+        self.edge_parents = np.array(self._parent_joints, dtype=np.int64)
+        self.edge_offsets = np.ascontiguousarray(L[np.arange(len(L)), self._parent_joints, :3])
         # (k, 1, nv) 1 where joint velocity v moves edge point k (v supports its parent joint).
         support = np.zeros((len(self.edge_names), 1, model.nv))
         for k, j in enumerate(self._parent_joints):
@@ -144,6 +149,10 @@ class MobileArm:
                 support[k, 0, iv : iv + nv] = 1.0
         self.support = support
         self._jac = np.empty((len(self.edge_names), 3, model.nv))
+        #: FK with joint Jacobians (`update_motion(q)`) or FK alone (`update_positions(q)`)
+        #: into `data`, nothing returned: read through `placements` and `jacobian_columns`.
+        self.update_motion = functools.partial(pin.computeJointJacobians, model, self._data)
+        self.update_positions = functools.partial(pin.forwardKinematics, model, self._data)
         self._base_idx = {n: self.index(n) for n in BASE_JOINTS if n in self.joint_names}
 
     def _link_radii(self, link_radii: Sequence[float] | np.ndarray | None) -> np.ndarray:
@@ -164,6 +173,22 @@ class MobileArm:
         at a time; `frame_pose` is safe from any thread). Read-only: the edge points are read
         through a view of its joint placements."""
         return self._data
+
+    @property
+    def placements(self) -> np.ndarray:
+        """(njoints, 4, 3) view of the last FK's joint placements in `data` (per joint
+        the rotation's columns, then the translation), valid for the robot's lifetime."""
+        return self._placements
+
+    @property
+    def jacobian_columns(self) -> np.ndarray:
+        """(nv, 6) view of the last `update_motion`'s world joint Jacobian in `data`, per joint
+        velocity its linear, then angular, column (C-contiguous), valid for the robot's
+        lifetime."""
+        Jt: np.ndarray = self._data.J.T
+        if not Jt.flags.c_contiguous:
+            raise RuntimeError("Pinocchio's joint Jacobian is not column-major")
+        return Jt
 
     @classmethod
     def load(cls, urdf: str | Path | None = None, config: Config | None = None) -> MobileArm:

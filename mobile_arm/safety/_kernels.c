@@ -86,6 +86,24 @@ static void release(Array *arrays, int n)
         if (arrays[i].view.obj) PyBuffer_Release(&arrays[i].view);
 }
 
+/* out[i,j] = b_j − r_i − a_j·p_i for P (k,3), A (m,3), b (m,), r (k,); returns the smallest
+ * value, NaN if any is NaN (+inf without values). */
+static double barrier_values(const double *P, const double *A, const double *b, const double *r,
+                             Py_ssize_t k, Py_ssize_t m, double *out)
+{
+    double low = INFINITY;
+    for (Py_ssize_t i = 0; i < k; i++) {
+        const double *p = P + 3 * i;
+        for (Py_ssize_t j = 0; j < m; j++) {
+            const double *n = A + 3 * j;
+            double h = b[j] - r[i] - (n[0] * p[0] + n[1] * p[1] + n[2] * p[2]);
+            out[i * m + j] = h;
+            if (h < low || isnan(h)) low = h; /* a NaN sticks: nothing is < it */
+        }
+    }
+    return low;
+}
+
 /* barriers(P (k,3), A (m,3), b (m,), radii (k,), out (k,m)): out[k,j] = b_j − r_k − a_j·p_k */
 static PyObject *barriers(PyObject *self, PyObject *args)
 {
@@ -99,19 +117,31 @@ static PyObject *barriers(PyObject *self, PyObject *args)
                   dims(&a[3], 1, k, -1) && dims(&a[4], 2, k, m),
               "barriers: shapes"))
         goto done;
-    const double *P = D(a[0]), *A = D(a[1]), *b = D(a[2]), *r = D(a[3]);
-    double *out = D(a[4]);
-    for (Py_ssize_t i = 0; i < k; i++) {
-        const double *p = P + 3 * i;
-        for (Py_ssize_t j = 0; j < m; j++) {
-            const double *n = A + 3 * j;
-            out[i * m + j] = b[j] - r[i] - (n[0] * p[0] + n[1] * p[1] + n[2] * p[2]);
-        }
-    }
+    barrier_values(D(a[0]), D(a[1]), D(a[2]), D(a[3]), k, m, D(a[4]));
     result = Py_NewRef(Py_None);
 done:
     release(a, 5);
     return result;
+}
+
+/* Row i of out (n,nv), for the pair flat_i = k·m + j, is a_j·J_lin + (p_k × a_j)·J_ang (Jt
+ * (nv,6): per joint the linear, then the angular Jacobian column). Returns 0 on a pair index
+ * outside [0, k·m) (the rows before it are written). */
+static int cbf_rows(const double *P, const double *Jt, const double *A, const int64_t *flat,
+                    Py_ssize_t n, Py_ssize_t k, Py_ssize_t m, Py_ssize_t nv, double *out)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (!(flat[i] >= 0 && flat[i] < k * m)) return 0;
+        const double *p = P + 3 * (flat[i] / m), *c = A + 3 * (flat[i] % m);
+        double x[3] = {p[1] * c[2] - p[2] * c[1], p[2] * c[0] - p[0] * c[2],
+                       p[0] * c[1] - p[1] * c[0]};
+        for (Py_ssize_t v = 0; v < nv; v++) {
+            const double *j = Jt + 6 * v;
+            out[i * nv + v] = c[0] * j[0] + c[1] * j[1] + c[2] * j[2] + x[0] * j[3] +
+                              x[1] * j[4] + x[2] * j[5];
+        }
+    }
+    return 1;
 }
 
 /* polytope_rows(P (k,3), Jt (nv,6), A (m,3), flat (n,), out (n,nv)): row i, for the pair
@@ -129,25 +159,24 @@ static PyObject *polytope_rows(PyObject *self, PyObject *args)
                   dims(&a[3], 1, n, -1) && dims(&a[4], 2, n, nv),
               "polytope_rows: shapes"))
         goto done;
-    const double *P = D(a[0]), *Jt = D(a[1]), *A = D(a[2]);
-    const int64_t *flat = Q(a[3]);
-    double *out = D(a[4]);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        if (!need(flat[i] >= 0 && flat[i] < k * m, "polytope_rows: pair index out of range"))
-            goto done;
-        const double *p = P + 3 * (flat[i] / m), *c = A + 3 * (flat[i] % m);
-        double x[3] = {p[1] * c[2] - p[2] * c[1], p[2] * c[0] - p[0] * c[2],
-                       p[0] * c[1] - p[1] * c[0]};
-        for (Py_ssize_t v = 0; v < nv; v++) {
-            const double *j = Jt + 6 * v;
-            out[i * nv + v] = c[0] * j[0] + c[1] * j[1] + c[2] * j[2] + x[0] * j[3] +
-                              x[1] * j[4] + x[2] * j[5];
-        }
-    }
+    if (!need(cbf_rows(D(a[0]), D(a[1]), D(a[2]), Q(a[3]), n, k, m, nv, D(a[4])),
+              "polytope_rows: pair index out of range"))
+        goto done;
     result = Py_NewRef(Py_None);
 done:
     release(a, 5);
     return result;
+}
+
+/* The pairs i·m + j with h_ij < reach_i, in order, written to flat; returns their count. */
+static Py_ssize_t candidate_pairs(const double *h, const double *reach, Py_ssize_t k,
+                                  Py_ssize_t m, int64_t *flat)
+{
+    Py_ssize_t n = 0;
+    for (Py_ssize_t i = 0; i < k; i++)
+        for (Py_ssize_t j = 0; j < m; j++)
+            if (h[i * m + j] < reach[i]) flat[n++] = i * m + j;
+    return n;
 }
 
 /* candidates(h (k,m), reach (k,), flat (≥ k·m,)) -> n: the pairs k·m + j with h_kj < reach_k,
@@ -164,15 +193,61 @@ static PyObject *candidates(PyObject *self, PyObject *args)
                   a[2].n >= a[0].n,
               "candidates: shapes"))
         goto done;
-    const double *h = D(a[0]), *reach = D(a[1]);
-    int64_t *flat = Q(a[2]);
-    for (Py_ssize_t i = 0; i < k; i++)
-        for (Py_ssize_t j = 0; j < m; j++)
-            if (h[i * m + j] < reach[i]) flat[n++] = i * m + j;
+    n = candidate_pairs(D(a[0]), D(a[1]), k, m, Q(a[2]));
     result = PyLong_FromSsize_t(n);
 done:
     release(a, 3);
     return result;
+}
+
+/* What `stack_rows` found: rows kept, the pair that cannot hold (−1: none), its d and reach. */
+typedef struct {
+    Py_ssize_t kept, worst;
+    double worst_d, worst_reach;
+} Stacked;
+
+/* The barrier rows of `stack` (below) from C (n,nv) for the pairs flat[:n]; the wheel rows
+ * follow when every row can hold. Returns 0 on a pair index outside [0, k·m). */
+static int stack_rows(const double *C, int64_t *flat, Py_ssize_t n, const double *h,
+                      Py_ssize_t k, Py_ssize_t m, const double *support, const double *v_max,
+                      Py_ssize_t nv, double *rows, double *upper, const double *W,
+                      const double *w_up, Py_ssize_t w, double gamma, double noise, double cy,
+                      double sy, Stacked *out)
+{
+    Py_ssize_t kept = 0, worst = -1;
+    double worst_slack = -noise, worst_d = 0.0, worst_reach = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t pair = flat[i];
+        if (!(pair >= 0 && pair < k * m)) return 0;
+        const double *c = C + i * nv, *s = support + (pair / m) * nv;
+        double *row = rows + kept * nv;
+        double reach = 0.0, norm2 = 0.0, d = gamma * h[pair];
+        for (Py_ssize_t v = 0; v < nv; v++) {
+            double x = c[v] * s[v];
+            row[v] = x;
+            reach += fabs(x) * v_max[v];
+            norm2 += x * x;
+        }
+        if (reach + d < worst_slack) {
+            worst_slack = reach + d;
+            worst = pair, worst_d = d, worst_reach = reach;
+        }
+        if (reach > (d > noise ? d : noise)) { /* it can bind: keep it, unit norm */
+            double inv = 1.0 / sqrt(norm2);
+            for (Py_ssize_t v = 0; v < nv; v++) row[v] *= inv;
+            upper[kept] = d * inv;
+            flat[kept++] = pair;
+        }
+    }
+    if (worst < 0) {
+        double trig[3] = {cy, sy, 1.0};
+        for (Py_ssize_t i = 0; i < w * nv; i++)
+            rows[kept * nv + i] =
+                trig[0] * W[i] + trig[1] * W[w * nv + i] + trig[2] * W[2 * w * nv + i];
+        memcpy(upper + kept, w_up, (size_t)w * sizeof(double));
+    }
+    out->kept = kept, out->worst = worst, out->worst_d = worst_d, out->worst_reach = worst_reach;
+    return 1;
 }
 
 /* stack(C (n,nv), flat (≥ n,), h (k,m), support (k,nv), v_max (nv,), rows (cap,nv),
@@ -209,46 +284,37 @@ static PyObject *stack(PyObject *self, PyObject *args, PyObject *kwargs)
                   n + w <= a[6].n && dims(&a[7], 2, 3, w * nv) && dims(&a[8], 1, w, -1),
               "stack: shapes"))
         goto done;
-    const double *C = D(a[0]), *h = D(a[2]), *support = D(a[3]), *v_max = D(a[4]);
-    const double *W = D(a[7]), *w_up = D(a[8]);
-    int64_t *flat = Q(a[1]);
-    double *rows = D(a[5]), *upper = D(a[6]);
-    Py_ssize_t kept = 0, worst = -1;
-    double worst_slack = -noise, worst_d = 0.0, worst_reach = 0.0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        int64_t pair = flat[i];
-        if (!need(pair >= 0 && pair < k * m, "stack: pair index out of range")) goto done;
-        const double *c = C + i * nv, *s = support + (pair / m) * nv;
-        double *row = rows + kept * nv;
-        double reach = 0.0, norm2 = 0.0, d = gamma * h[pair];
-        for (Py_ssize_t v = 0; v < nv; v++) {
-            double x = c[v] * s[v];
-            row[v] = x;
-            reach += fabs(x) * v_max[v];
-            norm2 += x * x;
-        }
-        if (reach + d < worst_slack) {
-            worst_slack = reach + d;
-            worst = pair, worst_d = d, worst_reach = reach;
-        }
-        if (reach > (d > noise ? d : noise)) { /* it can bind: keep it, unit norm */
-            double inv = 1.0 / sqrt(norm2);
-            for (Py_ssize_t v = 0; v < nv; v++) row[v] *= inv;
-            upper[kept] = d * inv;
-            flat[kept++] = pair;
-        }
-    }
-    if (worst < 0) {
-        double trig[3] = {cy, sy, 1.0};
-        for (Py_ssize_t i = 0; i < w * nv; i++)
-            rows[kept * nv + i] =
-                trig[0] * W[i] + trig[1] * W[w * nv + i] + trig[2] * W[2 * w * nv + i];
-        memcpy(upper + kept, w_up, (size_t)w * sizeof(double));
-    }
-    result = Py_BuildValue("nnndd", kept, kept + w, worst, worst_d, worst_reach);
+    Stacked s;
+    if (!need(stack_rows(D(a[0]), Q(a[1]), n, D(a[2]), k, m, D(a[3]), D(a[4]), nv, D(a[5]),
+                         D(a[6]), D(a[7]), D(a[8]), w, gamma, noise, cy, sy, &s),
+              "stack: pair index out of range"))
+        goto done;
+    result = Py_BuildValue("nnndd", s.kept, s.kept + w, s.worst, s.worst_d, s.worst_reach);
 done:
     release(a, 9);
     return result;
+}
+
+/* The largest excess of lo ≤ [x; A x] ≤ up (A (mA,nx)); NaN if any value is NaN, −inf with no
+ * bound at all. With clip, x is first clipped in place to its simple bounds. */
+static double excess(const double *A, const double *up, const double *lo, double *x,
+                     Py_ssize_t nx, Py_ssize_t mA, int clip)
+{
+    double worst = -INFINITY;
+    int nan = 0;
+    for (Py_ssize_t i = 0; clip && i < nx; i++) /* a NaN stays NaN (and the answer NaN) */
+        if (!isnan(x[i])) x[i] = fmin(fmax(x[i], lo[i]), up[i]);
+    for (Py_ssize_t i = 0; i < nx + mA; i++) {
+        double v = 0.0; /* x_i, or row i − n of A times x */
+        if (i < nx)
+            v = x[i];
+        else
+            for (Py_ssize_t j = 0; j < nx; j++) v += A[(i - nx) * nx + j] * x[j];
+        double e = fmax(v - up[i], lo[i] - v);
+        nan |= isnan(v) || isnan(up[i]) || isnan(lo[i]);
+        if (e > worst) worst = e;
+    }
+    return nan ? NAN : worst;
 }
 
 /* violation(A (mA,n), upper (n+mA,), lower (n+mA,), x (n,), clip) -> float: the largest excess
@@ -269,25 +335,26 @@ static PyObject *violation(PyObject *self, PyObject *args)
                   dims(&a[2], 1, nx + mA, -1) && dims(&a[3], 1, nx, -1),
               "violation: shapes"))
         goto done;
-    const double *A = D(a[0]), *up = D(a[1]), *lo = D(a[2]);
-    double *x = D(a[3]), worst = -INFINITY;
-    int nan = 0;
-    for (Py_ssize_t i = 0; clip && i < nx; i++) /* a NaN stays NaN (and the answer NaN) */
-        if (!isnan(x[i])) x[i] = fmin(fmax(x[i], lo[i]), up[i]);
-    for (Py_ssize_t i = 0; i < nx + mA; i++) {
-        double v = 0.0; /* x_i, or row i − n of A times x */
-        if (i < nx)
-            v = x[i];
-        else
-            for (Py_ssize_t j = 0; j < nx; j++) v += A[(i - nx) * nx + j] * x[j];
-        double e = fmax(v - up[i], lo[i] - v);
-        nan |= isnan(v) || isnan(up[i]) || isnan(lo[i]);
-        if (e > worst) worst = e;
-    }
-    result = PyFloat_FromDouble(nan ? NAN : worst);
+    result = PyFloat_FromDouble(excess(D(a[0]), D(a[1]), D(a[2]), D(a[3]), nx, mA, clip));
 done:
     release(a, 4);
     return result;
+}
+
+/* lb = max(g_lo − γ q, −v_max), ub = min(g_hi − γ q, v_max) over n joints; returns the first
+ * joint outside its limits (see `bounds`), or −1. */
+static Py_ssize_t joint_bounds(const double *q, const double *g_lo, const double *g_hi,
+                               double gamma, const double *v_max, double slack, Py_ssize_t n,
+                               double *lb, double *ub)
+{
+    Py_ssize_t outside = -1;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double l = g_lo[i] - gamma * q[i], u = g_hi[i] - gamma * q[i];
+        if (outside < 0 && !(l <= slack && u >= -slack)) outside = i;
+        lb[i] = l > -v_max[i] ? l : -v_max[i];
+        ub[i] = u < v_max[i] ? u : v_max[i];
+    }
+    return outside;
 }
 
 /* bounds(q (n,), g_lo (n,), g_hi (n,), joint_gamma, v_max (n,), slack, lb (n,), ub (n,)) -> i:
@@ -305,23 +372,25 @@ static PyObject *bounds(PyObject *self, PyObject *args)
     PyObject *result = NULL;
     if (!get_arrays(o, a, "ddddww", (const char *[]){"q", "g_lo", "g_hi", "v_max", "lb", "ub"}))
         goto done;
-    Py_ssize_t n = a[0].n, outside = -1;
+    Py_ssize_t n = a[0].n;
     int ok = 1;
     for (int i = 0; i < 6; i++) ok &= dims(&a[i], 1, n, -1);
     if (!need(ok, "bounds: shapes"))
         goto done;
-    const double *q = D(a[0]), *g_lo = D(a[1]), *g_hi = D(a[2]), *v_max = D(a[3]);
-    double *lb = D(a[4]), *ub = D(a[5]);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double l = g_lo[i] - gamma * q[i], u = g_hi[i] - gamma * q[i];
-        if (outside < 0 && !(l <= slack && u >= -slack)) outside = i;
-        lb[i] = l > -v_max[i] ? l : -v_max[i];
-        ub[i] = u < v_max[i] ? u : v_max[i];
-    }
-    result = PyLong_FromSsize_t(outside);
+    result = PyLong_FromSsize_t(
+        joint_bounds(D(a[0]), D(a[1]), D(a[2]), gamma, D(a[3]), slack, n, D(a[4]), D(a[5])));
 done:
     release(a, 6);
     return result;
+}
+
+/* Every q_i and u_i finite and every |u_i| ≤ limit_i. */
+static int finite_within(const double *q, const double *u, const double *limit, Py_ssize_t n)
+{
+    int ok = 1;
+    for (Py_ssize_t i = 0; ok && i < n; i++)
+        ok = isfinite(q[i]) && isfinite(u[i]) && fabs(u[i]) <= limit[i];
+    return ok;
 }
 
 /* inputs_ok(q (n,), u (n,), limit (n,)) -> bool: every q_i and u_i finite and every
@@ -334,10 +403,8 @@ static PyObject *inputs_ok(PyObject *self, PyObject *args)
     PyObject *result = NULL;
     if (!get_arrays(o, a, "ddd", (const char *[]){"q", "u", "limit"})) goto done;
     Py_ssize_t n = a[0].n;
-    int ok = dims(&a[0], 1, n, -1) && dims(&a[1], 1, n, -1) && dims(&a[2], 1, n, -1);
-    const double *q = D(a[0]), *u = D(a[1]), *limit = D(a[2]);
-    for (Py_ssize_t i = 0; ok && i < n; i++)
-        ok = isfinite(q[i]) && isfinite(u[i]) && fabs(u[i]) <= limit[i];
+    int ok = dims(&a[0], 1, n, -1) && dims(&a[1], 1, n, -1) && dims(&a[2], 1, n, -1) &&
+             finite_within(D(a[0]), D(a[1]), D(a[2]), n);
     result = PyBool_FromLong(ok);
 done:
     release(a, 3);
@@ -543,6 +610,327 @@ done:
     return result;
 }
 
+/* -- QP2: the filter's step for a polytope in one object ---------------------------------------
+ *
+ * QP2(placements, Jt, parents, offsets, eroded, radii, reach, support, v_max, g_lo, g_hi, limit,
+ *     W, w_up, q, u_p, u, q_next, P, P_next, h, cand, flat, rows, upper, lower, gamma,
+ *     joint_gamma, slack, noise, dt, yaw_index, locked_yaw, feasible_tol, primal_tol, daqp)
+ * holds the buffers of one SafetyFilter and one number of faces m for its lifetime (the first 14
+ * read, the rest written; `mobile_arm.safety.cbf` documents each) and runs, per tick:
+ *
+ *   inputs(q, u_p) -> bool   copy q, u_p (float64 (nv,), finite, |u_p| ≤ limit) to its buffers;
+ *                            False (nothing copied) for anything else
+ *   solve(A, b) -> code      after the caller's FK with Jacobians at q (Pinocchio writes the
+ *                            placements and Jt read here): the edge points P_k = placement of
+ *                            joint parents_k applied to offsets_k, h = barriers of the eroded
+ *                            points, the joint bounds, the candidate pairs, their rows, the stack,
+ *                            the NOMINAL test and daqp's answer; u and q_next = u dt + q written.
+ *                            Codes: 0 NOMINAL, 1 FILTERED (u ready), 2 an edge point outside,
+ *                            3 a joint outside, 4 a row that cannot hold, 5 the QP is the
+ *                            caller's (daqp absent, not optimal, or its answer fails the check)
+ *   post() -> bytearray|None after the caller's FK at q_next: the edge points P_next and their
+ *                            barriers (true radii); None if one is negative (or NaN), else the
+ *                            record [u (nv), P (k,3), P_next (k,3), rows kept (kept,nv), their
+ *                            bounds (kept,), float64; their pairs (kept,), int64]
+ *   info() -> (kept, total, worst, worst_d, worst_reach, joint) of the last solve
+ *
+ * `daqp` is (address of daqp_quadprog, address of daqp_default_settings) from daqp's extension
+ * module, or None: daqp is then the caller's (code 5). The structs below are daqp 0.11's
+ * (types.h, api.h); `mobile_arm.safety.qp` passes the addresses only for that version. */
+typedef struct {
+    int n, m, ms;
+    double *H, *f, *A, *bupper, *blower;
+    int *sense, *break_points;
+    int nh, problem_type;
+} DAQPProblem;
+
+typedef struct {
+    double primal_tol, dual_tol, zero_tol, pivot_tol, progress_tol;
+    int cycle_tol, iter_limit;
+    double fval_bound, eps_prox, eta_prox, rho_soft, rel_subopt, abs_subopt, sing_tol,
+        refactor_tol, time_limit, w_soft;
+    int eq_reduction, presolve;
+} DAQPSettings;
+
+typedef struct {
+    double *x, *lam, fval, soft_slack;
+    int exitflag, iter, nodes;
+    double solve_time, setup_time;
+} DAQPResult;
+
+typedef void (*daqp_quadprog_fn)(DAQPResult *, DAQPProblem *, DAQPSettings *);
+typedef void (*daqp_settings_fn)(DAQPSettings *);
+
+enum { PLACE, JT, PARENT, OFFSET, ERODED, RADII, REACH, SUPPORT, VMAX, GLO, GHI, LIMIT, WROWS,
+       WUP, QB, UP, UB, QNEXT, PB, PNEXT, HB, CAND, FLAT, ROWS, UPPER, LOWER, N_BUFFERS };
+enum { NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP };
+
+typedef struct {
+    PyObject_HEAD
+    Array a[N_BUFFERS];
+    Array set[2]; /* A, b of the last solve (held until the next one) */
+    Py_ssize_t k, nv, nj, w, m, pairs, joint;
+    double gamma, joint_gamma, slack, noise, dt, locked_yaw, feasible_tol;
+    Py_ssize_t yaw_index;
+    Stacked stacked;
+    daqp_quadprog_fn quadprog;
+    DAQPSettings settings;
+    double *H, *f, *x, *lam; /* daqp's: identity (nv,nv), −u_p, answer, multipliers */
+    int *sense;
+} QP2;
+
+static void qp2_release_set(QP2 *self)
+{
+    release(self->set, 2);
+    memset(self->set, 0, sizeof(self->set));
+}
+
+static void qp2_dealloc(PyObject *obj)
+{
+    QP2 *self = (QP2 *)obj;
+    PyTypeObject *type = Py_TYPE(obj);
+    release(self->a, N_BUFFERS);
+    qp2_release_set(self);
+    PyMem_Free(self->H);
+    PyMem_Free(self->sense);
+    freefunc free_ = (freefunc)PyType_GetSlot(type, Py_tp_free);
+    free_(obj);
+    Py_DECREF(type);
+}
+
+static int qp2_init(PyObject *obj, PyObject *args, PyObject *kwargs)
+{
+    QP2 *self = (QP2 *)obj;
+    PyObject *o[N_BUFFERS], *daqp;
+    static const char *const names[N_BUFFERS] = {
+        "placements", "Jt", "parents", "offsets", "eroded", "radii", "reach", "support",
+        "v_max", "g_lo", "g_hi", "limit", "W", "w_up", "q", "u_p", "u", "q_next", "P",
+        "P_next", "h", "cand", "flat", "rows", "upper", "lower"};
+    if (kwargs && PyDict_Size(kwargs)) {
+        PyErr_SetString(PyExc_TypeError, "QP2 takes positional arguments only");
+        return -1;
+    }
+    release(self->a, N_BUFFERS);
+    memset(self->a, 0, sizeof(self->a));
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOOOOOOdddddndddO", &o[0], &o[1], &o[2],
+                          &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11],
+                          &o[12], &o[13], &o[14], &o[15], &o[16], &o[17], &o[18], &o[19],
+                          &o[20], &o[21], &o[22], &o[23], &o[24], &o[25], &self->gamma,
+                          &self->joint_gamma, &self->slack, &self->noise, &self->dt,
+                          &self->yaw_index, &self->locked_yaw, &self->feasible_tol,
+                          &self->settings.primal_tol, &daqp))
+        return -1;
+    double primal_tol = self->settings.primal_tol;
+    if (!get_arrays(o, self->a, "ddqdddddddddddwwwwwwwwQwww", names)) return -1;
+    Array *a = self->a;
+    Py_ssize_t k = a[PARENT].n, nv = a[VMAX].n, w = a[WUP].n, nj = a[PLACE].n / 12;
+    Py_ssize_t pairs = a[FLAT].n;
+    int ok = a[PLACE].n == 12 * nj && dims(&a[JT], 2, nv, 6) && dims(&a[PARENT], 1, k, -1) &&
+             dims(&a[OFFSET], 2, k, 3) && dims(&a[SUPPORT], 2, k, nv) &&
+             dims(&a[WROWS], 2, 3, w * nv) && dims(&a[FLAT], 1, -1, -1) &&
+             dims(&a[CAND], 2, pairs, nv) && dims(&a[ROWS], 2, pairs + w, nv) &&
+             dims(&a[PB], 2, k, 3) && dims(&a[PNEXT], 2, k, 3) && a[HB].n == pairs &&
+             a[UPPER].n == nv + pairs + w && a[LOWER].n == nv + pairs + w && nv >= 1 && k >= 1 &&
+             pairs % k == 0 && self->yaw_index < nv;
+    for (int i = ERODED; i <= REACH; i++) ok &= dims(&a[i], 1, k, -1);
+    for (int i = VMAX; i <= LIMIT; i++) ok &= dims(&a[i], 1, nv, -1);
+    for (int i = QB; i <= QNEXT; i++) ok &= dims(&a[i], 1, nv, -1);
+    for (Py_ssize_t i = 0; ok && i < k; i++) ok = Q(a[PARENT])[i] >= 0 && Q(a[PARENT])[i] < nj;
+    if (!need(ok, "QP2: shapes")) return -1;
+    self->k = k, self->nv = nv, self->nj = nj, self->w = w, self->pairs = pairs;
+    self->quadprog = NULL;
+    if (daqp != Py_None) {
+        unsigned long long solve_at, settings_at;
+        if (!PyArg_ParseTuple(daqp, "KK", &solve_at, &settings_at)) return -1;
+        if (solve_at && settings_at) {
+            self->quadprog = (daqp_quadprog_fn)(uintptr_t)solve_at;
+            ((daqp_settings_fn)(uintptr_t)settings_at)(&self->settings);
+            self->settings.primal_tol = primal_tol;
+        }
+    }
+    Py_ssize_t m_all = nv + pairs + w;
+    PyMem_Free(self->H);
+    PyMem_Free(self->sense);
+    self->H = PyMem_Calloc((size_t)(nv * nv + 2 * nv + m_all), sizeof(double));
+    self->sense = PyMem_Calloc((size_t)m_all, sizeof(int));
+    if (!self->H || !self->sense) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->f = self->H + nv * nv, self->x = self->f + nv, self->lam = self->x + nv;
+    for (Py_ssize_t i = 0; i < nv; i++) self->H[i * nv + i] = 1.0;
+    return 0;
+}
+
+static PyObject *qp2_inputs(PyObject *obj, PyObject *args)
+{
+    QP2 *self = (QP2 *)obj;
+    PyObject *o[2];
+    if (!PyArg_ParseTuple(args, "OO", &o[0], &o[1])) return NULL;
+    Array in[2] = {0};
+    int ok = get_arrays(o, in, "dd", (const char *[]){"q", "u_p"});
+    if (!ok) PyErr_Clear();
+    Py_ssize_t nv = self->nv;
+    ok = ok && dims(&in[0], 1, nv, -1) && dims(&in[1], 1, nv, -1) &&
+         finite_within(D(in[0]), D(in[1]), D(self->a[LIMIT]), nv);
+    if (ok) {
+        memcpy(D(self->a[QB]), D(in[0]), (size_t)nv * sizeof(double));
+        memcpy(D(self->a[UP]), D(in[1]), (size_t)nv * sizeof(double));
+    }
+    release(in, 2);
+    return PyBool_FromLong(ok);
+}
+
+/* P (k,3): edge point i at the placement of joint parents_i (12 doubles per joint: rotation
+ * columns, then translation) applied to offsets_i: R t + p in fused multiply-adds, in order,
+ * the rounding of the BLAS product `MobileArm.positions` computes the same points with (on
+ * FMA hardware: the same bits). */
+static void edge_points(const QP2 *self, double *P)
+{
+    const double *place = D(self->a[PLACE]), *offset = D(self->a[OFFSET]);
+    const int64_t *parent = Q(self->a[PARENT]);
+    for (Py_ssize_t i = 0; i < self->k; i++) {
+        const double *M = place + 12 * parent[i], *t = offset + 3 * i;
+        for (int c = 0; c < 3; c++)
+            P[3 * i + c] = fma(t[2], M[6 + c], fma(t[1], M[3 + c], t[0] * M[c])) + M[9 + c];
+    }
+}
+
+/* The smallest barrier b_j − r_i − a_j·p_i (NaN if one is NaN), nothing stored. */
+static double lowest_barrier(const double *P, const double *A, const double *b,
+                             const double *r, Py_ssize_t k, Py_ssize_t m)
+{
+    double low = INFINITY;
+    for (Py_ssize_t i = 0; i < k; i++)
+        for (Py_ssize_t j = 0; j < m; j++) {
+            const double *n = A + 3 * j, *p = P + 3 * i;
+            double h = b[j] - r[i] - (n[0] * p[0] + n[1] * p[1] + n[2] * p[2]);
+            if (h < low || isnan(h)) low = h;
+        }
+    return low;
+}
+
+static PyObject *qp2_solve(PyObject *obj, PyObject *args)
+{
+    QP2 *self = (QP2 *)obj;
+    PyObject *o[2];
+    if (!PyArg_ParseTuple(args, "OO", &o[0], &o[1])) return NULL;
+    qp2_release_set(self);
+    if (!get_arrays(o, self->set, "dd", (const char *[]){"A", "b"})) {
+        qp2_release_set(self);
+        return NULL;
+    }
+    Array *a = self->a;
+    Py_ssize_t k = self->k, nv = self->nv, w = self->w, m = self->set[1].n;
+    if (!need(m >= 1 && dims(&self->set[0], 2, m, 3) && dims(&self->set[1], 1, m, -1) &&
+                  k * m == self->pairs,
+              "QP2.solve: shapes")) {
+        qp2_release_set(self);
+        return NULL;
+    }
+    self->m = m;
+    self->stacked = (Stacked){0, -1, 0.0, 0.0};
+    self->joint = -1;
+    const double *A = D(self->set[0]), *b = D(self->set[1]), *q = D(a[QB]), *up = D(a[UP]);
+    double *P = D(a[PB]), *h = D(a[HB]), *lower = D(a[LOWER]), *upper = D(a[UPPER]);
+    double *rows = D(a[ROWS]), *u = D(a[UB]);
+    int64_t *flat = Q(a[FLAT]);
+    edge_points(self, P);
+    if (!(barrier_values(P, A, b, D(a[ERODED]), k, m, h) >= 0) &&
+        !(lowest_barrier(P, A, b, D(a[RADII]), k, m) >= 0))
+        return PyLong_FromLong(OUTSIDE);
+    self->joint = joint_bounds(q, D(a[GLO]), D(a[GHI]), self->joint_gamma, D(a[VMAX]),
+                               self->slack, nv, lower, upper);
+    if (self->joint >= 0) return PyLong_FromLong(JOINT);
+    Py_ssize_t n = candidate_pairs(h, D(a[REACH]), k, m, flat);
+    cbf_rows(P, D(a[JT]), A, flat, n, k, m, nv, D(a[CAND])); /* pairs < k·m by construction */
+    double yaw = self->yaw_index >= 0 ? q[self->yaw_index] : self->locked_yaw;
+    stack_rows(D(a[CAND]), flat, n, h, k, m, D(a[SUPPORT]), D(a[VMAX]), nv, rows, upper + nv,
+               D(a[WROWS]), D(a[WUP]), w, self->gamma, self->noise, cos(yaw), sin(yaw),
+               &self->stacked);
+    if (self->stacked.worst >= 0) return PyLong_FromLong(ROW);
+    Py_ssize_t r = self->stacked.kept + w;
+    int status = NOMINAL;
+    if (excess(rows, upper, lower, (double *)up, nv, r, 0) <= 0.0) {
+        memcpy(u, up, (size_t)nv * sizeof(double));
+    } else {
+        if (!self->quadprog) return PyLong_FromLong(CALLER_QP);
+        for (Py_ssize_t i = 0; i < nv; i++) self->f[i] = -up[i];
+        memset(self->sense, 0, (size_t)(nv + r) * sizeof(int));
+        DAQPProblem problem = {(int)nv, (int)(nv + r), (int)nv, self->H, self->f, rows, upper,
+                               lower, self->sense, NULL, 0, 0};
+        DAQPResult result = {self->x, self->lam, 0, 0, 0, 0, 0, 0, 0};
+        self->quadprog(&result, &problem, &self->settings);
+        if (result.exitflag != 1 ||
+            !(excess(rows, upper, lower, self->x, nv, r, 1) <= self->feasible_tol))
+            return PyLong_FromLong(CALLER_QP);
+        memcpy(u, self->x, (size_t)nv * sizeof(double));
+        status = FILTERED;
+    }
+    double *q_next = D(a[QNEXT]);
+    for (Py_ssize_t i = 0; i < nv; i++) q_next[i] = u[i] * self->dt + q[i];
+    return PyLong_FromLong(status);
+}
+
+static PyObject *qp2_post(PyObject *obj, PyObject *Py_UNUSED(ignored))
+{
+    QP2 *self = (QP2 *)obj;
+    Array *a = self->a;
+    if (!need(self->set[0].view.obj != NULL, "QP2.post: no solve before it")) return NULL;
+    Py_ssize_t k = self->k, nv = self->nv, kept = self->stacked.kept;
+    double *P_next = D(a[PNEXT]);
+    edge_points(self, P_next);
+    if (!(lowest_barrier(P_next, D(self->set[0]), D(self->set[1]), D(a[RADII]), k, self->m) >=
+          0))
+        Py_RETURN_NONE;
+    Py_ssize_t n = nv + 6 * k + kept * (nv + 2);
+    PyObject *record = PyByteArray_FromStringAndSize(NULL, n * (Py_ssize_t)sizeof(double));
+    if (!record) return NULL;
+    char *out = PyByteArray_AsString(record);
+    size_t at = 0;
+#define PUT(src, count, size)                                                                     \
+    do {                                                                                          \
+        memcpy(out + at, (src), (size_t)(count) * (size));                                        \
+        at += (size_t)(count) * (size);                                                           \
+    } while (0)
+    PUT(D(a[UB]), nv, sizeof(double));
+    PUT(D(a[PB]), 3 * k, sizeof(double));
+    PUT(P_next, 3 * k, sizeof(double));
+    PUT(D(a[ROWS]), kept * nv, sizeof(double));
+    PUT(D(a[UPPER]) + nv, kept, sizeof(double));
+    PUT(Q(a[FLAT]), kept, sizeof(int64_t));
+#undef PUT
+    return record;
+}
+
+static PyObject *qp2_info(PyObject *obj, PyObject *Py_UNUSED(ignored))
+{
+    QP2 *self = (QP2 *)obj;
+    Stacked s = self->stacked;
+    return Py_BuildValue("nnnddn", s.kept, s.kept + self->w, s.worst, s.worst_d, s.worst_reach,
+                         self->joint);
+}
+
+static PyMethodDef qp2_methods[] = {
+    {"inputs", qp2_inputs, METH_VARARGS, "Copy q and u_p if they are valid; whether they are."},
+    {"solve", qp2_solve, METH_VARARGS, "QP2 after FK at q, up to q_next; a status code."},
+    {"post", qp2_post, METH_NOARGS, "The check after FK at q_next: the record, or None."},
+    {"info", qp2_info, METH_NOARGS, "(kept, total, worst, worst_d, worst_reach, joint)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyType_Slot qp2_slots[] = {
+    {Py_tp_dealloc, qp2_dealloc},
+    {Py_tp_init, qp2_init},
+    {Py_tp_new, PyType_GenericNew},
+    {Py_tp_methods, qp2_methods},
+    {Py_tp_doc, "The safety filter's step for a polytope (see mobile_arm/safety/_kernels.c)."},
+    {0, NULL},
+};
+
+static PyType_Spec qp2_spec = {"mobile_arm.safety._kernels.QP2", sizeof(QP2), 0,
+                               Py_TPFLAGS_DEFAULT, qp2_slots};
+
 static PyMethodDef methods[] = {
     {"barriers", barriers, METH_VARARGS, "out[k, j] = b_j − r_k − a_j·p_k (polytope barriers)."},
     {"polytope_rows", polytope_rows, METH_VARARGS, "CBF rows a_j·J_lin + (p_k × a_j)·J_ang."},
@@ -562,4 +950,12 @@ static struct PyModuleDef module = {
     NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__kernels(void)
+{
+    PyObject *mod = PyModule_Create(&module), *type = NULL;
+    if (mod && (type = PyType_FromSpec(&qp2_spec)) && PyModule_AddObject(mod, "QP2", type) == 0)
+        return mod;
+    Py_XDECREF(type);
+    Py_XDECREF(mod);
+    return NULL;
+}

@@ -1,6 +1,8 @@
 """The safety filter's per-tick loops in C (see _kernels.c; `mobile_arm.safety.kernels` is the
 typed entry point, `mobile_arm.safety._numpy_kernels` the numpy fallback of the same rules)."""
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -20,3 +22,17 @@ def bounds(
 ) -> int: ...
 def inputs_ok(q: _F, u: _F, limit: _F, /) -> bool: ...
 def mvie(A: _F, E: _F, x: _F, tol: float, max_steps: int, /) -> int: ...
+
+class QP2:
+    def __init__(
+        self, placements: _F, Jt: _F, parents: _I, offsets: _F, eroded: _F, radii: _F,
+        reach: _F, support: _F, v_max: _F, g_lo: _F, g_hi: _F, limit: _F, W: _F, w_up: _F,
+        q: _F, u_p: _F, u: _F, q_next: _F, P: _F, P_next: _F, h: _F, cand: _F, flat: _I,
+        rows: _F, upper: _F, lower: _F, gamma: float, joint_gamma: float, slack: float,
+        noise: float, dt: float, yaw_index: int, locked_yaw: float, feasible_tol: float,
+        primal_tol: float, daqp: tuple[int, int] | None, /,
+    ) -> None: ...
+    def inputs(self, q: Any, u_p: Any, /) -> bool: ...
+    def solve(self, A: _F, b: _F, /) -> int: ...
+    def post(self) -> bytearray | None: ...
+    def info(self) -> tuple[int, int, int, float, float, int]: ...

@@ -9,6 +9,7 @@ other sums run in numpy's order, so their values may differ in the last bits.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -241,3 +242,129 @@ def _mvie(A: np.ndarray, tol: float, max_steps: int) -> tuple[np.ndarray, np.nda
         y += alpha * dy
         z += alpha * dz
     return np.linalg.inv(A.T @ (A * y[:, None])), x, steps
+
+
+NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP = range(6)  # QP2.solve's codes
+
+
+class QP2:
+    """The C kernels' `QP2` (its doc in `_kernels.c`): the filter's step for a polytope over
+    buffers held for its lifetime, in numpy. It never solves the QP itself: `solve` returns
+    CALLER_QP where the C kernels call daqp's C API (`daqp` is accepted and unused)."""
+
+    def __init__(
+        self, placements: _F, Jt: _F, parents: _I, offsets: _F, eroded: _F, radii: _F,
+        reach: _F, support: _F, v_max: _F, g_lo: _F, g_hi: _F, limit: _F, W: _F, w_up: _F,
+        q: _F, u_p: _F, u: _F, q_next: _F, P: _F, P_next: _F, h: _F, cand: _F, flat: _I,
+        rows: _F, upper: _F, lower: _F, gamma: float, joint_gamma: float, slack: float,
+        noise: float, dt: float, yaw_index: int, locked_yaw: float, feasible_tol: float,
+        primal_tol: float, daqp: tuple[int, int] | None, /,
+    ) -> None:
+        names = ("placements", "Jt", "parents", "offsets", "eroded", "radii", "reach", "support",
+                 "v_max", "g_lo", "g_hi", "limit", "W", "w_up", "q", "u_p", "u", "q_next", "P",
+                 "P_next", "h", "cand", "flat", "rows", "upper", "lower")
+        arrays = _arrays((placements, Jt, parents, offsets, eroded, radii, reach, support, v_max,
+                          g_lo, g_hi, limit, W, w_up, q, u_p, u, q_next, P, P_next, h, cand, flat,
+                          rows, upper, lower), "ddqddddddddddd" + "wwwwwwwwQwww", names)
+        (self._place, self._Jt, self._parents, self._offsets, self._eroded, self._radii,
+         self._reach, self._support, self._v_max, self._g_lo, self._g_hi, self._limit, self._W,
+         self._w_up, self._q, self._u_p, self._u, self._q_next, self._P, self._P_next, self._h,
+         self._cand, self._flat, self._rows, self._upper, self._lower) = arrays
+        k, nv, w, pairs = self._parents.size, self._v_max.size, self._w_up.size, self._flat.size
+        nj = self._place.size // 12
+        ok = (self._place.size == 12 * nj and _dims(self._Jt, 2, nv, 6)
+              and _dims(self._parents, 1, k) and _dims(self._offsets, 2, k, 3)
+              and _dims(self._support, 2, k, nv) and _dims(self._W, 2, 3, w * nv)
+              and _dims(self._cand, 2, pairs, nv) and _dims(self._rows, 2, pairs + w, nv)
+              and _dims(self._P, 2, k, 3) and _dims(self._P_next, 2, k, 3)
+              and self._h.size == pairs and self._upper.size == self._lower.size == nv + pairs + w
+              and nv >= 1 and k >= 1 and pairs % k == 0 and yaw_index < nv
+              and all(_dims(a, 1, k) for a in (self._eroded, self._radii, self._reach))
+              and all(_dims(a, 1, nv) for a in (self._v_max, self._g_lo, self._g_hi, self._limit,
+                                                self._q, self._u_p, self._u, self._q_next))
+              and bool(((self._parents >= 0) & (self._parents < nj)).all()))
+        _need(ok, "QP2: shapes")
+        self._k, self._nv, self._w, self._pairs = k, nv, w, pairs
+        self._gamma, self._joint_gamma, self._slack, self._noise = gamma, joint_gamma, slack, noise
+        self._dt, self._yaw_index, self._locked_yaw = dt, yaw_index, locked_yaw
+        self._m, self._info = 0, (0, 0, -1, 0.0, 0.0, -1)
+        # (k, 4 nj): row i holds (offsets_i, 1) in joint parents_i's four placement rows
+        self._lift = np.zeros((k, nj, 4))
+        self._lift[np.arange(k), self._parents] = np.column_stack((self._offsets, np.ones(k)))
+        self._lift = self._lift.reshape(k, -1)
+        self._set: tuple[np.ndarray, np.ndarray] | None = None
+
+    def inputs(self, q: Any, u_p: Any, /) -> bool:
+        """Copy q and u_p (float64 (nv,), finite, |u_p| ≤ limit) to the buffers; False (nothing
+        copied) for anything else."""
+        try:
+            q, u_p = _arrays((q, u_p), "dd", ("q", "u_p"))
+        except ValueError:
+            return False
+        nv = self._nv
+        if not (_dims(q, 1, nv) and _dims(u_p, 1, nv) and inputs_ok(q, u_p, self._limit)):
+            return False
+        self._q[:], self._u_p[:] = q, u_p
+        return True
+
+    def _edge_points(self, out: np.ndarray) -> None:
+        """The edge points as `MobileArm.positions` computes them: one BLAS product."""
+        np.dot(self._lift, self._place.reshape(-1, 3), out=out)
+
+    def solve(self, A: _F, b: _F, /) -> int:
+        """QP2 after FK at q: NOMINAL (u = u_p, q_next written), OUTSIDE, JOINT, ROW or
+        CALLER_QP (the buffers hold the stacked QP)."""
+        A, b = _arrays((A, b), "dd", ("A", "b"))
+        k, nv, m = self._k, self._nv, b.size
+        _need(m >= 1 and _dims(A, 2, m, 3) and _dims(b, 1, m) and k * m == self._pairs,
+              "QP2.solve: shapes")
+        self._set, self._m, self._info = (A, b), m, (0, 0, -1, 0.0, 0.0, -1)
+        P, h = self._P, self._h.reshape(k, m)
+        self._edge_points(P)
+        barriers(P, A, b, self._eroded, h)
+        if not np.minimum.reduce(h, None) >= 0:
+            h_r = np.empty_like(h)
+            barriers(P, A, b, self._radii, h_r)
+            if not np.minimum.reduce(h_r, None) >= 0:
+                return OUTSIDE
+        lb, ub = self._lower[:nv], self._upper[:nv]
+        joint = bounds(self._q, self._g_lo, self._g_hi, self._joint_gamma, self._v_max,
+                       self._slack, lb, ub)
+        if joint >= 0:
+            self._info = (0, 0, -1, 0.0, 0.0, joint)
+            return JOINT
+        n = candidates(h, self._reach, self._flat)
+        polytope_rows(P, self._Jt, A, self._flat[:n], self._cand[:n])
+        yaw = self._locked_yaw if self._yaw_index < 0 else float(self._q[self._yaw_index])
+        kept, r, worst, d, reach = stack(
+            self._cand[:n], self._flat, h, self._support, self._v_max, self._rows,
+            self._upper[nv:], self._W, self._w_up, gamma=self._gamma, noise=self._noise,
+            cos_yaw=math.cos(yaw), sin_yaw=math.sin(yaw))
+        self._info = (kept, r, worst, d, reach, -1)
+        if worst >= 0:
+            return ROW
+        if not violation(self._rows[:r], self._upper[: nv + r], self._lower[: nv + r],
+                         self._u_p, False) <= 0.0:  # NaN included
+            return CALLER_QP
+        self._u[:] = self._u_p
+        np.multiply(self._u, self._dt, out=self._q_next)
+        self._q_next += self._q
+        return NOMINAL
+
+    def post(self) -> bytearray | None:
+        """After FK at q_next: None if an edge point's barrier is negative (or NaN), else the
+        record [u, P, P_next, rows kept, their bounds (float64), their pairs (int64)]."""
+        _need(self._set is not None, "QP2.post: no solve before it")
+        A, b = self._set  # type: ignore[misc]
+        self._edge_points(self._P_next)
+        h = np.empty((self._k, self._m))
+        barriers(self._P_next, A, b, self._radii, h)
+        if not np.minimum.reduce(h, None) >= 0:
+            return None
+        kept = self._info[0]
+        parts = (self._u, self._P, self._P_next, self._rows[:kept], self._upper[self._nv :][:kept])
+        return bytearray(b"".join(p.tobytes() for p in parts) + self._flat[:kept].tobytes())
+
+    def info(self) -> tuple[int, int, int, float, float, int]:
+        """(kept, total, worst, worst_d, worst_reach, joint) of the last solve."""
+        return self._info

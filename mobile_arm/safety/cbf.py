@@ -37,9 +37,7 @@ constraint.
 from __future__ import annotations
 
 import enum
-import functools
 import math
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -47,8 +45,8 @@ import numpy as np
 from mobile_arm.config import Config
 from mobile_arm.model.mecanum import MecanumKinematics
 from mobile_arm.safety import kernels
-from mobile_arm.safety.qp import NO_BOUND, QP2Solver
-from mobile_arm.safety.safe_sets import SafeSet
+from mobile_arm.safety.qp import FEASIBLE_TOL, NO_BOUND, PRIMAL_TOL, QP2Solver, daqp_c_api
+from mobile_arm.safety.safe_sets import Polytope, SafeSet
 
 if TYPE_CHECKING:  # the filter takes a robot; its module (and Pinocchio, coal) is the caller's
     from mobile_arm.model.robot import MobileArm
@@ -95,20 +93,51 @@ class _Rows:
         return [(self.edge_names[k], int(j)) for k, j in zip(points, faces, strict=True)]
 
 
+class _Layout(NamedTuple):
+    """How a `QP2` record is laid out (`_kernels.c`): [u (nv,); P, P_next (k, 3); the kept rows
+    (n, nv); their bounds (n,)] as float64, then their pairs (n,) as int64, for a filter of nv
+    joints and k edge points of `radii` (k,), in a safe set of `n_faces` faces."""
+
+    nv: int
+    k: int
+    n_faces: int
+    edge_names: tuple[str, ...]
+    radii: np.ndarray
+
+
 class _Buffers:
     """Preallocated stacks for one number of faces, shared by the NOMINAL test and the solver,
     in daqp's layout: rows (n_rows, nv) = [barrier rows; wheel rows], upper (nv + n_rows,) =
     [ub; their bounds] and lower = [lb; −NO_BOUND], with views lb, ub, row_upper of the parts,
-    and the (point, face) pairs flat (k·m,) of the barrier rows."""
+    and the (point, face) pairs flat (k·m,) of the barrier rows. For a polytope, `qp2` (the
+    kernels' QP2) runs the step on them and on its own: q, u_p, u, q_next (nv,) and the edge
+    points P, P_next (k, 3) at q and q + u dt."""
 
-    __slots__ = ("flat", "lb", "lower", "row_upper", "rows", "ub", "upper")
+    __slots__ = ("P", "P_next", "flat", "layout", "lb", "lower", "q", "q_next", "qp2",
+                 "row_upper", "rows", "u", "u_p", "ub", "upper")
 
-    def __init__(self, nv: int, n_pairs: int, n_wheel: int) -> None:
+    def __init__(self, f: SafetyFilter, n_faces: int) -> None:
+        robot, nv = f.robot, f._nv
+        k = len(robot.edge_names)
+        n_pairs, n_wheel = k * n_faces, len(f._wheel_up)
         self.rows = np.zeros((n_pairs + n_wheel, nv))
         self.upper = np.empty(nv + n_pairs + n_wheel)
         self.lower = np.full(nv + n_pairs + n_wheel, -NO_BOUND)
         self.lb, self.ub, self.row_upper = self.lower[:nv], self.upper[:nv], self.upper[nv:]
         self.flat = np.empty(n_pairs, dtype=np.int64)
+        self.q, self.u_p, self.u, self.q_next = (np.zeros(nv) for _ in range(4))
+        self.P, self.P_next = np.zeros((k, 3)), np.zeros((k, 3))
+        self.layout = _Layout(nv, k, n_faces, robot.edge_names, robot.edge_radii)
+        yaw = robot.index("base_yaw") if "base_yaw" in robot.joint_names else -1
+        self.qp2 = kernels.QP2(
+            robot.placements, robot.jacobian_columns, robot.edge_parents, robot.edge_offsets,
+            f._eroded, robot.edge_radii, f._reach_h, f._support, f.v_max, f._g_lo, f._g_hi,
+            f._max_nominal, f._wheels, f._wheel_up, self.q, self.u_p, self.u, self.q_next,
+            self.P, self.P_next, np.zeros(n_pairs), np.zeros((n_pairs, nv)), self.flat,
+            self.rows, self.upper, self.lower, f.gamma, f.joint_gamma, f._joint_slack, ROW_NOISE,
+            f.dt, yaw, robot.locked_yaw, FEASIBLE_TOL, PRIMAL_TOL,
+            daqp_c_api() if f.solver.backend == "daqp" else None,
+        )
 
 
 class _Sets(NamedTuple):
@@ -121,7 +150,6 @@ class _Sets(NamedTuple):
     P_next: np.ndarray
 
 
-@dataclass
 class FilterResult:
     """One filter step: the command `u` (nv,), its `status`, and what it is based on.
 
@@ -130,31 +158,70 @@ class FilterResult:
     same at q + u dt (exact FK) for the solved command — for BRAKE_POSTCHECK those of the
     rejected command (u is 0), for the other brakes the values at q. `barriers` and
     `next_barriers` (k, m) are the per-face values. `solver` names the QP backend that answered
-    ("" when no QP was solved), `solver_note` any fallback it took.
+    ("" when no QP was solved), `solver_note` any fallback it took. `conflict` names what made
+    it brake, `n_rows` the barrier rows kept after pruning. A step on a polytope keeps one
+    record of the kernels (`QP2.post`) and builds u, the rows and the sets from it on access.
     """
 
-    u: np.ndarray
-    status: Status
-    conflict: str | None = None  # what made it brake, naming the constraint
-    n_rows: int = 0  # barrier rows kept after pruning
-    solver: str = ""
-    solver_note: str = ""
-    rows: _Rows | None = field(default=None, repr=False)
-    _sets: _Sets | None = field(default=None, repr=False)
+    __slots__ = ("_barriers", "_next_barriers", "_record", "_rows", "_sets", "_u", "conflict",
+                 "n_rows", "solver", "solver_note", "status")
+
+    def __init__(self, u: np.ndarray | None, status: Status, conflict: str | None = None,
+                 n_rows: int = 0, solver: str = "", solver_note: str = "",
+                 rows: _Rows | None = None, sets: _Sets | None = None,
+                 record: tuple[bytearray, _Layout, SafeSet] | None = None) -> None:
+        self._u, self.status, self.conflict, self.n_rows = u, status, conflict, n_rows
+        self.solver, self.solver_note, self._rows, self._sets = solver, solver_note, rows, sets
+        self._record = record
+        self._barriers: np.ndarray | None = None
+        self._next_barriers: np.ndarray | None = None
+
+    def __repr__(self) -> str:
+        return (f"FilterResult(u={self.u!r}, status={self.status}, conflict={self.conflict!r}, "
+                f"n_rows={self.n_rows}, solver={self.solver!r}, "
+                f"solver_note={self.solver_note!r})")
+
+    def _floats(self, start: int, count: int) -> np.ndarray:
+        """count float64 of the record from item `start` (a view)."""
+        assert self._record is not None
+        return np.frombuffer(self._record[0], count=count, offset=8 * start)
+
+    @property
+    def u(self) -> np.ndarray:
+        if self._u is None:
+            self._u = self._floats(0, self._given_record().nv)
+        return self._u
+
+    @property
+    def rows(self) -> _Rows | None:
+        """The barrier rows the solver saw (None for a brake)."""
+        if self._rows is None and self._record is not None:
+            layout, n = self._record[1], self.n_rows
+            start = layout.nv + 6 * layout.k
+            C = self._floats(start, n * layout.nv).reshape(n, layout.nv)
+            d = self._floats(start + n * layout.nv, n)
+            flat = np.frombuffer(self._record[0], dtype=np.int64, count=n,
+                                 offset=8 * (start + n * (layout.nv + 1)))
+            self._rows = _Rows(layout.edge_names, layout.n_faces, flat, C, d)
+        return self._rows
 
     @property
     def braking(self) -> bool:
         return self.status.braking
 
-    @functools.cached_property
+    @property
     def barriers(self) -> np.ndarray:
-        sets = self._given_sets()
-        return sets.safe_set.barrier_values(sets.P, sets.radii)
+        if self._barriers is None:
+            sets = self._given_sets()
+            self._barriers = sets.safe_set.barrier_values(sets.P, sets.radii)
+        return self._barriers
 
-    @functools.cached_property
+    @property
     def next_barriers(self) -> np.ndarray:
-        sets = self._given_sets()
-        return sets.safe_set.barrier_values(sets.P_next, sets.radii)
+        if self._next_barriers is None:
+            sets = self._given_sets()
+            self._next_barriers = sets.safe_set.barrier_values(sets.P_next, sets.radii)
+        return self._next_barriers
 
     @property
     def margins(self) -> np.ndarray:
@@ -166,7 +233,16 @@ class FilterResult:
         margins: np.ndarray = self.next_barriers.min(axis=1)
         return margins
 
+    def _given_record(self) -> _Layout:
+        assert self._record is not None, "a FilterResult has u or a record"
+        return self._record[1]
+
     def _given_sets(self) -> _Sets:
+        if self._sets is None and self._record is not None:
+            layout, k = self._record[1], self._record[1].k
+            P = self._floats(layout.nv, 3 * k).reshape(k, 3)
+            P_next = self._floats(layout.nv + 3 * k, 3 * k).reshape(k, 3)
+            self._sets = _Sets(self._record[2], layout.radii, P, P_next)
         if self._sets is None:
             raise ValueError("this FilterResult was made without its safe set and edge points")
         return self._sets
@@ -174,7 +250,8 @@ class FilterResult:
     @property
     def active(self) -> list[tuple[str, int]]:
         """(edge point, face) of the barrier rows that hold with equality at u."""
-        return [] if self.rows is None else self.rows.at_bound(self.u)
+        rows = self.rows
+        return [] if rows is None else rows.at_bound(self.u)
 
 
 class SafetyFilter:
@@ -211,7 +288,8 @@ class SafetyFilter:
         self._eroded = robot.edge_radii + self.margin
         self._support = np.ascontiguousarray(robot.support[:, 0])  # (k, nv)
         self._wheels, self._wheel_up = self._wheel_terms()
-        self._stacks: dict[int, _Buffers] = {}
+        self._stacks: dict[tuple[int, str], _Buffers] = {}
+        self._update_motion, self._update_positions = robot.update_motion, robot.update_positions
 
     def _wheel_terms(self) -> tuple[np.ndarray, np.ndarray]:
         """(3, 8·nv) the 8 unit rows ±W M(yaw) / ‖·‖ = (cos yaw, sin yaw, 1) @ terms, and (8,)
@@ -229,6 +307,8 @@ class SafetyFilter:
     # -- public ------------------------------------------------------------------------------
     def filter(self, q: np.ndarray, u_nominal: np.ndarray, safe_set: SafeSet) -> FilterResult:
         """Safe command for configuration q (nq,) and nominal command u_nominal (nv,)."""
+        if type(safe_set) is Polytope:
+            return self._polytope_step(q, u_nominal, safe_set)
         robot, nv = self.robot, self._nv
         q, u_p = self._check_input(q, u_nominal)
         radii = robot.edge_radii
@@ -253,25 +333,83 @@ class SafetyFilter:
         if kernels.violation(C, upper, lower, u_p, False) <= 0.0:
             u, status, solver, note = u_p.copy(), Status.NOMINAL, "", ""
         else:
-            sol = self.solver.project_stacked(u_p, C, upper, lower, nv)
-            solver, note = sol.solver, sol.note
-            if sol.status == "infeasible":
-                msg = self._conflict(kept.flat, kept.n_faces, C, upper[nv:], sol.x,
-                                     sol.violation)
-                return self._brake(Status.BRAKE_INFEASIBLE, sets, msg, solver, note)
-            if sol.status != "optimal":
-                msg = f"no backend solved QP2 with {r} rows: {note}"
-                return self._brake(Status.BRAKE_SOLVER, sets, msg, solver, note)
-            u, status = sol.x, Status.FILTERED
+            answer = self._project(u_p, buf, kept.flat, kept.n_faces, r, sets)
+            if isinstance(answer, FilterResult):
+                return answer
+            (u, solver, note), status = answer, Status.FILTERED
         q_next = u * self.dt
         q_next += q
         P_next = robot.positions(q_next)
         next_h = safe_set.barrier_values(P_next, radii)
         sets = _Sets(safe_set, radii, P, P_next)
         if not _min(next_h, None) >= 0:  # NaN-safe
-            msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
-            return self._brake(Status.BRAKE_POSTCHECK, sets, msg, solver, note)
+            return self._postcheck_brake(sets, next_h, u, solver, note)
         return FilterResult(u, status, None, len(kept.flat), solver, note, kept, sets)
+
+    def _polytope_step(self, q: np.ndarray, u_nominal: np.ndarray, poly: Polytope
+                       ) -> FilterResult:
+        """`filter` on a polytope: the kernels' QP2 runs the step between the two FK passes and
+        keeps the answer in one record; Python builds what the slow paths (a brake, a QP that
+        daqp's C API did not answer) need, the same as `filter`'s general path."""
+        buf = self._buffers(poly.n_faces)
+        step = buf.qp2
+        if not step.inputs(q, u_nominal):
+            step.inputs(*self._check_input(q, u_nominal))  # or ValueError
+        self._update_motion(buf.q)
+        code = step.solve(poly.A, poly.b)
+        solver = note = ""
+        if code == kernels.FILTERED:
+            solver = self.solver.backend  # daqp, through its C API
+        elif code != kernels.NOMINAL:
+            radii, P = self.robot.edge_radii, buf.P.copy()
+            sets = _Sets(poly, radii, P, P)
+            kept, r, worst, d, reach, joint = step.info()
+            if code == kernels.OUTSIDE:
+                h_r = poly.barrier_values(P, radii)
+                return self._brake(Status.BRAKE_OUTSIDE, sets, self._worst_face(h_r, "is outside"))
+            if code == kernels.JOINT:
+                return self._brake(Status.BRAKE_OUTSIDE, sets, self._joint_outside(buf.q, joint))
+            if code == kernels.ROW:
+                return self._brake(Status.BRAKE_INFEASIBLE, sets,
+                                   self._cannot_hold(worst, d, reach, poly.n_faces))
+            answer = self._project(buf.u_p, buf, buf.flat[:kept].copy(), poly.n_faces, r, sets)
+            if isinstance(answer, FilterResult):
+                return answer
+            u, solver, note = answer
+            buf.u[:] = u
+            np.multiply(buf.u, self.dt, out=buf.q_next)
+            buf.q_next += buf.q
+        self._update_positions(buf.q_next)
+        record = step.post()
+        if record is None:
+            P_next = buf.P_next.copy()
+            sets = _Sets(poly, self.robot.edge_radii, buf.P.copy(), P_next)
+            next_h = poly.barrier_values(P_next, sets.radii)
+            return self._postcheck_brake(sets, next_h, buf.u.copy(), solver, note)
+        layout = buf.layout
+        kept = (len(record) // 8 - layout.nv - 6 * layout.k) // (layout.nv + 2)
+        status = Status.NOMINAL if code == kernels.NOMINAL else Status.FILTERED
+        return FilterResult(None, status, None, kept, solver, note, record=(record, layout, poly))
+
+    def _project(self, u_p: np.ndarray, buf: _Buffers, flat: np.ndarray, n_faces: int, r: int,
+                 sets: _Sets) -> FilterResult | tuple[np.ndarray, str, str]:
+        """QP2 on the r rows stacked in buf, by the solver: (u, solver, note), or the brake."""
+        nv = self._nv
+        C, upper, lower = buf.rows[:r], buf.upper[: nv + r], buf.lower[: nv + r]
+        sol = self.solver.project_stacked(u_p, C, upper, lower, nv)
+        solver, note = sol.solver, sol.note
+        if sol.status == "infeasible":
+            msg = self._conflict(flat, n_faces, C, upper[nv:], sol.x, sol.violation)
+            return self._brake(Status.BRAKE_INFEASIBLE, sets, msg, solver, note)
+        if sol.status != "optimal":
+            msg = f"no backend solved QP2 with {r} rows: {note}"
+            return self._brake(Status.BRAKE_SOLVER, sets, msg, solver, note)
+        return sol.x, solver, note
+
+    def _postcheck_brake(self, sets: _Sets, next_h: np.ndarray, u: np.ndarray, solver: str,
+                         note: str) -> FilterResult:
+        msg = self._worst_face(next_h, f"would leave the set at q + u dt (u = {u})")
+        return self._brake(Status.BRAKE_POSTCHECK, sets, msg, solver, note)
 
     def _check_input(self, q: np.ndarray, u_nominal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q, u_p) as float arrays; ValueError on a wrong shape, a NaN/inf entry or a nominal
@@ -292,11 +430,12 @@ class SafetyFilter:
 
     # -- constraints ------------------------------------------------------------------------
     def _buffers(self, n_faces: int) -> _Buffers:
-        """The stacked row and bound buffers for safe sets of `n_faces` faces (made once)."""
-        buf = self._stacks.get(n_faces)
+        """The stacked row and bound buffers for safe sets of `n_faces` faces (made once per
+        kernel implementation)."""
+        key = (n_faces, kernels.IMPLEMENTATION)  # QP2 is one implementation's
+        buf = self._stacks.get(key)
         if buf is None:
-            k, nv = len(self.robot.edge_names), self._nv
-            buf = self._stacks[n_faces] = _Buffers(nv, k * n_faces, len(self._wheel_up))
+            buf = self._stacks[key] = _Buffers(self, n_faces)
         return buf
 
     def _rows(
@@ -322,16 +461,20 @@ class SafetyFilter:
             sin_yaw=math.sin(yaw),
         )
         if worst >= 0:
-            name = self._row_name(worst, m)
-            if reach <= ROW_NOISE:
-                return name + NO_JOINT_MOVES_IT
-            return (
-                f"{name} is within the margin and must move back at {-d:.3g} m/s, faster "
-                f"than the velocity limits allow ({reach:.3g} m/s)"
-            )
+            return self._cannot_hold(worst, d, reach, m)
         rows = _Rows(self.robot.edge_names, m, buf.flat[:kept].copy(), buf.rows[:kept].copy(),
                      buf.row_upper[:kept].copy())
         return rows, r
+
+    def _cannot_hold(self, worst: int, d: float, reach: float, n_faces: int) -> str:
+        """The message of the row of pair `worst` that needs d (m/s) beyond its reach."""
+        name = self._row_name(worst, n_faces)
+        if reach <= ROW_NOISE:
+            return name + NO_JOINT_MOVES_IT
+        return (
+            f"{name} is within the margin and must move back at {-d:.3g} m/s, faster "
+            f"than the velocity limits allow ({reach:.3g} m/s)"
+        )
 
     def _joint_outside(self, q: np.ndarray, i: int) -> str:
         return (

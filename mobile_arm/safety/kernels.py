@@ -23,6 +23,7 @@ _CHOICES = {"": None, "auto": None, "c": "C", "numpy": "numpy"}
 
 if TYPE_CHECKING:  # bound by `use` below; typed by the fallback's signatures (= _kernels.pyi)
     from mobile_arm.safety._numpy_kernels import (
+        QP2,
         barriers,
         bounds,
         candidates,
@@ -33,6 +34,8 @@ if TYPE_CHECKING:  # bound by `use` below; typed by the fallback's signatures (=
         violation,
     )
 IMPLEMENTATION = ""
+#: `QP2.solve`'s codes (the same in both implementations).
+NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP = range(6)
 
 
 def module(name: str) -> ModuleType:
@@ -64,12 +67,12 @@ def available() -> tuple[str, ...]:
 def use(name: str) -> None:
     """Route every kernel call through implementation `name` ("C" or "numpy"), from the next
     call on (for benchmarks and tests; not while a filter runs in another thread)."""
-    global barriers, polytope_rows, candidates, stack, violation, bounds, inputs_ok, mvie
+    global barriers, polytope_rows, candidates, stack, violation, bounds, inputs_ok, mvie, QP2
     global IMPLEMENTATION
     impl = module(name)
     barriers, polytope_rows, candidates = impl.barriers, impl.polytope_rows, impl.candidates
     stack, violation, bounds, inputs_ok = impl.stack, impl.violation, impl.bounds, impl.inputs_ok
-    mvie = impl.mvie
+    mvie, QP2 = impl.mvie, impl.QP2  # type: ignore[misc]  # a class, rebound
     IMPLEMENTATION = name
 
 
@@ -92,6 +95,7 @@ def requested(value: str | None = None) -> str:
 use(requested())
 
 __all__ = [
-    "ENV", "IMPLEMENTATION", "IMPLEMENTATIONS", "available", "barriers", "bounds", "candidates",
-    "inputs_ok", "module", "mvie", "polytope_rows", "requested", "stack", "use", "violation",
+    "CALLER_QP", "ENV", "FILTERED", "IMPLEMENTATION", "IMPLEMENTATIONS", "JOINT", "NOMINAL",
+    "OUTSIDE", "QP2", "ROW", "available", "barriers", "bounds", "candidates", "inputs_ok",
+    "module", "mvie", "polytope_rows", "requested", "stack", "use", "violation",
 ]

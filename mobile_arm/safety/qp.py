@@ -19,7 +19,9 @@ measures both against quadprog on the filter's own QPs.
 
 from __future__ import annotations
 
+import ctypes
 import functools
+from importlib import metadata
 from typing import NamedTuple
 
 import daqp
@@ -39,6 +41,7 @@ DUAL_TOL = 1e-9  # accepted negative multiplier in the polished KKT point
 PROXQP_EPS = 1e-9  # ProxQP's absolute tolerance before the polish
 ACTIVE_Z = 1e-7  # a ProxQP multiplier above this marks its row or bound active
 POLISH_STEPS = 3  # active-set repairs the polish may make, per row and bound
+DAQP_C_ABI = "0.11."  # the daqp releases whose C structs _kernels.c mirrors (types.h, api.h)
 
 
 def solve_qp(
@@ -212,6 +215,23 @@ def _kkt(target: np.ndarray, C: np.ndarray, d: np.ndarray, lb: np.ndarray, ub: n
 
 
 _SOLVE = {"daqp": _daqp, "proxqp": _proxqp}
+
+
+@functools.cache
+def daqp_c_api() -> tuple[int, int] | None:
+    """The addresses of `daqp_quadprog` and `daqp_default_settings` in daqp's extension module,
+    for the C kernels' QP2 to call `_daqp`'s solve without Python objects in between; None for
+    a daqp release whose C structs are not the ones `_kernels.c` mirrors (DAQP_C_ABI), or a
+    build without the symbols (the QP then goes through daqp's Python API)."""
+    try:
+        if not metadata.version("daqp").startswith(DAQP_C_ABI):
+            return None
+        lib = ctypes.CDLL(daqp.__file__)  # the loaded module: dlopen returns its handle
+        solve, settings = (ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+                           for name in ("daqp_quadprog", "daqp_default_settings"))
+    except (metadata.PackageNotFoundError, OSError, AttributeError):
+        return None
+    return (solve, settings) if solve and settings else None
 
 
 def solve_lp(

@@ -249,15 +249,26 @@ def test_bad_buffers_are_refused_not_read_past(K: ModuleType) -> None:
 
 # -- the choice of implementation ---------------------------------------------------------------
 def _signatures(tree: ast.Module) -> dict[str, str]:
-    return {f.name: ast.unparse(f.args) + " -> " + ast.unparse(f.returns)  # type: ignore[arg-type]
-            for f in tree.body if isinstance(f, ast.FunctionDef) and not f.name.startswith("_")}
+    """Public functions and classes (their __init__ and public methods, as Class.method)."""
+    def signature(f: ast.FunctionDef) -> str:
+        return ast.unparse(f.args) + " -> " + ast.unparse(f.returns)  # type: ignore[arg-type]
+
+    out = {}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and not node.name.startswith("_"):
+            out[node.name] = signature(node)
+        elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+            out |= {f"{node.name}.{f.name}": signature(f) for f in node.body
+                    if isinstance(f, ast.FunctionDef)
+                    and (f.name == "__init__" or not f.name.startswith("_"))}
+    return out
 
 
 def test_the_fallback_has_the_stubs_signatures() -> None:
     stub = _signatures(ast.parse((ROOT / "mobile_arm/safety/_kernels.pyi").read_text()))
     fallback = _signatures(ast.parse(inspect.getsource(_numpy_kernels)))
     assert stub == fallback
-    assert set(stub) == {name for name in vars(kernels) if callable(getattr(kernels, name))
+    assert {name.split(".")[0] for name in stub} == {name for name in vars(kernels) if callable(getattr(kernels, name))
                          and getattr(kernels, name).__module__ in (
                              "mobile_arm.safety._numpy_kernels", "mobile_arm.safety._kernels")}
 

@@ -44,7 +44,7 @@ import quadprog
 
 from mobile_arm.config import Config
 from mobile_arm.model.robot import MobileArm
-from mobile_arm.safety import kernels, qp
+from mobile_arm.safety import cbf, kernels, qp
 from mobile_arm.safety.cbf import SafetyFilter, Status
 from mobile_arm.safety.qp import NO_BOUND, QP2Solver
 from mobile_arm.safety.safe_sets import Polytope
@@ -166,8 +166,10 @@ def test_filter_does_not_return_a_clipped_nan_answer(robot: MobileArm,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """A backend fault (one NaN coordinate reported as optimal) must hand the QP to the other
     backend: the filter's command stays the optimum. Clipped, the NaN joint ran at its velocity
-    bound (|Δu| up to 1.45 rad/s), as FILTERED."""
+    bound (|Δu| up to 1.45 rad/s), as FILTERED. (The fault is injected into daqp's Python
+    route: without daqp's C API the polytope step hands every QP to it.)"""
     rng = np.random.default_rng(11)
+    monkeypatch.setattr(cbf, "daqp_c_api", lambda: None)
     f = SafetyFilter(robot, config=WIDE)
     real = qp._SOLVE["daqp"]
     checked = 0
