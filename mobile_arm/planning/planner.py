@@ -52,6 +52,7 @@ from mobile_arm.model.robot import MobileArm
 from mobile_arm.planning.regions import Region, iris
 from mobile_arm.safety.qp import NO_BOUND, OPTIMAL, least_violation, solve_qp
 from mobile_arm.safety.safe_sets import Polytope
+from mobile_arm.text import plural
 
 FLOOR_DEPTH = 0.1  # m: regions reach this far below z = 0 (the floor carries the base)
 LIFT_Z = 1.0  # m: a planar (rod) region is lifted to a prism over |z| ≤ this
@@ -813,7 +814,7 @@ class ReachAvoidPlanner:
         if self.goal.contains(q[self.body.xy]):
             what = "base" if self.body.heading is None else "midpoint"
             return self._end("reached", f"{what} at {np.round(q[self.body.xy], 3).tolist()} is "
-                             f"inside the goal region after {len(regions)} regions", S)
+                             f"inside the goal region after {plural(len(regions), 'region')}", S)
         last = len(regions) - 1 if self._limit is None else self._limit
         while (self.index < last
                and self._holds(regions[self.index + 1].safe_set, P, self.cfg.switch_margin)):
@@ -884,7 +885,7 @@ class ReachAvoidPlanner:
         if self.replans >= self.cfg.max_replans:
             return self._end("stalled", f"no progress toward the waypoints of region "
                              f"{self.index} for {self.cfg.stall_time:g} s ({gap:.3f} m away) "
-                             f"after {self.replans} replans",
+                             f"after {plural(self.replans, 'replan')}",
                              self.corridor.regions[self.index].safe_set)
         self.replans += 1
         if self.deferred:  # the caller rebuilds off its control thread (`replan`)
