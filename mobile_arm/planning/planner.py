@@ -59,6 +59,8 @@ LIFT_Z = 1.0  # m: a planar (rod) region is lifted to a prism over |z| ≤ this
 GRID_NODES = 90  # at most this many grid steps across the workspace (the step grows beyond)
 FINE_STEP = 0.015  # m, the refined travel-path grid (when the coarse one finds no path)
 FINE_NODES = 60_000  # at most this many nodes (x, y, heading) on the refined grid
+TURN_STEPS = 16  # a quarter turn of the base on the refined grid is checked in this many steps
+TURN_EVERY = 3  # the base may turn at every this many-th node of the refined grid (x and y)
 LOOK_TOLERANCE = 0.05  # rad: a frontier look turns the base when J1 leaves more than this
 # rad: a frontier look's camera bearings, in turn, from the goal's (the camera's field of view
 # is ±35°: the robot's footprint at the goal spans more)
@@ -236,21 +238,25 @@ def travel_path(
     fine = max(FINE_STEP, math.sqrt(float(np.prod(span)) * turns / FINE_NODES))
     steps = [(coarse, False)] + ([(fine, True)] if refine and fine <= coarse / 2 else [])
     postures = _postures(robot, q) if refine else [q]
+    turns = len(steps) > 1 and body.heading is None and "base_yaw" in robot.joint_names
     first = None
-    for posture in postures:
-        parts = body.parts(posture)
-        for step, tight in steps:
-            path = _grid_path(body, posture, parts, goal, tuple(obstacles), tuple(unknown),
-                              lower, upper, cfg, step, tight)
-            if path.ok:
-                path.configurations[0] = q
-                return path
-            first = path if first is None or (tight and posture is q) else first
+    for turning in (False, True) if turns else (False,):
+        for posture in postures:
+            parts = body.parts(posture)
+            for step, tight in steps[1:] if turning else steps:
+                path = _grid_path(body, posture, parts, goal, tuple(obstacles), tuple(unknown),
+                                  lower, upper, cfg, step, tight, turning)
+                if path.ok:
+                    path.configurations[0] = q
+                    return path
+                first = path if first is None or (tight and posture is q and not turning) \
+                    else first
     assert first is not None
     if len(steps) == 1 and len(postures) == 1:
         return first
     also = [f"none on the {coarse:.3g} m grid with the regions' full clearance either"]
     also += ["nor with the arm folded (its joints at 0)"] if len(postures) > 1 else []
+    also += ["nor turning the base by quarter turns"] if turns else []
     refined = " (the refined grid keeps [planner] waypoint_margin and half a step's sweep; "
     return TravelPath(False, first.reason + (refined if len(steps) > 1 else " (")
                       + ", ".join(also) + ")")
@@ -268,17 +274,23 @@ def _postures(robot: MobileArm, q: np.ndarray) -> list[np.ndarray]:
 def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
                obstacles: tuple[Box, ...],
                unknown: tuple[Box, ...], lower: np.ndarray, upper: np.ndarray,
-               cfg: PlannerConfig, step: float, tight: bool) -> TravelPath:
+               cfg: PlannerConfig, step: float, tight: bool,
+               turning: bool = False) -> TravelPath:
     """`travel_path` on one grid of `step` (m): keeping the regions' radius plus the sweep
     beyond the robot's bounding boxes in the plane and in height, tilted boxes by their
     bounding boxes; or, `tight`, `waypoint_margin` plus the sweep in the plane and
-    `waypoint_margin` in height, tilted boxes exactly."""
+    `waypoint_margin` in height, tilted boxes exactly. `turning` (the mobile arm's base yaw):
+    the base's heading is the start's or a quarter, half or three-quarter turn from it, and
+    it turns in place (checked in `TURN_STEPS` steps per quarter turn) at every
+    `TURN_EVERY`-th node where the turn's sweep is clear."""
     robot = body.robot
     center, half, _, _ = _bounds(parts)
     axes = [_axis(q[i], lower[k], upper[k], step) for k, i in enumerate(body.xy)]
     reach = float(np.linalg.norm(np.abs(center) + half))  # farthest point of the box from xy
     sweep = step * math.sqrt(2.0)
-    if body.heading is None:
+    if turning:  # quarter turns of the base, each a layer of the grid
+        axes.append(body.yaw(q) + np.arange(4) * math.pi / 2)
+    elif body.heading is None:
         axes.append(np.array([body.yaw(q)]))  # one heading: the base keeps its yaw
     else:
         j = body.heading
@@ -294,6 +306,18 @@ def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
     room = cfg.margin + (0.0 if body.heading is None else reach * cfg.heading_step / 2)
     sat = _Clearance(axes, center, half, parts, room, lower, upper, exact=tight)
     free = sat.free(obstacles + unknown, clearance, height)
+    turn = None
+    if turning:  # turn[i, j, l]: the base turns from layer l to l + 1 (mod 4) at node i, j
+        dtheta = math.pi / 2 / TURN_STEPS
+        headings = body.yaw(q) + np.arange(4 * TURN_STEPS) * dtheta
+        sub = [axes[0][::TURN_EVERY], axes[1][::TURN_EVERY], headings]
+        turning_free = _Clearance(sub, center, half, parts, cfg.margin + reach * dtheta / 2,
+                                  lower, upper, exact=True).free(
+            obstacles + unknown, least + reach * dtheta / 2, height)
+        quarter = np.roll(turning_free, -TURN_STEPS, axis=2)[..., :: TURN_STEPS]  # ends
+        spans = turning_free.reshape(*turning_free.shape[:2], 4, TURN_STEPS).all(axis=-1)
+        turn = np.zeros(free.shape, dtype=bool)
+        turn[::TURN_EVERY, ::TURN_EVERY] = spans & quarter
     here = [q[i] for i in body.xy] + [body.yaw(q)]
     start = tuple(int(np.argmin(np.abs(a - x))) for a, x in zip(axes, here, strict=True))
     cramped = "" if free[start] else (
@@ -304,7 +328,7 @@ def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
         tight_free = sat.free(obstacles + unknown, least, min(least, height))
         near = np.zeros_like(free)
         near[start] = True
-        free |= _shifted_or(near) & tight_free
+        free |= _shifted_or(near, 2) & tight_free
         free[start] = True
     xy = np.stack(np.meshgrid(axes[0], axes[1], indexing="ij"), axis=-1)
     in_goal = _in_goal(goal, xy, cfg.goal_margin)[..., None]
@@ -317,12 +341,12 @@ def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
                           f"{step:.3g} m grid in it keeps the robot (in its travel posture) "
                           f"{clearance:.3f} m beyond its bounding box clear of every obstacle and "
                           f"{room:.3f} m inside the workspace")
-    dist = _wavefront(free, goal_nodes)
+    dist = _wavefront(free, goal_nodes, turn)
     frontier = False
     if not np.isfinite(dist[start]) and unknown:
         seen = sat.free(obstacles, clearance, height)
-        hope = _wavefront(seen | free, (seen | free) & in_goal)
-        reach_ = np.isfinite(_wavefront(free, _at(free.shape, start)))
+        hope = _wavefront(seen | free, (seen | free) & in_goal, turn)
+        reach_ = np.isfinite(_wavefront(free, _at(free.shape, start), turn))
         if np.isfinite(hope[reach_]).any():
             nearest = np.where(reach_, hope, np.inf)
             end = np.unravel_index(int(np.argmin(nearest)), free.shape)
@@ -331,16 +355,18 @@ def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
             if crow[end] >= crow[start]:  # the hoped-for way leads away: as the crow flies
                 end = np.unravel_index(int(np.argmin(np.where(reach_, crow, np.inf))),
                                        free.shape)
-            dist, frontier = _wavefront(free, _at(free.shape, end)), True
+            dist, frontier = _wavefront(free, _at(free.shape, end), turn), True
     if not np.isfinite(dist[start]):
         return TravelPath(False, "no collision-free path for the robot (in its travel posture) "
                           f"from the start to the goal region on the {step:.3g} m grid keeping "
                           f"{clearance:.3f} m beyond its bounding box from every obstacle"
                           + cramped)
-    nodes = np.array(_descend(dist, start))
+    nodes = np.array(_descend(dist, start, turn))
     Q = np.repeat(q[None], len(nodes), axis=0)
     for a, i, column in zip(axes, body.guide, nodes.T, strict=False):
         Q[:, i] = a[column]
+    if turning:
+        Q = _turned(Q, nodes[:, 2], robot.index("base_yaw"), body.yaw(q))
     Q[0] = q
     why = ("the goal region lies beyond space not observed free: to the nearest observed-free "
            "approach" if frontier else "")
@@ -469,10 +495,28 @@ class _Clearance:
         return np.any(gap > reach, axis=-1)
 
 
-def _shifted_or(mask: np.ndarray) -> np.ndarray:
-    """mask dilated by one grid step in every direction (diagonals included), no wrap."""
+def _turned(Q: np.ndarray, layers: np.ndarray, yaw: int, yaw0: float) -> np.ndarray:
+    """Path Q (T, nq) with the base yaw (joint `yaw`) of each pose's quarter-turn layer (T,)
+    from `yaw0`, unwrapped, and `TURN_STEPS` poses turning in place at each change of layer."""
+    rows, heading = [Q[0]], yaw0
+    for k in range(1, len(Q)):
+        turn = int((layers[k] - layers[k - 1] + 1) % 4) - 1  # -1, 0 or +1 quarter turn
+        for i in range(1, TURN_STEPS if turn else 1):
+            row = Q[k - 1].copy()
+            row[yaw] = heading + turn * i * math.pi / 2 / TURN_STEPS
+            rows.append(row)
+        heading += turn * math.pi / 2
+        row = Q[k].copy()
+        row[yaw] = heading
+        rows.append(row)
+    return np.array(rows)
+
+
+def _shifted_or(mask: np.ndarray, axes: int | None = None) -> np.ndarray:
+    """mask dilated by one grid step in every direction (diagonals included) of its first
+    `axes` axes (all by default), no wrap."""
     out = mask.copy()
-    for axis in range(mask.ndim):
+    for axis in range(mask.ndim if axes is None else axes):
         grown = out.copy()
         lead = [slice(None)] * mask.ndim
         trail = [slice(None)] * mask.ndim
@@ -483,27 +527,39 @@ def _shifted_or(mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def _wavefront(free: np.ndarray, goal: np.ndarray) -> np.ndarray:
+def _wavefront(free: np.ndarray, goal: np.ndarray, turn: np.ndarray | None = None
+               ) -> np.ndarray:
     """Grid steps from each free node to the nearest goal node through free nodes (inf if
-    none); neighbours include diagonals."""
+    none); neighbours include diagonals. With `turn` (bool, free's shape (nx, ny, L)), the
+    last axis is a ring of layers: a node's neighbours are those of its layer in x, y, and
+    the next layer's (previous layer's) node where `turn` (the previous layer's `turn`)."""
     dist = np.full(free.shape, np.inf)
     frontier = goal & free
     reached = frontier.copy()
     level = 0
     while frontier.any():
         dist[frontier] = level
-        grown = _shifted_or(frontier) & free & ~reached
+        if turn is None:
+            grown = _shifted_or(frontier)
+        else:
+            grown = (_shifted_or(frontier, 2) | np.roll(frontier & turn, 1, axis=2)
+                     | (np.roll(frontier, -1, axis=2) & turn))
+        grown &= free & ~reached
         reached |= grown
         frontier = grown
         level += 1
     return dist
 
 
-def _descend(dist: np.ndarray, start: tuple[int, ...]) -> list[tuple[int, ...]]:
-    """Nodes from `start` to a goal node, each a neighbour one step nearer; keeps heading and
-    direction when it can (straight moves first, then the previous move)."""
+def _descend(dist: np.ndarray, start: tuple[int, ...], turn: np.ndarray | None = None
+             ) -> list[tuple[int, ...]]:
+    """Nodes from `start` to a goal node, each a neighbour one step nearer (`turn`: see
+    `_wavefront`); keeps heading and direction when it can (straight moves first, then the
+    previous move)."""
     shape = np.array(dist.shape)
     moves = np.array(np.meshgrid(*[[-1, 0, 1]] * dist.ndim, indexing="ij")).reshape(dist.ndim, -1).T
+    if turn is not None:  # moves in x, y within a layer, or to a neighbouring layer in place
+        moves = moves[(moves[:, 2] == 0) | np.all(moves[:, :2] == 0, axis=1)]
     moves = moves[np.any(moves != 0, axis=1)]
     moves = moves[np.argsort(np.abs(moves).sum(axis=1), kind="stable")]
     node, last = np.array(start), None
@@ -512,6 +568,10 @@ def _descend(dist: np.ndarray, start: tuple[int, ...]) -> list[tuple[int, ...]]:
         order = moves if last is None else np.vstack([last[None], moves])
         for m in order:
             nxt = node + m
+            if turn is not None:
+                nxt[2] %= shape[2]
+                if m[2] and not turn[tuple(node if m[2] > 0 else nxt)]:
+                    continue
             inside = np.all(nxt >= 0) and np.all(nxt < shape)
             if inside and dist[tuple(nxt)] == dist[tuple(node)] - 1:
                 node, last = nxt, m

@@ -1,9 +1,9 @@
 """Hard rooms written in the scene format (tests/planning/rooms/*.toml): doors 1.2x and 1.25x
-the base's width off the start's grid (one with the arm reaching sideways, which must fold),
-an S-shaped detour, a table to pass under, a tilted beam above the arm, staggered pillars, a
-4 x 4 cm goal region. Each comes with a witness path checked by coal (the room is provably
-feasible); the simulation must reach every one with no true collision (coal on every sample
-of its trajectory)."""
+the base's width off the start's grid (one with the arm reaching sideways, which must fold;
+one beside the robot, which must turn), an S-shaped detour, a table to pass under, a tilted
+beam above the arm, staggered pillars, a 4 x 4 cm goal region. Each comes with a witness path
+checked by coal (the room is provably feasible); the simulation must reach every one with no
+true collision (coal on every sample of its trajectory)."""
 
 from __future__ import annotations
 
@@ -21,13 +21,15 @@ from mobile_arm.sim.kinematic import simulate
 
 ROOMS = Path(__file__).parent / "rooms"
 WITNESS_CLEARANCE = 0.02  # m: every witness keeps this much (coal) from every obstacle
-#: Witness waypoints per room: base x, y (yaw as at the start), then J1, J2, ... if they move
-#: (else as at the start).
+#: Witness waypoints per room: base x, y, then the base yaw, J1, J2, ... if they move (else
+#: as at the start).
 WITNESSES = {
     "door_048": [(0, 0), (0.9, 0.037), (2.45, 0.037)],
     "door_050": [(0, 0), (0.9, 0.037), (2.45, 0.037)],
-    "arm_sideways": [(0, 0, 1.5708, 0.9, -0.5), (0, 0, 0, 0, 0), (0.9, 0.037, 0, 0, 0),
-                     (2.45, 0.037, 0, 0, 0)],
+    "arm_sideways": [(0, 0, 0, 1.5708, 0.9, -0.5), (0, 0, 0, 0, 0, 0), (0.9, 0.037, 0, 0, 0, 0),
+                     (2.45, 0.037, 0, 0, 0, 0)],
+    "turn_door": [(0, 0, 0), (0, 0, np.pi / 2), (0.037, 0.5, np.pi / 2),
+                  (0.037, 2.25, np.pi / 2)],
     "detour": [(0, 0), (0.5, 1.11), (1.42, 1.11), (1.42, -0.91), (2.6, -0.91), (3.05, 0)],
     "under_table": [(0, 0), (2.55, 0)],
     "beam": [(0, 0), (2.45, 0)],
@@ -44,12 +46,12 @@ def witness(scene: Scene, step: float = 0.005, turn: float = 0.01) -> np.ndarray
     for w in WITNESSES[scene.name]:
         q = scene.start_q.copy()
         q[:2] = w[:2]
-        q[3:3 + len(w) - 2] = w[2:]
+        q[2:len(w)] = w[2:]
         poses.append(q)
     rows = []
     for a, b in itertools.pairwise(poses):
         n = max(1, int(np.ceil(max(np.linalg.norm(b[:2] - a[:2]) / step,
-                                   np.abs(b[3:] - a[3:]).max() / turn))))
+                                   np.abs(b[2:] - a[2:]).max() / turn))))
         rows += [a + (b - a) * t for t in np.linspace(0.0, 1.0, n, endpoint=False)]
     return np.vstack([*rows, poses[-1]])
 
@@ -85,11 +87,13 @@ def test_room_has_a_witness_and_is_reached_without_collision(name: str, arm: Mob
     assert result.outcome == "reached", result.reason
     if name == "arm_sideways":  # the arm folded (the 0.52 m it reached across cannot pass)
         np.testing.assert_allclose(result.q_final[3:6], 0.0, atol=0.1)
+    if name == "turn_door":  # the base turned a quarter turn (0.57 m long, 0.40 m wide)
+        assert abs(abs(result.q_final[2]) - np.pi / 2) < 0.15
     assert result.collisions == 0
     assert coal_clearance(arm, scene, result.trajectory).min() >= 0.0
 
 
-@pytest.mark.parametrize("name", ["door_048", "under_table", "beam", "goal_small"])
+@pytest.mark.parametrize("name", ["door_048", "under_table", "beam", "goal_small", "turn_door"])
 def test_refined_path_keeps_the_waypoint_margin(name: str, arm: MobileArm) -> None:
     """The coarse grid alone (what random rooms are drawn with) finds none of these; the
     refined grid does, every pose `waypoint_margin` clear of every obstacle (coal)."""
@@ -103,6 +107,10 @@ def test_refined_path_keeps_the_waypoint_margin(name: str, arm: MobileArm) -> No
     Q = path.configurations
     assert goal.contains(Q[-1, :2])
     assert np.abs(np.diff(Q[:, :2], axis=0)).max() < 0.02
+    turns = np.abs(np.diff(Q[:, 2]))
+    assert turns.max() <= np.pi / 32 + 1e-9  # a quarter turn in 16 steps, in place
+    assert np.all(np.abs(np.diff(Q[:, :2], axis=0))[turns > 0] == 0)
+    assert (abs(Q[-1, 2]) > 1.5) == (name == "turn_door")
     assert coal_clearance(arm, scene, Q).min() >= PlannerConfig().waypoint_margin
 
 
