@@ -5,6 +5,8 @@
                                                        # synthetic camera, the real daemon
     mobile-arm run --sim --record run.rrd              # one Rerun recording of the run
     mobile-arm run --sim --json --trajectory true.csv  # one summary object; the true state
+    mobile-arm run --sim --clock virtual [--map truth] # in process on a virtual clock: as
+                                                       # fast as the CPU allows, repeatable
 
 JSON lines on stdout (one per event: every state transition, safe stops, the summary), a
 one-screen summary on stderr; with --json the event lines go to stderr and stdout is one
@@ -28,7 +30,8 @@ DESCRIPTION = (
     "The onboard daemon: camera, obstacle map, planner, safety filter and drivers at the "
     "filter's rate. On the robot it uses the configured serial ports and camera; with --sim "
     "both firmware simulators run on pseudo-terminals and a synthetic camera renders the "
-    "scene, and the real daemon drives them through pyserial. JSON lines on stdout, a "
+    "scene, and the real daemon drives them through pyserial (--clock virtual: the same "
+    "daemon in process on a virtual clock, as fast as the CPU allows). JSON lines on stdout, a "
     "summary on stderr (--json: one summary object on stdout, the event lines on stderr). "
     "With --sim the outcome is judged on the simulators' true state: a true collision is "
     "the outcome collision. Exit codes: 0 done, 3 not achieved (safe stop), 4 fault (safe "
@@ -48,6 +51,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-grasp", action="store_true", help="end in the goal region")
     p.add_argument("--json", action="store_true",
                    help="print one summary object on stdout (the event lines go to stderr)")
+    p.add_argument("--clock", choices=("real", "virtual"), default="real",
+                   help="with --sim: 'real' (default) runs both firmware simulators on ptys "
+                   "in wall time, the daemon's loop, drivers and perception process as on the "
+                   "robot; 'virtual' runs the same daemon in process against kinematic "
+                   "drivers at the firmware's limits on a virtual clock: no waiting, the "
+                   "same seed gives the same run (background work has modelled latencies)")
+    p.add_argument("--map", choices=("perceived", "truth"), default="perceived",
+                   help="with --sim: what the daemon plans on: 'perceived' (default) its "
+                   "camera's map, space not seen free avoided; 'truth' the scene's true "
+                   "boxes, all space free, no look-around (the paper's setting); the JSON's "
+                   "map says which")
     p.add_argument("--trajectory", metavar="OUT.csv",
                    help="with --sim: write the simulators' true state as CSV (t, base_x, "
                    "base_y, base_yaw, joint1..joint6; one row per sample)")
@@ -59,9 +73,13 @@ def run(args: argparse.Namespace) -> int:
     from mobile_arm.exit_codes import ExitCode
     from mobile_arm.runtime.config import settings_from
 
-    if args.trajectory and not args.sim:  # a wrong command line: exit USAGE, one line
-        print(f"mobile-arm run: --trajectory {args.trajectory}: the true state exists only in "
-              "simulation; add --sim", file=sys.stderr)
+    sim_only = [f"--trajectory {args.trajectory}" if args.trajectory else "",
+                "--clock virtual" if args.clock != "real" else "",
+                "--map truth" if args.map != "perceived" else ""]
+    if not args.sim and any(sim_only):  # a wrong command line: exit USAGE, one line
+        print(f"mobile-arm run: {next(o for o in sim_only if o)}: the true state, the "
+              "virtual clock and the true map exist only in simulation; add --sim",
+              file=sys.stderr)
         return int(ExitCode.USAGE)
     settings = settings_from(args.config_file.core)  # cross-checked before anything connects
     record = _option(args, "record", settings.daemon.record)
@@ -73,11 +91,14 @@ def run(args: argparse.Namespace) -> int:
     scene = _scene(args, settings)
     world = None
     if args.sim:
+        from mobile_arm.sim.virtual import VirtualWorld
         from mobile_arm.sim.world import SimWorld
 
-        def world() -> SimWorld:
-            return SimWorld.for_run(robot, scene, settings, seed=args.seed)
-    result = launch(robot, scene, settings, world=world,
+        kind = VirtualWorld if args.clock == "virtual" else SimWorld
+
+        def world() -> SimWorld | VirtualWorld:
+            return kind.for_run(robot, scene, settings, seed=args.seed, map=args.map)
+    result = launch(robot, scene, settings, world=world, map=args.map,
                     grasp=settings.daemon.grasp and not args.no_grasp,
                     record=record,
                     live=_option(args, "live", settings.daemon.live),

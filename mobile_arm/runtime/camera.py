@@ -7,7 +7,12 @@ drivers reported, as on the robot) and publishes the answer as a `MapSnapshot`: 
 and, over the spec's `free_lower..free_upper`, the observed-free space
 (`perception.free_space`) with the boxes covering the rest (`MapSnapshot.unknown`). A synthetic
 camera renders in the worker from the true camera pose the caller supplies (`truth`); `truth`
-returning None is a stalled camera: no frame.
+returning None is a stalled camera: no frame. The camera kind "truth" skips perception: each
+frame's map is the scene's true boxes, all space observed free (reproducing the paper).
+
+On a virtual clock (`timebase.VirtualClock`) there is no worker process: each frame is
+computed inline, at the camera's period in virtual time, from the poses at that time, and
+its map published one camera period later (a modelled latency, whatever it took to compute).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from mobile_arm.geometry.box import Box
+from mobile_arm.runtime.timebase import Timebase, VirtualClock
 
 START_TIMEOUT = 30.0  # s for the worker to import and open the camera
 
@@ -30,8 +36,9 @@ START_TIMEOUT = 30.0  # s for the worker to import and open the camera
 @dataclass(frozen=True)
 class CameraSpec:
     """How the worker builds its frame source (picklable): kind "realsense" (`realsense`
-    settings), "file" (recorded frames at `path`) or "synthetic" (`scene` rendered with
-    `intrinsics`, `noise`, `seed` from the true pose of each request)."""
+    settings), "file" (recorded frames at `path`), "synthetic" (`scene` rendered with
+    `intrinsics`, `noise`, `seed` from the true pose of each request) or "truth" (no frames:
+    `scene`'s red boxes are the obstacles, its green one the target)."""
 
     kind: str
     perception: Any  # perception.config.PerceptionConfig
@@ -90,8 +97,10 @@ class CameraThread:
 
     def __init__(self, spec: CameraSpec, rate: float, pose: Callable[[], np.ndarray | None],
                  truth: Callable[[], np.ndarray | None] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 timebase: Timebase | None = None) -> None:
         self.spec, self.rate, self.pose, self.truth, self.clock = spec, rate, pose, truth, clock
+        self.timebase = timebase
         self._snapshot = MapSnapshot()
         self.frame_ms: list[float] = []  # the worker's time per frame (read, detect, map)
         self._lock = threading.Lock()
@@ -110,6 +119,9 @@ class CameraThread:
         return None if updated is None else now - updated
 
     def start(self) -> None:
+        if isinstance(self.timebase, VirtualClock):
+            self._start_inline(self.timebase)
+            return
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._process = ctx.Process(target=_worker, args=(child, self.spec), name="perception",
@@ -119,6 +131,27 @@ class CameraThread:
         self._running = True
         self._thread = threading.Thread(target=self._run, name="perception", daemon=True)
         self._thread.start()
+
+    def _start_inline(self, clock: VirtualClock) -> None:
+        """Frames computed on the virtual clock's events (see the module text)."""
+        try:
+            answers = _Answers(self.spec, clock.now)
+        except Exception as e:
+            self._set_status(f"camera failed to start: {type(e).__name__}: {e}")
+            return
+        self._running = True
+        latency = 1.0 / self.rate
+
+        def frame() -> bool:
+            if not self._running:
+                answers.close()
+                return False
+            request = self._request()
+            if request is not None:
+                answer = answers(*request)
+                clock.at(clock.now() + latency, lambda: self._publish(*answer))
+            return True
+        clock.every(1.0 / self.rate, frame)
 
     def stop(self) -> None:
         self._running = False
@@ -200,10 +233,11 @@ class CameraThread:
 
 
 class _RequestedSource:
-    """Worker-side frame source: the real one, or the synthetic camera at the requested pose."""
+    """Worker-side frame source: the real one, or the synthetic camera at the requested pose
+    (frames stamped by `clock`)."""
 
-    def __init__(self, spec: CameraSpec) -> None:
-        self.spec = spec
+    def __init__(self, spec: CameraSpec, clock: Callable[[], float] = time.monotonic) -> None:
+        self.spec, self.clock = spec, clock
         self.true_pose: np.ndarray | None = None
         self._count = 0
         if spec.kind == "synthetic":
@@ -228,54 +262,86 @@ class _RequestedSource:
         n = self._count
         self._count += 1
         return render(self.spec.scene, self.true_pose, self.spec.intrinsics, self.spec.noise,
-                      self._rng, time.monotonic(), n)
+                      self._rng, self.clock(), n)
 
     def close(self) -> None:
         if self._device is not None:
             self._device.close()
 
 
+class _Answers:
+    """One frame's map per call (estimated pose, true pose) → the tuple `CameraThread.
+    _publish` takes; the worker's, or inline on a virtual clock (`clock` stamps the frames
+    and the map). Kind "truth": the scene's true boxes, no unknown space."""
+
+    def __init__(self, spec: CameraSpec, clock: Callable[[], float] = time.monotonic) -> None:
+        self.spec, self.clock = spec, clock
+        self._last_images = -float("inf")
+        if spec.kind == "truth":
+            self.loop: Any = None
+            return
+        from perception.loop import PerceptionLoop
+
+        self.source = _RequestedSource(spec, clock)
+        self._estimate: np.ndarray | None = None
+        self.loop = PerceptionLoop(self.source, pose=self._pose, config=spec.perception,
+                                   clock=clock, free_space=_free_space(spec))
+
+    def _pose(self, frame: Any) -> np.ndarray:
+        if self._estimate is None:
+            raise ValueError("no robot state read yet")
+        return self._estimate
+
+    def __call__(self, estimate: np.ndarray | None, true_pose: np.ndarray | None
+                 ) -> tuple[Any, ...]:
+        if self.loop is None:
+            return self._truth()
+        self._estimate, self.source.true_pose = estimate, true_pose
+        t0 = time.perf_counter()
+        loop, step = self.loop, self.loop.step()
+        timing = dict(step.detection.timing) if step.detection is not None else {}
+        timing["perception"] = 1e3 * (time.perf_counter() - t0)
+        status = f"{step.status}: {step.message}" if step.message else str(step.status)
+        det = step.detection
+        target_box = det.target_box if det is not None and det.usable else None
+        images, period = None, self.spec.image_period
+        if period > 0 and self.clock() - self._last_images >= period:
+            images = _images(step, self.spec.perception)
+            self._last_images = self.clock() if images is not None else self._last_images
+        return (tuple(step.obstacles), step.target, target_box, loop.map.last_update, status,
+                timing, images, tuple(t.box for t in loop.map.tracks), tuple(step.unknown),
+                loop.free_space)
+
+    def _truth(self) -> tuple[Any, ...]:
+        """The true map now: the scene's obstacles (measured = inflated = true), its target."""
+        scene = self.spec.scene
+        obstacles = tuple(scene.boxes("red"))
+        targets = scene.boxes("green")
+        target_box = targets[0] if targets else None
+        target = None if target_box is None else np.asarray(target_box.center, float).copy()
+        return (obstacles, target, target_box, self.clock(), "truth", {}, None, obstacles, (),
+                None)
+
+    def close(self) -> None:
+        if self.loop is not None:
+            self.loop.close()
+
+
 def _worker(conn: Any, spec: CameraSpec) -> None:
     """Perception process: one frame per request (estimated pose, true pose) → map answer."""
     try:
-        from perception.loop import PerceptionLoop
-
-        source = _RequestedSource(spec)
-        estimate: list[np.ndarray | None] = [None]
-
-        def pose(frame: Any) -> np.ndarray:
-            if estimate[0] is None:
-                raise ValueError("no robot state read yet")
-            return estimate[0]
-
-        loop = PerceptionLoop(source, pose=pose, config=spec.perception,
-                              free_space=_free_space(spec))
+        answers = _Answers(spec)
     except Exception as e:
         conn.send((False, f"camera failed to start: {type(e).__name__}: {e}"))
         return
     conn.send((True, ""))
-    last_images = -float("inf")
     try:
         while (request := conn.recv()) is not None:
-            estimate[0], source.true_pose = request
-            t0 = time.perf_counter()
-            step = loop.step()
-            timing = dict(step.detection.timing) if step.detection is not None else {}
-            timing["perception"] = 1e3 * (time.perf_counter() - t0)
-            status = f"{step.status}: {step.message}" if step.message else str(step.status)
-            det = step.detection
-            target_box = det.target_box if det is not None and det.usable else None
-            images = None
-            if spec.image_period > 0 and time.monotonic() - last_images >= spec.image_period:
-                images = _images(step, spec.perception)
-                last_images = time.monotonic() if images is not None else last_images
-            conn.send((tuple(step.obstacles), step.target, target_box, loop.map.last_update,
-                       status, timing, images, tuple(t.box for t in loop.map.tracks),
-                       tuple(step.unknown), loop.free_space))
+            conn.send(answers(*request))
     except (EOFError, OSError, KeyboardInterrupt):
         pass
     finally:
-        loop.close()
+        answers.close()
 
 
 def _free_space(spec: CameraSpec) -> Any:

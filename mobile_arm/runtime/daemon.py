@@ -13,7 +13,9 @@ overrun. The state machine (`states.py`) logs every transition; the watchdogs
 (`safety.Supervisor` and the per-tick checks here: stale or jumping state, a filter braking
 without recovering, the run's time) turn every fault into a safe stop. `Daemon.run()` returns
 the process exit code (`mobile_arm.exit_codes.ExitCode`, or 128 + the signal number after a
-stop signal: `signals.INTERRUPTS`).
+stop signal: `signals.INTERRUPTS`). Every wait and all the work beside the loop (perception,
+replans, builds, the supervisor) go through the daemon's `timebase`: the wall's on the robot,
+a simulated world's virtual clock (`runtime.timebase.VirtualClock`) in simulation.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from mobile_arm.runtime.camera import CameraImages, CameraSpec, CameraThread, Ma
 from mobile_arm.runtime.config import Settings
 from mobile_arm.runtime.safety import Actuators, Supervisor, realtime
 from mobile_arm.runtime.states import EventLog, Fault, State, StateMachine
+from mobile_arm.runtime.timebase import Timebase, VirtualClock, WallTime
 from mobile_arm.safety.cbf import SafetyFilter
 from mobile_arm.signals import INTERRUPTS, handled
 from mobile_arm.stats import median_p99
@@ -61,6 +64,9 @@ GC_OLD_EVERY = 50
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
 # s: at most one replan off the control thread per this (its CPU is the control loop's too)
 REPLAN_PERIOD = 0.3
+# virtual s (modelled) that background work takes on a virtual clock, whatever its compute:
+REPLAN_LATENCY = 0.1  # a replan off the control thread (measured: 28-113 ms a build)
+PLAN_LATENCY = 0.2  # building the navigator or the grasp while the loop ticks braked
 SplitMap = tuple[tuple[Box, ...], tuple[Box, ...]]  # (obstacles, boxes of space not observed free)
 T = TypeVar("T")
 
@@ -162,18 +168,23 @@ class MapController(Protocol):
 
 
 class Replanner:
-    """Replans a `MapController` in a thread (with its own FK data) from the newest request
-    (q, obstacles, unknown, with its corridor and region index then), one replan per
-    `REPLAN_PERIOD` at most; `take()` returns the corridor of the newest request once (None
-    until then). Older requests are dropped."""
+    """Replans a `MapController` beside the control loop (with its own FK data) from the
+    newest request (q, obstacles, unknown, with its corridor and region index then), one
+    replan per `REPLAN_PERIOD` at most; `take()` returns the corridor of the newest request
+    once (None until then). Older requests are dropped. On `WallTime` the replans run in a
+    thread; on a virtual clock inline when picked up, the corridor ready `REPLAN_LATENCY`
+    (virtual s, modelled) later."""
 
-    def __init__(self, controller: MapController, robot: MobileArm) -> None:
+    def __init__(self, controller: MapController, robot: MobileArm,
+                 timebase: Timebase | None = None) -> None:
         self.controller, self.robot = controller, MobileArm(robot.model, robot.config)
+        self.timebase = timebase or WallTime()
         self._lock = threading.Lock()
         self._request: tuple[Any, ...] | None = None
         self._done: tuple[int, Any] | None = None
         self._serial = 0
         self._thread: threading.Thread | None = None
+        self._busy = False  # virtual clock: a replan is running or its period not over
         self.builds_ms: list[float] = []
 
     def request(self, q: np.ndarray, obstacles: Sequence[Box], unknown: Sequence[Box], *,
@@ -184,7 +195,11 @@ class Replanner:
             self._request = (self._serial, q.copy(), tuple(obstacles), tuple(unknown),
                              self.controller.corridor if keep else None,
                              self.controller.index)
-            if self._thread is None:
+            if isinstance(self.timebase, VirtualClock):
+                if not self._busy:
+                    self._busy = True
+                    self.timebase.at(self.timebase.now(), self._virtual)
+            elif self._thread is None:
                 self._thread = threading.Thread(target=self._work, name="replan", daemon=True)
                 self._thread.start()
 
@@ -193,21 +208,46 @@ class Replanner:
             done, self._done = self._done, None
         return None if done is None or done[0] != self._serial else done[1]
 
+    def _replan(self) -> tuple[int, Any, float] | None:
+        """The newest request replanned: (its serial, the corridor, s spent); None: none."""
+        with self._lock:
+            request, self._request = self._request, None
+            if request is None:
+                return None
+        serial, q, obstacles, unknown, corridor, index = request
+        t0 = time.perf_counter()
+        corridor = self.controller.replan(q, self.robot, obstacles, unknown, corridor, index)
+        spent = time.perf_counter() - t0
+        self.builds_ms.append(1e3 * spent)
+        return serial, corridor, spent
+
+    def _publish(self, serial: int, corridor: Any) -> None:
+        with self._lock:
+            self._done = (serial, corridor)
+
     def _work(self) -> None:
         while True:
             with self._lock:
-                request, self._request = self._request, None
-                if request is None:
+                if self._request is None:
                     self._thread = None
                     return
-            serial, q, obstacles, unknown, corridor, index = request
-            t0 = time.perf_counter()
-            corridor = self.controller.replan(q, self.robot, obstacles, unknown, corridor, index)
-            spent = time.perf_counter() - t0
-            self.builds_ms.append(1e3 * spent)
-            with self._lock:
-                self._done = (serial, corridor)
-            time.sleep(max(0.0, REPLAN_PERIOD - spent))
+            done = self._replan()
+            if done is not None:
+                self._publish(done[0], done[1])
+                time.sleep(max(0.0, REPLAN_PERIOD - done[2]))
+
+    def _virtual(self) -> None:
+        """One replan on the virtual clock (an event): published after `REPLAN_LATENCY`,
+        the next one picked up after `REPLAN_PERIOD`."""
+        clock = self.timebase
+        assert isinstance(clock, VirtualClock)
+        done = self._replan()
+        if done is None:
+            self._busy = False
+            return
+        serial, corridor = done[0], done[1]
+        clock.at(clock.now() + REPLAN_LATENCY, lambda: self._publish(serial, corridor))
+        clock.at(clock.now() + max(REPLAN_PERIOD, REPLAN_LATENCY), self._virtual)
 
 
 @dataclass
@@ -273,12 +313,17 @@ class Daemon:
                  connect: Callable[[], tuple[Any, Any]], camera: CameraSpec, *,
                  truth: Callable[[], np.ndarray | None] | None = None,
                  recorder: Any = None, log: EventLog | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 timebase: Timebase | None = None) -> None:
         self.settings, self.robot, self.mission = settings, robot, mission
         self.cfg = settings.daemon
         self.period = settings.core.filter.dt
         self.connect, self.camera_spec, self.truth = connect, camera, truth
-        self.recorder, self.clock = recorder, clock
+        # the loop's sleeps and the work beside it: a virtual clock's time (a simulated
+        # world's) or the wall's
+        self.timebase = timebase or WallTime(clock)
+        self.recorder, self.clock = recorder, self.timebase.now
+        clock = self.clock
         self._fk = MobileArm(robot.model, robot.config)  # the camera thread's own FK data
         self.log = log or EventLog(clock=clock)
         if recorder is not None and getattr(recorder, "enabled", False):
@@ -378,7 +423,8 @@ class Daemon:
         self.actuators = Actuators(self.robot, self.arm, self.base, self.period, self.clock)
         self.supervisor = Supervisor(self.cfg, self.period, self.actuators, self.log,
                                      perception_age=self._perception_age,
-                                     state_age=self._state_age, clock=self.clock)
+                                     state_age=self._state_age, clock=self.clock,
+                                     timebase=self.timebase)
         self.supervisor.watch("arm", self.arm)
         self.supervisor.watch("base", self.base)
         self.supervisor.start()
@@ -431,31 +477,19 @@ class Daemon:
         control period, the state read every tick (its watchdogs fed, a stop signal acted
         on); its result, or its exception raised here."""
         assert self.supervisor is not None and self.actuators is not None
-        done: list[tuple[bool, Any]] = []
-
-        def run() -> None:
-            try:
-                done.append((True, work()))
-            except BaseException as e:  # handed to the control thread
-                done.append((False, e))
-        thread = threading.Thread(target=run, name="plan", daemon=True)
-        thread.start()
+        job = self.timebase.start(work, "plan", PLAN_LATENCY)
         next_t = self.clock()
-        while thread.is_alive():
+        while job.alive():
             self._check_tripped()
             now = self.clock()
             if now < next_t:
-                time.sleep(next_t - now)
+                self.timebase.sleep(next_t - now)
             self.supervisor.tick_begin(self.clock())
             self.read_state()
             self.actuators.brake()
             self.supervisor.tick_end()
             next_t += self.period
-        thread.join()
-        ok, value = done[0]
-        if not ok:
-            raise value
-        return value
+        return job.result()
 
     def _grasp(self, reached: Any, snap: MapSnapshot) -> Any:
         """The grasp from the goal region, at the measured target if it agrees with the
@@ -497,7 +531,7 @@ class Daemon:
         """Start perception; wait (robot still, state watched) for a fresh map; then the
         mission's look-around, filtered like every motion. Returns the map after it."""
         self.camera = CameraThread(self._spec(), self.cfg.camera_rate, self._camera_pose,
-                                   self.truth, self.clock)
+                                   self.truth, self.clock, self.timebase)
         self.camera.start()
         deadline = self.clock() + self.cfg.perceive_timeout
         while True:
@@ -512,7 +546,7 @@ class Daemon:
                 raise Fault("perception", f"no usable obstacle map within "
                                           f"{self.cfg.perceive_timeout} s ({snap.frames} frames, "
                                           f"last: {snap.status})")
-            time.sleep(self.period)
+            self.timebase.sleep(self.period)
         if self.mission.looker is None:
             return snap
         assert self.supervisor is not None and self.q is not None
@@ -556,7 +590,7 @@ class Daemon:
         map_of = map_of or self._map
         mapped = controller if _takes_map(controller) else None
         holder = controller if _holds_map(controller) else None
-        replanner = Replanner(mapped, self.robot) if mapped is not None else None
+        replanner = Replanner(mapped, self.robot, self.timebase) if mapped is not None else None
         split = map_of(snap)
         version = snap.version
         # braked for a map the current safe set meets (or before the first corridor, which
@@ -612,7 +646,7 @@ class Daemon:
                         break
             now = self.clock()
             if now < next_t:
-                time.sleep(next_t - now)
+                self.timebase.sleep(next_t - now)
             t0 = self.clock()
             self.supervisor.tick_begin(t0)
             self.stats.jitter_ms.append(1e3 * (t0 - next_t))
@@ -682,7 +716,7 @@ class Daemon:
         assert self.actuators is not None and self.supervisor is not None
         self.actuators.brake()
         armed, self.supervisor.moving = self.supervisor.moving, False
-        t0 = time.perf_counter()
+        t0, held = time.perf_counter(), self.clock()
         if snap is not None:
             obstacles, unknown = map_of(snap)
             if _takes_map(controller):
@@ -699,7 +733,7 @@ class Daemon:
         if snap is not None:
             self.stats.braked_replans += 1
             self.stats.replans += 1
-            self.stats.braked_s += ms / 1e3
+            self.stats.braked_s += self.clock() - held
         self.log.emit("replan", obstacles=None if snap is None else len(snap.obstacles),
                       unknown=None if snap is None else len(snap.unknown), ms=round(ms, 2),
                       done=step.done)
@@ -748,7 +782,7 @@ class Daemon:
             except DriverTimeout:
                 if self.clock() > deadline:
                     raise
-            time.sleep(0.005)
+            self.timebase.sleep(0.005)
 
     def _check_jump(self, q: np.ndarray, now: float) -> None:
         if not np.all(np.isfinite(q)):

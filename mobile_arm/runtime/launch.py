@@ -1,9 +1,12 @@
 """One run of the daemon, on the robot or on simulated hardware, and its one-screen summary.
 
-`launch` wires what `mobile-arm run` needs: the drivers (on the configured serial ports, or on
-a `World`'s ports), the camera (RealSense, recorded frames, or the world's camera), the scene's
-mission and the recording. A simulated world (`mobile_arm.sim.world.SimWorld`) also samples the
-true state throughout and reports the exact (coal) clearance of the true trajectory,
+`launch` wires what `mobile-arm run` needs: the drivers (on the configured serial ports, or a
+`World`'s), the camera (RealSense, recorded frames, or the world's camera), the scene's
+mission and the recording, and the time the daemon runs on (the wall's, or the world's
+virtual clock: `runtime.timebase`). With `map` "truth" (a world only) the daemon plans on the
+true boxes, all space observed free, and does not look around (reproducing the paper).
+A simulated world (`mobile_arm.sim.world.SimWorld`, `sim.virtual.VirtualWorld`) also samples
+the true state throughout and reports the exact (coal) clearance of the true trajectory,
 independent of anything the daemon computed; the runtime never imports it. The run is judged on
 that world: a true collision is the outcome `collision` (exit `ExitCode.FAULT`), whatever the
 daemon believed.
@@ -14,6 +17,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any, Protocol, TextIO
 
 import numpy as np
@@ -30,16 +34,19 @@ from mobile_arm.runtime.daemon import Daemon
 from mobile_arm.runtime.locked import mission_robot
 from mobile_arm.runtime.mission import scene_mission
 from mobile_arm.runtime.states import EventLog
+from mobile_arm.runtime.timebase import Timebase, WallTime
 
 
 class World(Protocol):
-    """Hardware behind the daemon other than the robot's own: serial ports to connect to, a
-    camera, and a report on the true trajectory when the run ends."""
+    """Hardware behind the daemon other than the robot's own: the drivers to connect, a
+    camera, the time it runs on, and a report on the true trajectory when the run ends."""
+
+    def connect(self, robot: MobileArm, settings: Settings) -> tuple[Any, Any]:
+        """(arm, base) drivers, connected (`drivers.contracts`)."""
+        ...
 
     @property
-    def ports(self) -> tuple[str, str]:
-        """(arm port, base port)."""
-        ...
+    def timebase(self) -> Timebase: ...
 
     @property
     def camera_spec(self) -> CameraSpec: ...
@@ -72,6 +79,7 @@ class RunResult:
     safety: dict[str, Any] | None
     log: EventLog
     trajectory: tuple[np.ndarray, np.ndarray] | None = None
+    map: str = "perceived"  # what the daemon planned on: its camera's map, or "truth"
 
     @property
     def outcome(self) -> str:
@@ -98,7 +106,7 @@ class RunResult:
         s, c = self.summary, self.safety or {}
         return {"outcome": self.outcome, "reason": self.reason, "exit_code": self.exit_code,
                 "state": s["state"], "ticks": s["ticks"], "time_s": round(s["ticks"] * period, 4),
-                "scene": scene.to_dict(), "map": "perceived",
+                "scene": scene.to_dict(), "map": self.map,
                 "true_min_clearance_m": c.get("min_clearance_m"),
                 "true_collisions": c.get("collisions"), "true_samples": c.get("samples"),
                 "true_tool_error_m": c.get("tool_error_m"),
@@ -134,29 +142,37 @@ def _ms(t: dict[str, float | None]) -> str:
 def launch(robot: MobileArm, scene: Scene, settings: Settings, *,
            world: Callable[[], World] | None = None, grasp: bool = True,
            record: str | None = None, live: str | None = None,
-           stream: TextIO | None = None) -> RunResult:
-    """Run `scene`'s mission to its end, on the robot or in the `world` the factory builds;
-    never raises once the run has started."""
+           stream: TextIO | None = None, map: str = "perceived") -> RunResult:
+    """Run `scene`'s mission to its end, on the robot or in the `world` the factory builds
+    (whose camera gives the `map` named: "perceived" or "truth"); never raises once the run
+    has started."""
     from mobile_arm.recording import Recorder, RecordingConfig
 
+    if map != "perceived" and world is None:
+        raise ValueError(f"map {map!r} needs a simulated world: the robot plans on its camera")
     robot = mission_robot(robot, scene)  # the scene's locked joints held by the filter
     mission = scene_mission(robot, scene, settings, grasp=grasp)  # checks the scene first
+    if map == "truth":  # every space observed free: nothing to look at
+        mission = replace(mission, workspace=None, looker=None)
     recorder = Recorder(record, live, config=settings.core.section("recording", RecordingConfig))
     built: World | None = None
     try:
         if world is not None:
             built = world()
-            ports, spec, truth = built.ports, built.camera_spec, built.camera_pose
+            spec, truth, timebase = built.camera_spec, built.camera_pose, built.timebase
+            drivers: Callable[[], tuple[Any, Any]] = partial(built.connect, robot, settings)
         else:
             ports = (settings.drivers.arm_port, settings.drivers.base_port)
-            spec, truth = camera_spec(settings), None
-        daemon = Daemon(settings, robot, mission, lambda: connect(robot, settings, *ports),
-                        spec, truth=truth, recorder=recorder, log=EventLog(stream))
+            spec, truth, timebase = camera_spec(settings), None, WallTime()
+            drivers = partial(connect, robot, settings, *ports)
+        daemon = Daemon(settings, robot, mission, drivers, spec, truth=truth,
+                        recorder=recorder, log=EventLog(stream, clock=timebase.now),
+                        timebase=timebase)
         code = daemon.run()
         if built is None:
             return RunResult(code, daemon.summary(), None, daemon.log)
         result = RunResult(code, daemon.summary(), built.safety_report(), daemon.log,
-                           built.trajectory())
+                           built.trajectory(), map)
         if result.outcome == "collision":
             result.exit_code = int(ExitCode.FAULT)
         daemon.log.emit("safety", "ERROR" if result.outcome == "collision" else "INFO",

@@ -5,7 +5,8 @@ command leaves that the SafetyFilter did not check) and it owns the safe stop (z
 velocity frame, arm feed hold). Once stopped it sends nothing else; a command that raced the
 stop is followed by the stop bytes again, so a stop is always the last thing on both lines.
 
-`Supervisor` is a thread polling at `daemon.supervisor_period`: a stop request (a stop
+`Supervisor` is a thread polling at `daemon.supervisor_period` (on a virtual clock an event
+at that period: `runtime.timebase`): a stop request (a stop
 signal), a driver's sticky fault (lost serial line, alarm, timeout, unreadable reply), a tick
 overrunning `daemon.overrun` periods and a stale obstacle map while moving each trip the safe
 stop at once, from this thread, whatever the control loop is doing; so does the control loop
@@ -28,6 +29,7 @@ from mobile_arm.model.dh import ARM_JOINTS
 from mobile_arm.model.robot import MobileArm
 from mobile_arm.runtime.config import DaemonConfig
 from mobile_arm.runtime.states import EventLog, Fault
+from mobile_arm.runtime.timebase import Timebase, VirtualClock
 from mobile_arm.safety.cbf import FilterResult
 
 
@@ -114,10 +116,12 @@ class Supervisor:
     def __init__(self, cfg: DaemonConfig, period: float, actuators: Actuators, log: EventLog,
                  *, perception_age: Callable[[float], float | None] | None = None,
                  state_age: Callable[[float], float | None] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 timebase: Timebase | None = None) -> None:
         self.cfg, self.period, self.actuators, self.log, self.clock = (
             cfg, period, actuators, log, clock)
         self.perception_age, self.state_age = perception_age, state_age
+        self.timebase = timebase  # a virtual clock polls it as an event at its period
         self.moving = False  # perception watchdog armed (navigate, grasp)
         self.trip_record: Trip | None = None
         self._tick_start: float | None = None
@@ -164,7 +168,11 @@ class Supervisor:
 
     # -- thread ------------------------------------------------------------------------------
     def start(self) -> None:
+        """Poll in a thread; on a virtual clock, as its event every `supervisor_period`."""
         self._running = True
+        if isinstance(self.timebase, VirtualClock):
+            self.timebase.every(self.cfg.supervisor_period, self._poll)
+            return
         self._thread = threading.Thread(target=self._run, name="supervisor", daemon=True)
         self._thread.start()
 
@@ -177,15 +185,21 @@ class Supervisor:
         refused = realtime(self.cfg.realtime_priority)
         if refused:
             self.log.emit("realtime", "WARN", thread="supervisor", refused=refused)
-        while self._running and not self.tripped:
-            try:
-                found = self.check(self.clock())
-            except Exception as e:  # a watchdog bug must stop the robot, not the watchdog
-                found = (Fault("supervisor", f"{type(e).__name__}: {e}"), self.clock(), None)
-            if found is not None:
-                self.trip(*found)
-                return
+        while self._poll():
             time.sleep(self.cfg.supervisor_period)
+
+    def _poll(self) -> bool:
+        """One watchdog pass (a found condition trips); whether to poll again."""
+        if not self._running or self.tripped:
+            return False
+        try:
+            found = self.check(self.clock())
+        except Exception as e:  # a watchdog bug must stop the robot, not the watchdog
+            found = (Fault("supervisor", f"{type(e).__name__}: {e}"), self.clock(), None)
+        if found is not None:
+            self.trip(*found)
+            return False
+        return True
 
     def check(self, now: float) -> tuple[Fault, float, int | None] | None:
         """The first watchdog condition that holds at `now`: (fault, trigger time, signal)."""
