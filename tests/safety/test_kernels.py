@@ -268,9 +268,10 @@ def test_the_fallback_has_the_stubs_signatures() -> None:
     stub = _signatures(ast.parse((ROOT / "mobile_arm/safety/_kernels.pyi").read_text()))
     fallback = _signatures(ast.parse(inspect.getsource(_numpy_kernels)))
     assert stub == fallback
-    assert {name.split(".")[0] for name in stub} == {name for name in vars(kernels) if callable(getattr(kernels, name))
-                         and getattr(kernels, name).__module__ in (
-                             "mobile_arm.safety._numpy_kernels", "mobile_arm.safety._kernels")}
+    bound = {name for name in vars(kernels) if callable(getattr(kernels, name))
+             and getattr(kernels, name).__module__ in ("mobile_arm.safety._numpy_kernels",
+                                                       "mobile_arm.safety._kernels")}
+    assert {name.split(".")[0] for name in stub} == bound
 
 
 def _in_fresh_python(code: str, **env: str) -> subprocess.CompletedProcess[str]:

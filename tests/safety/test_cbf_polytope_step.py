@@ -1,0 +1,254 @@
+"""The filter's polytope step (the kernels' `QP2`, daqp through its C API, one record per result)
+against the general path it replaced, the numpy fallback and quadprog.
+
+`SafetyFilter.filter` takes the step for a `Polytope` and the general path (per-stage kernels,
+daqp's Python API) for any other safe set: a subclass of Polytope takes the general path on the
+same set, so the two are compared on one problem. The step must give the same result, bit for
+bit, on both kernel implementations: statuses, conflicts, commands, rows, margins.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+
+from mobile_arm.config import Config
+from mobile_arm.model.robot import MobileArm
+from mobile_arm.safety import cbf, kernels, qp
+from mobile_arm.safety.cbf import SafetyFilter, Status
+from mobile_arm.safety.safe_sets import Polytope
+from tests.reference.qp import reference
+
+WIDE = Config(filter=dataclasses.replace(Config().filter, margin=0.02))  # conflicts occur
+
+
+class GeneralPath(Polytope):
+    """The same polytope, taken by `SafetyFilter.filter`'s general path."""
+
+
+def general(S: Polytope) -> GeneralPath:
+    """S itself (its arrays, not renormalised) as a GeneralPath."""
+    g = object.__new__(GeneralPath)
+    for f in dataclasses.fields(S):
+        object.__setattr__(g, f.name, getattr(S, f.name))
+    return g
+
+
+def problems(robot: MobileArm, rng: np.random.Generator, n: int):
+    """(q, u_p, polytope): random configurations (some at a joint limit, some outside one),
+    polytopes with faces at the eroded edge points (some within the margin, some cutting a
+    point off) and nominal commands up to 3× the velocity limits."""
+    for _ in range(n):
+        q = robot.random_configuration(rng, base_range=0.5)
+        if rng.random() < 0.2:
+            i = rng.integers(robot.nv)
+            q[i] = robot.upper[i] + rng.uniform(-0.02, 0.001)
+        P, r = robot.edge_points(q), robot.edge_radii
+        A = rng.normal(size=(14, 3))
+        A = np.vstack([np.eye(3), -np.eye(3), A / np.linalg.norm(A, axis=1, keepdims=True)])
+        slack = np.where(rng.random(20) < 0.08, rng.uniform(-0.003, 0.04, 20),
+                         rng.exponential(0.3, 20))
+        b = np.max(P @ A.T + r[:, None], axis=0) + slack
+        yield q, rng.normal(size=robot.nv) * robot.velocity_limit * rng.uniform(0, 3), \
+            Polytope(A, b)
+
+
+def outcome(res: cbf.FilterResult) -> dict:
+    rows = None if res.rows is None else (res.rows.C, res.rows.d, res.rows.flat)
+    return dict(u=res.u, status=res.status, conflict=res.conflict, n_rows=res.n_rows,
+                solver=res.solver, note=res.solver_note, active=res.active, rows=rows,
+                barriers=res.barriers, next_barriers=res.next_barriers)
+
+
+def assert_identical(a: dict, b: dict, what: str, atol: float = 0.0) -> None:
+    """The same outcome; arrays within atol (0: the same bits)."""
+    for key in a:
+        x, y = a[key], b[key]
+        if key == "rows":
+            assert (x is None) == (y is None), (what, key)
+            for p, q in zip(x or (), y or (), strict=True):
+                np.testing.assert_allclose(p, q, rtol=0, atol=atol, err_msg=f"{what}: {key}")
+        elif isinstance(x, np.ndarray):
+            np.testing.assert_allclose(x, y, rtol=0, atol=atol, err_msg=f"{what}: {key}")
+        else:
+            assert x == y, (what, key, x, y)
+
+
+@pytest.fixture(params=kernels.IMPLEMENTATIONS)
+def implementation(request: pytest.FixtureRequest):
+    if request.param not in kernels.available():
+        pytest.skip("the C kernels are not built here")
+    before = kernels.IMPLEMENTATION
+    kernels.use(request.param)
+    yield request.param
+    kernels.use(before)
+
+
+def test_the_step_is_the_general_path_bit_for_bit(robot: MobileArm, implementation: str
+                                                  ) -> None:
+    f = SafetyFilter(robot, config=WIDE)
+    seen: dict[str, int] = {}
+    for i, (q, u_p, S) in enumerate(problems(robot, np.random.default_rng(5), 1500)):
+        got = outcome(f.filter(q, u_p, S))
+        want = outcome(f.filter(q, u_p, general(S)))
+        assert_identical(got, want, f"problem {i} on {implementation}")
+        branch = got["status"].name + next(
+            (f" ({why})" for why in BRANCHES if why in (got["conflict"] or "")), "")
+        seen[branch] = seen.get(branch, 0) + 1
+    # every branch of the step was taken: both answers and every brake but the post-check's
+    assert len(seen) == 7 and min(seen.values()) >= 10, seen  # NOMINAL, FILTERED, 5 brakes
+
+
+BRANCHES = ("outside its limits", "is outside (", "must move back", "no joint moves it",
+            "cannot all hold")
+
+
+def test_the_post_check_brakes_as_the_general_path(robot: MobileArm, implementation: str,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """FK at q + u dt made to see the base 0.3 m off (in both paths): the post-check brakes."""
+    f = SafetyFilter(robot, config=WIDE)
+    cases = list(problems(robot, np.random.default_rng(12), 300))  # (on the true FK)
+    shift = np.zeros(robot.nv)
+    shift[robot.index("base_x")] = 0.3
+    positions, update = robot.positions, robot.update_positions
+    monkeypatch.setattr(robot, "positions", lambda q: positions(q + shift))
+    monkeypatch.setattr(f, "_update_positions", lambda q: update(q + shift))
+    braked = 0
+    for i, (q, u_p, S) in enumerate(cases):
+        got = outcome(f.filter(q, u_p, S))
+        assert_identical(got, outcome(f.filter(q, u_p, general(S))), f"problem {i}")
+        braked += got["status"] == Status.BRAKE_POSTCHECK
+        if got["status"] == Status.BRAKE_POSTCHECK:
+            assert "would leave the set at q + u dt" in got["conflict"]
+            assert got["next_barriers"].min() < 0 and not got["u"].any()
+    assert braked > 50
+
+
+def test_the_c_step_and_the_numpy_step_agree(robot: MobileArm) -> None:
+    """The same statuses, conflicts and kept rows; values within 1e-12 (the two kernels sum a
+    row's reach and norm in different orders, so of two rows that tie to the last bit, e.g.
+    two corners of the camera box at one face, a conflict may name either)."""
+    if "C" not in kernels.available():
+        pytest.skip("the C kernels are not built here")
+    before = kernels.IMPLEMENTATION
+    try:
+        results = {}
+        for name in kernels.IMPLEMENTATIONS:
+            kernels.use(name)
+            f = SafetyFilter(robot, config=WIDE)
+            results[name] = [outcome(f.filter(*p))
+                             for p in problems(robot, np.random.default_rng(6), 800)]
+    finally:
+        kernels.use(before)
+    for i, (c, n) in enumerate(zip(results["C"], results["numpy"], strict=True)):
+        for res in (c, n):
+            res["conflict"] = re.sub(r"edge point \S+ /", "edge point /", res["conflict"] or "")
+        assert_identical(c, n, f"problem {i}", atol=1e-12)
+
+
+def test_the_step_answers_quadprogs_optimum(robot: MobileArm) -> None:
+    f = SafetyFilter(robot, config=WIDE)
+    filtered = 0
+    for q, u_p, S in problems(robot, np.random.default_rng(7), 1500):
+        res = f.filter(q, u_p, S)
+        if res.status not in (Status.NOMINAL, Status.FILTERED):
+            continue
+        ref, why = reference(robot, f, q, u_p, S)
+        assert ref is not None, why
+        np.testing.assert_allclose(res.u, ref, atol=1e-6, rtol=0)
+        if res.status == Status.NOMINAL:
+            np.testing.assert_array_equal(res.u, u_p)
+        filtered += res.status == Status.FILTERED
+        assert res.solver == ("daqp" if res.status == Status.FILTERED else "")
+    assert filtered > 300
+
+
+def test_a_qp_daqps_c_api_leaves_goes_to_the_solver(robot: MobileArm,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """An answer of daqp's C API that fails the step's check (here: every one, the tolerance
+    below 0) is the solver's to give, with its fallbacks: the same answers."""
+    rng = np.random.default_rng(8)
+    cases = list(problems(robot, rng, 300))
+    want = [outcome(SafetyFilter(robot, config=WIDE).filter(*c)) for c in cases]
+    monkeypatch.setattr(cbf, "FEASIBLE_TOL", -1.0)
+    f = SafetyFilter(robot, config=WIDE)
+    for i, (c, w) in enumerate(zip(cases, want, strict=True)):
+        assert_identical(outcome(f.filter(*c)), w, f"problem {i}")
+
+
+def test_daqps_c_api_is_used_only_for_the_release_it_mirrors(monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    qp.daqp_c_api.cache_clear()
+    try:
+        assert qp.daqp_c_api() is not None  # the daqp installed here
+        monkeypatch.setattr(qp.metadata, "version", lambda name: "0.12.0")
+        qp.daqp_c_api.cache_clear()
+        assert qp.daqp_c_api() is None
+    finally:
+        monkeypatch.undo()
+        qp.daqp_c_api.cache_clear()
+
+
+def test_a_proxqp_filter_never_calls_daqp(robot: MobileArm) -> None:
+    config = dataclasses.replace(WIDE, filter=dataclasses.replace(WIDE.filter, solver="proxqp"))
+    f = SafetyFilter(robot, config=config)
+    solvers = {f.filter(*p).solver for p in problems(robot, np.random.default_rng(9), 200)}
+    assert solvers == {"", "proxqp"}
+
+
+def test_results_outlive_the_next_step(robot: MobileArm) -> None:
+    """A result's record is its own: the next step (same buffers) changes nothing in it."""
+    f = SafetyFilter(robot, config=WIDE)
+    cases = list(problems(robot, np.random.default_rng(10), 60))
+    first = [f.filter(*c) for c in cases]
+    again = [outcome(f.filter(*c)) for c in cases]
+    for i, (a, b) in enumerate(zip(first, again, strict=True)):
+        assert_identical(outcome(a), b, f"problem {i}")
+
+
+def test_bad_input_is_refused_as_before(robot: MobileArm) -> None:
+    f = SafetyFilter(robot)
+    S = Polytope.from_box(np.array([-5.0, -5.0, -1.0]), np.array([5.0, 5.0, 3.0]))
+    q, u = robot.neutral(), np.zeros(robot.nv)
+    assert f.filter(list(q), list(u), S).status == Status.NOMINAL  # converted, as before
+    for bad_q, bad_u, match in ((q[:-1], u, "q must have shape"), (q, u[:-1], "u_nominal"),
+                                (np.r_[q[:-1], np.nan], u, "finite"),
+                                (q, np.r_[u[:-1], 1e9], "exceeds")):
+        with pytest.raises(ValueError, match=match):
+            f.filter(bad_q, bad_u, S)
+
+
+def test_qp2_checks_its_buffers(robot: MobileArm, implementation: str) -> None:
+    f = SafetyFilter(robot)
+    S = Polytope.from_box(np.array([-5.0, -5.0, -1.0]), np.array([5.0, 5.0, 3.0]))
+    step = f._buffers(S.n_faces).qp2
+    with pytest.raises(ValueError, match="no solve before it"):
+        step.post()
+    assert not step.inputs(np.zeros(robot.nv - 1), np.zeros(robot.nv))
+    assert not step.inputs(np.zeros(robot.nv, dtype=np.float32), np.zeros(robot.nv))
+    assert not step.inputs(np.zeros(robot.nv), np.full(robot.nv, np.inf))
+    assert step.inputs(robot.neutral(), np.zeros(robot.nv))
+    with pytest.raises(ValueError, match=r"QP2\.solve: shapes"):  # 7 faces for a 6-face buffer
+        step.solve(np.vstack([S.A, S.A[:1]]), np.r_[S.b, S.b[:1]])
+    with pytest.raises(ValueError, match="QP2: shapes"):
+        kernels.QP2(*_qp2_arguments(f, S.n_faces, flat=np.zeros(3, dtype=np.int64)))
+
+
+def _qp2_arguments(f: SafetyFilter, n_faces: int, **replace: np.ndarray) -> list:
+    """QP2's arguments as `SafetyFilter` passes them, some replaced by name."""
+    robot, nv, k = f.robot, f.robot.nv, len(f.robot.edge_names)
+    pairs, w = k * n_faces, len(f._wheel_up)
+    named = dict(
+        placements=robot.placements, Jt=robot.jacobian_columns, parents=robot.edge_parents,
+        offsets=robot.edge_offsets, eroded=f._eroded, radii=robot.edge_radii, reach=f._reach_h,
+        support=f._support, v_max=f.v_max, g_lo=f._g_lo, g_hi=f._g_hi, limit=f._max_nominal,
+        W=f._wheels, w_up=f._wheel_up, q=np.zeros(nv), u_p=np.zeros(nv), u=np.zeros(nv),
+        q_next=np.zeros(nv), P=np.zeros((k, 3)), P_next=np.zeros((k, 3)), h=np.zeros(pairs),
+        cand=np.zeros((pairs, nv)), flat=np.zeros(pairs, dtype=np.int64),
+        rows=np.zeros((pairs + w, nv)), upper=np.zeros(nv + pairs + w),
+        lower=np.zeros(nv + pairs + w))
+    named.update(replace)
+    return [*named.values(), f.gamma, f.joint_gamma, 1e-9, 1e-12, f.dt, 2, 0.0, 1e-9, 1e-9, None]
