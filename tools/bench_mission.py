@@ -11,8 +11,9 @@ here again, sample by sample, with coal distances from every body of a whole-rob
 (links, base, camera, gripper) to the true obstacles, apart from the world's own report (the
 two must agree). Prints per room and in total, per map: true collisions, the outcome (reached,
 grasped, or another with its reason), replans per minute of mission, braked s as % of the
-driven time (the ticks the controllers ran), mission time (virtual s) and wall s per simulated
-s; with `--map both` the perceived map and the true map side by side. Progress on stderr.
+driven time (the ticks the controllers ran), mission time (virtual s), and wall s and process
+CPU s per simulated s (a loaded machine stretches wall time); with `--map both` the perceived
+map and the true map side by side. Progress on stderr.
 
     python tools/bench_mission.py --scenes 20 --map both
     python tools/bench_mission.py --scenes 500 --grasp-scenes 200 --map both
@@ -68,11 +69,11 @@ def run_room(robot: MobileArm, settings: Settings, kind: str, seed: int, case: s
              map: str) -> dict[str, Any]:
     """One room on one map: its outcome and the numbers of the tables."""
     scene = scene_of(kind, seed, case, settings)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = launch(robot, scene, settings, grasp=kind == "grasp", stream=io.StringIO(),
                     map=map, world=lambda: VirtualWorld.for_run(robot, scene, settings,
                                                                 seed=seed, map=map))
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     t, q = result.trajectory or (np.zeros(0), np.zeros((0, robot.nq)))
     clear = true_clearances(robot, scene, q)
     s, world = result.summary, result.safety or {}
@@ -89,7 +90,8 @@ def run_room(robot: MobileArm, settings: Settings, kind: str, seed: int, case: s
             "replans": s["replans"], "braked_s": s["braked_s"], "mission_s": mission_s,
             "replans_per_min": 60.0 * s["replans"] / mission_s if mission_s else 0.0,
             "braked_pct": 100.0 * s["braked_s"] / driven_s if driven_s else 0.0,
-            "wall_s": wall, "wall_per_sim_s": wall / mission_s if mission_s else None}
+            "wall_s": wall, "wall_per_sim_s": wall / mission_s if mission_s else None,
+            "cpu_per_sim_s": cpu / mission_s if mission_s else None}
 
 
 def row(r: dict[str, Any]) -> str:
@@ -97,7 +99,7 @@ def row(r: dict[str, Any]) -> str:
     text = (f"{r['outcome']:<12} coll {r['true_collisions']:>3} clear "
             f"{_cm(r['true_min_clearance_m'])} repl/min {r['replans_per_min']:5.1f} braked "
             f"{r['braked_pct']:4.1f}% mission {r['mission_s']:6.1f} s wall/sim "
-            f"{r['wall_per_sim_s'] or 0:5.2f}")
+            f"{r['wall_per_sim_s'] or 0:5.2f} cpu/sim {r['cpu_per_sim_s'] or 0:5.2f}")
     return text if r["outcome"] in GOALS else f"{text}  ({r['reason'][:90]})"
 
 
@@ -113,6 +115,7 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
     for r in runs:
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
     ratio = [r["wall_per_sim_s"] for r in runs if r["wall_per_sim_s"] is not None]
+    cpu = [r["cpu_per_sim_s"] for r in runs if r["cpu_per_sim_s"] is not None]
     return {"rooms": len(runs), "true_collisions": sum(r["true_collisions"] for r in runs),
             "rooms_colliding": sum(r["true_collisions"] > 0 for r in runs),
             "goal_pct": 100.0 * sum(r["outcome"] in GOALS for r in runs) / len(runs),
@@ -122,7 +125,8 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "replans_per_min_median": float(np.median([r["replans_per_min"] for r in runs])),
             "braked_pct_median": float(np.median([r["braked_pct"] for r in runs])),
             "mission_s_median": float(np.median([r["mission_s"] for r in runs])),
-            "wall_per_sim_s_median": float(np.median(ratio)) if ratio else None}
+            "wall_per_sim_s_median": float(np.median(ratio)) if ratio else None,
+            "cpu_per_sim_s_median": float(np.median(cpu)) if cpu else None}
 
 
 def total_line(t: dict[str, Any]) -> str:
@@ -132,7 +136,8 @@ def total_line(t: dict[str, Any]) -> str:
             f"({t['rooms_colliding']} rooms), {t['goal_pct']:.0f}% reached/grasped, "
             f"outcomes {t['outcomes']}, median {t['replans_per_min_median']:.1f} replans/min, "
             f"braked {t['braked_pct_median']:.1f}%, mission {t['mission_s_median']:.1f} s, "
-            f"wall/sim {t['wall_per_sim_s_median'] or 0:.2f}; exit mismatches "
+            f"wall/sim {t['wall_per_sim_s_median'] or 0:.2f} (cpu "
+            f"{t['cpu_per_sim_s_median'] or 0:.2f}); exit mismatches "
             f"{t['exit_mismatches']}, world report disagrees on {t['world_disagrees']}")
 
 
