@@ -13,7 +13,9 @@ two must agree). Prints per room and in total, per map: true collisions, the out
 grasped, or another with its reason), replans per minute of mission, braked s as % of the
 driven time (the ticks the controllers ran), mission time (virtual s), and wall s and process
 CPU s per simulated s (a loaded machine stretches wall time); with `--map both` the perceived
-map and the true map side by side. Progress on stderr.
+map and the true map side by side. Progress on stderr. Targets (issue 16), per map, each OK or
+MISSED (a missed one makes the exit code 1): 0 true collisions, ≥ 95 % reached or grasped,
+every exit code the outcome's.
 
     python tools/bench_mission.py --scenes 20 --map both
     python tools/bench_mission.py --scenes 500 --grasp-scenes 200 --map both
@@ -40,6 +42,7 @@ from mobile_arm.sim.virtual import VirtualWorld
 
 CASES = tuple(JOINT_CASES)  # region rooms cycle through these
 GOALS = ("reached", "grasped")
+GOAL_PCT = 95.0  # target: reached or grasped, % of the rooms
 
 
 def rooms(scenes: int, grasp_scenes: int, seed: int) -> list[tuple[str, int, str]]:
@@ -141,6 +144,15 @@ def total_line(t: dict[str, Any]) -> str:
             f"{t['exit_mismatches']}, world report disagrees on {t['world_disagrees']}")
 
 
+def targets(t: dict[str, Any]) -> list[tuple[bool, str]]:
+    """(met, text) of each target for one map's totals."""
+    return [(t["true_collisions"] == 0, f"{t['true_collisions']} true collisions (target 0)"),
+            (t["goal_pct"] >= GOAL_PCT,
+             f"{t['goal_pct']:.0f}% reached or grasped (target ≥ {GOAL_PCT:.0f}%)"),
+            (t["exit_mismatches"] == 0,
+             f"{t['exit_mismatches']} exit codes not the outcome's (target 0)")]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenes", type=int, default=20, help="region rooms (default 20)")
@@ -169,16 +181,20 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['wall_s']:.1f} s wall", file=sys.stderr, flush=True)
         print(f"{kind:<6} seed {seed:>4} joints {case:<4}  " + "  |  ".join(cells), flush=True)
     summary = {m: totals(runs[m]) for m in maps}
+    missed = False
     for m in maps:
         print(f"TOTAL {m}: {total_line(summary[m])}")
         for kind in ("region", "grasp"):
             part = [r for r in runs[m] if r["kind"] == kind]
             if part:
                 print(f"  {kind}: {total_line(totals(part))}")
+        for ok, text in targets(summary[m]) if todo else []:
+            print(f"  {'OK' if ok else 'MISSED'}  {m}: {text}")
+            missed |= not ok
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"runs": runs, "totals": summary}, f, indent=1, default=float)
-    return 0
+    return int(missed)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,12 @@ def test_the_clearance_check_finds_a_planted_collision(robot) -> None:
     assert clear[0] > 0 > clear[1]
 
 
-def test_one_room_on_both_maps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_missed_target_is_named() -> None:
+    t = {"true_collisions": 1, "goal_pct": 100.0, "exit_mismatches": 0}
+    assert [ok for ok, _ in tool()["targets"](t)] == [False, True, True]
+
+
+def test_one_room_on_the_true_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"
     assert tool()["main"](["--scenes", "1", "--grasp-scenes", "0", "--map", "truth",
                            "--seed", "2", "--json", str(out)]) == 0
@@ -45,6 +50,7 @@ def test_one_room_on_both_maps(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "[1/1] region 2 (1) truth" in err  # progress on stderr
     assert text.splitlines()[0].startswith("region seed    2 joints 1     truth: reached")
     assert "TOTAL truth: 1 rooms: 0 true collisions" in text
+    assert "OK  truth: 0 true collisions (target 0)" in text and "MISSED" not in text
     data = json.loads(out.read_text())
     (run,) = data["runs"]["truth"]
     assert run["true_collisions"] == 0 == run["world_collisions"] and run["exit_ok"]
