@@ -1,7 +1,7 @@
 """Benchmark: safety-filter (QP2) step time for the full 9-DOF mobile arm, optionally against pink.
 
     python tools/bench_filter.py [--steps 10000] [--seed 0] [--compare pink] [--paced N]
-                                 [--kernels auto|c|numpy|both]
+                                 [--kernels auto|c|numpy|both] [--old]
 
 Scene: the whole robot's edge points (J1, J2, J3, J5, J6 with their link radii, the corners of
 the base, camera and gripper boxes) in a 20-face polytope (6 box faces + 14 random planes
@@ -18,6 +18,11 @@ sleeping in between, and reports them separately: caches go cold between calls.
 numpy fallback); ``both`` runs the two closed loops interleaved in blocks, then filters the C
 loop's trajectory again on the numpy kernels step by step: statuses must be identical and
 |Δu| ≤ 1e-12.
+
+``--old`` also runs the step as it was before the polytope kernel (QP2): the same polytope
+taken by `SafetyFilter.filter`'s general path (per-stage kernels, daqp's Python API), closed
+loops interleaved in blocks with ours and, with --paced, paced calls alternating with ours;
+it prints old against new and checks that the two agree (statuses identical, |Δu| ≤ 1e-12).
 
 ``--compare pink`` runs pink's barrier IK (pin-pink, a benchmark-only dependency: the ``bench``
 extra, ``pip install 'mobile-arm[bench]'``) with the same barriers, margins, gains, limits, dt
@@ -45,7 +50,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import pinocchio as pin
@@ -201,14 +206,27 @@ def _progress(name: str, i: int, n: int, times_ns: np.ndarray, start: float) -> 
         )
 
 
+def general_path(poly: Polytope) -> Polytope:
+    """The same polytope (its very arrays) as a subclass, which `SafetyFilter.filter` takes by
+    its general path: the step as it was before the polytope kernel QP2 (for --old)."""
+
+    class GeneralPath(Polytope):
+        pass
+
+    old = object.__new__(GeneralPath)
+    for f in fields(poly):
+        object.__setattr__(old, f.name, getattr(poly, f.name))
+    return old
+
+
 class _OursLoop:
     """One closed loop with `SafetyFilter.filter` on kernels `kernels_name`, run in blocks."""
 
     def __init__(self, robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom: np.ndarray,
-                 kernels_name: str) -> None:
+                 kernels_name: str, label: str = "") -> None:
         self.f, self.poly, self.U_nom, self.kernels = SafetyFilter(robot), poly, U_nom, kernels_name
         n = len(U_nom)
-        self.name = f"ours/{kernels_name}"
+        self.name = f"ours/{kernels_name}{label}"
         self.run = Run(self.name, np.empty(n, dtype=np.int64), np.empty((n + 1, robot.nq)),
                        np.empty((n, robot.nv)), Counter(), np.zeros(n, dtype=np.int64),
                        np.zeros(n, dtype=np.int64))
@@ -240,11 +258,18 @@ class _OursLoop:
         self.i = min(self.i + count, n)
 
 
+OLD = " old (general path)"  # the label of the --old loop
+
+
 def run_ours(robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom: np.ndarray,
-             kernel_names: Sequence[str], block: int = BLOCK) -> list[_OursLoop]:
-    """Closed loops with `SafetyFilter.filter`, one per kernel implementation; several are
-    interleaved in blocks of `block` steps (so the machine's load falls on each alike)."""
+             kernel_names: Sequence[str], block: int = BLOCK, old: bool = False
+             ) -> list[_OursLoop]:
+    """Closed loops with `SafetyFilter.filter`, one per kernel implementation, then with `old`
+    one on the general path (kernels kernel_names[0]); several are interleaved in blocks of
+    `block` steps (so the machine's load falls on each alike)."""
     loops = [_OursLoop(robot, poly, q0, U_nom, name) for name in kernel_names]
+    if old:
+        loops.append(_OursLoop(robot, general_path(poly), q0, U_nom, kernel_names[0], OLD))
     step = block if len(loops) > 1 else len(U_nom)
     while loops[0].i < len(U_nom):
         for loop in loops:
@@ -411,25 +436,29 @@ def interleave_with_pink(robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom
 
 
 def run_paced(
-    robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom: np.ndarray, spin: bool = False
-) -> np.ndarray:
-    """(n,) ns per `SafetyFilter.filter` call, one call every dt: sleeping until the next tick,
-    or busy-waiting for it (`spin`)."""
-    f = SafetyFilter(robot)
-    times = np.empty(len(U_nom), dtype=np.int64)
-    clock, q = time.perf_counter_ns, q0.copy()
+    robot: MobileArm, polys: Sequence[Polytope], q0: np.ndarray, U_nom: np.ndarray,
+    spin: bool = False,
+) -> list[np.ndarray]:
+    """(n,) ns per `SafetyFilter.filter` call for each closed loop, one loop per safe set of
+    `polys`, one call every dt in turn (each loop's calls dt·len(polys) apart): sleeping until
+    the next tick, or busy-waiting for it (`spin`)."""
+    filters = [SafetyFilter(robot) for _ in polys]
+    dt = filters[0].dt
+    times = [np.empty(len(U_nom), dtype=np.int64) for _ in polys]
+    clock, qs = time.perf_counter_ns, [q0.copy() for _ in polys]
     tick = clock()
     for i, u_p in enumerate(U_nom):
-        tick += round(f.dt * 1e9)
-        if spin:
-            while clock() < tick:
-                pass
-        else:
-            time.sleep(max(0.0, (tick - clock()) / 1e9))
-        t0 = clock()
-        res = f.filter(q, u_p, poly)
-        times[i] = clock() - t0
-        q = q + res.u * f.dt
+        for j, (f, poly) in enumerate(zip(filters, polys, strict=True)):
+            tick += round(dt * 1e9)
+            if spin:
+                while clock() < tick:
+                    pass
+            else:
+                time.sleep(max(0.0, (tick - clock()) / 1e9))
+            t0 = clock()
+            res = f.filter(qs[j], u_p, poly)
+            times[j][i] = clock() - t0
+            qs[j] = qs[j] + res.u * dt
     return times
 
 
@@ -495,6 +524,11 @@ def main(argv: list[str] | None = None) -> int:
         "MOBILE_ARM_KERNELS), c, numpy, or both interleaved in blocks of "
         f"{BLOCK} steps with a step-by-step agreement check (default auto)",
     )
+    parser.add_argument(
+        "--old", action="store_true",
+        help="also run the step as before the polytope kernel (the general path), interleaved, "
+        "and print old against new",
+    )
     args = parser.parse_args(argv)
     if args.steps < 1 or args.warmup < 0 or args.paced < 0:
         parser.error("--steps must be ≥ 1, --warmup and --paced ≥ 0")
@@ -519,7 +553,7 @@ def main(argv: list[str] | None = None) -> int:
     U_nom = nominal_commands(robot, poly, q0, n, dt, rng)
     checker = Checker(robot, poly)
 
-    loops = run_ours(robot, poly, q0, U_nom, names)
+    loops = run_ours(robot, poly, q0, U_nom, names, old=args.old)
     ours = loops[0].run
     kernels.use(names[0])  # the first implementation for every later measurement
     kin = time_call(robot.motion, ours.Q[w:n])
@@ -563,8 +597,10 @@ def main(argv: list[str] | None = None) -> int:
           "faster")
 
     failures: list[str] = []
-    if len(loops) > 1:
-        failures += compare_kernels(robot, poly, loops, w)
+    if len(names) > 1:
+        failures += compare_kernels(robot, poly, loops[:2], w)
+    if args.old:
+        failures += compare_old(loops[0], loops[-1], w)
     if min_margin < 0:
         failures.append(f"our run left the safe set (min margin {min_margin:.3g} m)")
     if checker.joint_violations(ours.Q):
@@ -578,15 +614,21 @@ def main(argv: list[str] | None = None) -> int:
         if value > target:
             failures.append(f"{name} {value:.1f} µs > {target:g} µs")
     if args.paced:
-        paced = run_paced(robot, poly, ours.Q[n], U_nom[: args.paced])
-        spun = run_paced(robot, poly, ours.Q[n], U_nom[: args.paced], spin=True)
+        polys = [poly, general_path(poly)] if args.old else [poly]
+        paced, *paced_old = run_paced(robot, polys, ours.Q[n], U_nom[: args.paced])
+        spun, *spun_old = run_paced(robot, polys, ours.Q[n], U_nom[: args.paced], spin=True)
         print(f"\npaced: {args.paced} calls, one every {dt * 1e3:g} ms, from the end of the "
-              "closed loop")
+              "closed loop" + (", alternating with the old step's" if args.old else ""))
         print_table([
             ("ours, paced (sleep between)", paced),
             ("ours, paced (busy-wait between)", spun),
             ("ours, back to back", ours.times_ns[w:]),
+            *[(f"old, paced ({how} between)", t[0])
+              for how, t in (("sleep", paced_old), ("busy-wait", spun_old)) if t],
         ])
+        if args.old:
+            print(f"  paced (sleep) median old / new: "
+                  f"{np.median(paced_old[0]) / np.median(paced):.2f}×")
         print("  between paced calls other work runs on the core (other processes, or none and "
               "a clocked-down core), so each call starts with cold caches and predictors; a "
               "busy-wait keeps the core on the loop only if nothing else is scheduled on it "
@@ -633,6 +675,21 @@ def compare_kernels(robot: MobileArm, poly: Polytope, loops: list[_OursLoop], w:
         failures.append(f"{second.kernels} kernels differ from {first.kernels}: {differ} "
                         f"statuses, max |Δu| {du:.3g}")
     return failures
+
+
+def compare_old(new: _OursLoop, old: _OursLoop, w: int) -> list[str]:
+    """Print the old step's time against the new one's (closed loops interleaved in blocks) and
+    their agreement; return the failures (a status that differs, |Δu| > MAX_KERNEL_DU)."""
+    s_new, s_old = stats_us(new.run.times_ns[w:]), stats_us(old.run.times_ns[w:])
+    differ = sum(a != b for a, b in zip(new.statuses, old.statuses, strict=True))
+    du = float(np.abs(new.run.U - old.run.U).max())
+    print(f"  old (general path) / new: median {s_old['median']:.1f} / {s_new['median']:.1f} µs "
+          f"= {s_old['median'] / s_new['median']:.2f}×, p99 {s_old['p99']:.1f} / "
+          f"{s_new['p99']:.1f} µs; the two closed loops: {differ} different statuses, max "
+          f"|Δu| {du:.2e} (need ≤ {MAX_KERNEL_DU:g})")
+    if differ or du > MAX_KERNEL_DU:
+        return [f"the new step differs from the old one: {differ} statuses, max |Δu| {du:.3g}"]
+    return []
 
 
 def compare_pink(robot: MobileArm, poly: Polytope, q0: np.ndarray, U_nom: np.ndarray,

@@ -289,9 +289,9 @@ class QP2:
         self._dt, self._yaw_index, self._locked_yaw = dt, yaw_index, locked_yaw
         self._m, self._info = 0, (0, 0, -1, 0.0, 0.0, -1)
         # (k, 4 nj): row i holds (offsets_i, 1) in joint parents_i's four placement rows
-        self._lift = np.zeros((k, nj, 4))
-        self._lift[np.arange(k), self._parents] = np.column_stack((self._offsets, np.ones(k)))
-        self._lift = self._lift.reshape(k, -1)
+        lift = np.zeros((k, nj, 4))
+        lift[np.arange(k), self._parents] = np.column_stack((self._offsets, np.ones(k)))
+        self._lift = lift.reshape(k, -1)
         self._set: tuple[np.ndarray, np.ndarray] | None = None
 
     def inputs(self, q: Any, u_p: Any, /) -> bool:

@@ -333,10 +333,10 @@ class SafetyFilter:
         if kernels.violation(C, upper, lower, u_p, False) <= 0.0:
             u, status, solver, note = u_p.copy(), Status.NOMINAL, "", ""
         else:
-            answer = self._project(u_p, buf, kept.flat, kept.n_faces, r, sets)
-            if isinstance(answer, FilterResult):
-                return answer
-            (u, solver, note), status = answer, Status.FILTERED
+            x, status, conflict, solver, note = self._project(u_p, buf, kept.flat, kept.n_faces, r)
+            if x is None:
+                return self._brake(status, sets, conflict, solver, note)
+            u = x
         q_next = u * self.dt
         q_next += q
         P_next = robot.positions(q_next)
@@ -361,22 +361,25 @@ class SafetyFilter:
         if code == kernels.FILTERED:
             solver = self.solver.backend  # daqp, through its C API
         elif code != kernels.NOMINAL:
-            radii, P = self.robot.edge_radii, buf.P.copy()
-            sets = _Sets(poly, radii, P, P)
             kept, r, worst, d, reach, joint = step.info()
+            x: np.ndarray | None = None
             if code == kernels.OUTSIDE:
-                h_r = poly.barrier_values(P, radii)
-                return self._brake(Status.BRAKE_OUTSIDE, sets, self._worst_face(h_r, "is outside"))
-            if code == kernels.JOINT:
-                return self._brake(Status.BRAKE_OUTSIDE, sets, self._joint_outside(buf.q, joint))
-            if code == kernels.ROW:
-                return self._brake(Status.BRAKE_INFEASIBLE, sets,
-                                   self._cannot_hold(worst, d, reach, poly.n_faces))
-            answer = self._project(buf.u_p, buf, buf.flat[:kept].copy(), poly.n_faces, r, sets)
-            if isinstance(answer, FilterResult):
-                return answer
-            u, solver, note = answer
-            buf.u[:] = u
+                status = Status.BRAKE_OUTSIDE
+                h_r = poly.barrier_values(buf.P, self.robot.edge_radii)
+                conflict = self._worst_face(h_r, "is outside")
+            elif code == kernels.JOINT:
+                status, conflict = Status.BRAKE_OUTSIDE, self._joint_outside(buf.q, joint)
+            elif code == kernels.ROW:
+                status = Status.BRAKE_INFEASIBLE
+                conflict = self._cannot_hold(worst, d, reach, poly.n_faces)
+            else:  # CALLER_QP
+                x, status, conflict, solver, note = self._project(
+                    buf.u_p, buf, buf.flat[:kept], poly.n_faces, r)
+            if x is None:
+                P = buf.P.copy()
+                return self._brake(status, _Sets(poly, self.robot.edge_radii, P, P), conflict,
+                                   solver, note)
+            buf.u[:] = x
             np.multiply(buf.u, self.dt, out=buf.q_next)
             buf.q_next += buf.q
         self._update_positions(buf.q_next)
@@ -391,20 +394,21 @@ class SafetyFilter:
         status = Status.NOMINAL if code == kernels.NOMINAL else Status.FILTERED
         return FilterResult(None, status, None, kept, solver, note, record=(record, layout, poly))
 
-    def _project(self, u_p: np.ndarray, buf: _Buffers, flat: np.ndarray, n_faces: int, r: int,
-                 sets: _Sets) -> FilterResult | tuple[np.ndarray, str, str]:
-        """QP2 on the r rows stacked in buf, by the solver: (u, solver, note), or the brake."""
+    def _project(self, u_p: np.ndarray, buf: _Buffers, flat: np.ndarray, n_faces: int, r: int
+                 ) -> tuple[np.ndarray | None, Status, str, str, str]:
+        """QP2 on the r rows stacked in buf (the barrier rows of the pairs `flat` first) by the
+        solver: (u, FILTERED, "", solver, note), or (None, the brake's status, its conflict,
+        solver, note)."""
         nv = self._nv
         C, upper, lower = buf.rows[:r], buf.upper[: nv + r], buf.lower[: nv + r]
         sol = self.solver.project_stacked(u_p, C, upper, lower, nv)
-        solver, note = sol.solver, sol.note
         if sol.status == "infeasible":
             msg = self._conflict(flat, n_faces, C, upper[nv:], sol.x, sol.violation)
-            return self._brake(Status.BRAKE_INFEASIBLE, sets, msg, solver, note)
+            return None, Status.BRAKE_INFEASIBLE, msg, sol.solver, sol.note
         if sol.status != "optimal":
-            msg = f"no backend solved QP2 with {r} rows: {note}"
-            return self._brake(Status.BRAKE_SOLVER, sets, msg, solver, note)
-        return sol.x, solver, note
+            msg = f"no backend solved QP2 with {r} rows: {sol.note}"
+            return None, Status.BRAKE_SOLVER, msg, sol.solver, sol.note
+        return sol.x, Status.FILTERED, "", sol.solver, sol.note
 
     def _postcheck_brake(self, sets: _Sets, next_h: np.ndarray, u: np.ndarray, solver: str,
                          note: str) -> FilterResult:
