@@ -25,11 +25,13 @@ def median_p99(values: Iterable[float]) -> dict[str, float | None]:
 class Quantiles:
     """A stream of non-negative values (e.g. ms) in bounded memory: the exact values up to
     `capacity`, then a histogram of log-spaced bins of relative width RESOLUTION (values below
-    `floor` share the first bin)."""
+    `floor` share the first bin). `total` and `max` are exact."""
 
     def __init__(self, capacity: int = 4096, floor: float = 1e-6) -> None:
         self.capacity, self.floor = capacity, floor
         self.count = 0
+        self.total = 0.0
+        self.max: float | None = None
         self._values: list[float] | None = []
         self._bins: dict[int, int] = {}
 
@@ -37,6 +39,8 @@ class Quantiles:
         if not math.isfinite(value):
             return
         self.count += 1
+        self.total += value
+        self.max = value if self.max is None else max(self.max, value)
         if self._values is not None:
             self._values.append(value)
             if len(self._values) > self.capacity:
@@ -50,6 +54,11 @@ class Quantiles:
         i = max(0, math.floor(math.log(max(value, self.floor) / self.floor)
                               / math.log1p(RESOLUTION)))
         self._bins[i] = self._bins.get(i, 0) + 1
+
+    @property
+    def mean(self) -> float | None:
+        """The exact mean, None when empty."""
+        return self.total / self.count if self.count else None
 
     def quantile(self, q: float) -> float | None:
         """The q-quantile (0 ≤ q ≤ 1), None when empty."""

@@ -47,6 +47,7 @@ from mobile_arm.runtime.states import EventLog, State
 from mobile_arm.safety.safe_sets import Polytope
 from mobile_arm.sim.config import SimConfig
 from mobile_arm.sim.world import SimWorld
+from mobile_arm.stats import Quantiles
 from perception.frame import Intrinsics
 
 TX2_SLOWDOWN = 4.0  # a TX2 core against one of this machine's (3–5× measured)
@@ -88,6 +89,16 @@ def stats(xs: list[float]) -> dict[str, float]:
         return {"median": math.nan, "p99": math.nan, "max": math.nan, "mean": math.nan}
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
             "max": float(a.max()), "mean": float(a.mean())}
+
+
+def series(q: Quantiles) -> dict[str, float]:
+    """`stats` of one of the daemon's streamed series (`RunStats`: median and p99 within
+    `mobile_arm.stats.RESOLUTION` after its first values, max and mean exact)."""
+    if not q.count:
+        return stats([])
+    med, p99 = q.quantile(0.5), q.quantile(0.99)
+    assert med is not None and p99 is not None and q.max is not None and q.mean is not None
+    return {"median": med, "p99": p99, "max": q.max, "mean": q.mean}
 
 
 def bench_settings(seconds: float, overrun: float | None, priority: int | None,
@@ -189,7 +200,7 @@ def run(seconds: float, overrun: float | None, camera: tuple[int, int] | None,
     finally:
         CameraThread._publish = original_publish  # type: ignore[method-assign]
     st = daemon.stats
-    cpu_tick = float(np.sum([np.mean(v) for v in st.cpu_ms.values() if v]))
+    cpu_tick = sum(v.mean for v in st.cpu_ms.values() if v.mean is not None)
     frames = daemon.camera.frame_ms if daemon.camera is not None else []
     out = {
         "seconds": seconds, "realtime_priority": settings.daemon.realtime_priority,
@@ -197,9 +208,9 @@ def run(seconds: float, overrun: float | None, camera: tuple[int, int] | None,
         "exit_code": code,
         "outcome": daemon.outcome, "reason": daemon.reason, "ticks": st.ticks,
         "late_ticks": st.late_ticks,
-        "period_ms": 1e3 * dt, "jitter_ms": stats(st.jitter_ms), "tick_ms": stats(st.tick_ms),
-        "wall_ms": {k: stats(v) for k, v in st.wall_ms.items()},
-        "cpu_ms": {k: stats(v) for k, v in st.cpu_ms.items()},
+        "period_ms": 1e3 * dt, "jitter_ms": series(st.jitter_ms), "tick_ms": series(st.tick_ms),
+        "wall_ms": {k: series(v) for k, v in st.wall_ms.items()},
+        "cpu_ms": {k: series(v) for k, v in st.cpu_ms.items()},
         "loop_cpu_ms_per_tick": cpu_tick,
         "perception_ms_per_frame": stats(frames), "frames": len(frames),
         "onboard_perception_ms_per_frame": stats(
