@@ -143,9 +143,13 @@ class MirobotDriver(SerialLink):
             self.status()
 
     def close(self) -> None:
-        """Stop streaming and release the port (the arm finishes what it already has)."""
+        """Stop streaming and release the port (the arm finishes what it already has); a call
+        waiting for its reply in another thread (homing: up to `homing_timeout`) ends at once
+        with `DriverDisconnected`."""
         self._stream = None
         self._shutdown()
+        with self._lock:
+            self._fail_inflight(DriverDisconnected("port closed"))
 
     def reconnect(self) -> ArmStatus:
         """Close and reopen the port; raises `DriverDisconnected` if the device is not there."""

@@ -35,6 +35,9 @@ from mobile_arm.exit_codes import ExitCode
 #: `main`'s signal handling, so a Ctrl-C during start-up is exit 130, not a traceback).
 COMMANDS = ("check", "sim", "inspect", "run", "config", "drivers", "perceive", "record_camera")
 CONFIG_HELP = "TOML config file (default: built-in defaults); before or after the command"
+#: Commands that stop on every stop signal from the start, also one their caller ignores (a
+#: script's background job ignores SIGINT): the daemon, which installs its own handlers later.
+DAEMONS = ("run",)
 
 
 class _Version(argparse.Action):
@@ -91,20 +94,51 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Parse `argv`, validate the config file, run the chosen subcommand, return its exit
     code."""
     args = sys.argv[1:] if argv is None else list(argv)
+    parsed: argparse.Namespace | None = None
     try:
-        with signals_as_exceptions():
-            parser = build_parser()
-            if sum(a == "--config" or a.startswith("--config=") for a in args) > 1:
-                parser.error("--config given twice: give one config file")
-            return _run(parser.parse_args(args))
-    except Terminated as e:
-        return e.exit_code
-    except KeyboardInterrupt:
-        return EXIT_SIGINT
+        with signals_as_exceptions(keep_ignored=_command(args) not in DAEMONS):
+            try:
+                parser = build_parser()
+                if sum(a == "--config" or a.startswith("--config=") for a in args) > 1:
+                    parser.error("--config given twice: give one config file")
+                parsed = parser.parse_args(args)
+                return _run(parsed)
+            except KeyboardInterrupt as e:  # said within the handlers: a second one is caught
+                _interrupted(e, parsed, _command(args))
+                raise
+    except KeyboardInterrupt as e:  # and Terminated: SIGTERM, SIGHUP, SIGQUIT
+        return e.exit_code if isinstance(e, Terminated) else EXIT_SIGINT
     except BrokenPipeError:  # the reader went away (`| head`): stop writing, quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+
+
+def _command(args: Sequence[str]) -> str | None:
+    """The command `args` name, before parsing: the first word that is neither an option nor
+    the value of --config."""
+    words = iter(args)
+    for word in words:
+        if word == "--config":
+            next(words, None)
+        elif not word.startswith("-"):
+            return word
+    return None
+
+
+def _interrupted(e: KeyboardInterrupt, args: argparse.Namespace | None, command: str | None
+                 ) -> None:
+    """The line of a stop signal that reached the command line (before a recorder said what it
+    wrote; the daemon's outside its own handling, before or after it): what it left undone."""
+    record = getattr(args, "record", None)
+    recorder = sys.modules.get("mobile_arm.recording.recorder")
+    if record and (recorder is None or str(record) not in recorder.REPORTED):
+        print(f"interrupted before the run started; recording {record} not written",
+              file=sys.stderr, flush=True)
+    elif command in DAEMONS:
+        name = e.name if isinstance(e, Terminated) else "SIGINT"
+        print(f"mobile-arm {command}: stopped by {name}; no driver connected", file=sys.stderr,
+              flush=True)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -121,13 +155,6 @@ def _run(args: argparse.Namespace) -> int:
     except (ValueError, RuntimeError, MobileArmError) as e:
         out.error(str(e))
         return 1
-    except KeyboardInterrupt:  # (and Terminated) before a recorder could say what it wrote
-        record = getattr(args, "record", None)
-        recorder = sys.modules.get("mobile_arm.recording.recorder")
-        if record and (recorder is None or str(record) not in recorder.REPORTED):
-            print(f"interrupted before the run started; recording {record} not written",
-                  file=sys.stderr, flush=True)
-        raise
     except OSError as e:
         if isinstance(e, BrokenPipeError):
             raise

@@ -239,11 +239,12 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
 
 
 @contextmanager
-def signals_as_exceptions() -> Iterator[None]:
+def signals_as_exceptions(*, keep_ignored: bool = True) -> Iterator[None]:
     """Within the block, SIGTERM, SIGHUP and SIGQUIT raise `Terminated` and SIGINT
-    KeyboardInterrupt in the main thread (`signals.handled`: ignored signals stay ignored, the
-    previous handlers come back after it; elsewhere than in the main thread, a no-op)."""
-    with handled(INTERRUPTS, _raise_interrupt):
+    KeyboardInterrupt in the main thread (`signals.handled`: with `keep_ignored`, ignored
+    signals stay ignored; the previous handlers come back after it; elsewhere than in the main
+    thread, a no-op)."""
+    with handled(INTERRUPTS, _raise_interrupt, keep_ignored=keep_ignored):
         yield
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import os
+import signal
 import sys
 import threading
 import time
@@ -44,12 +45,18 @@ from mobile_arm.model.urdf import BASE_JOINTS
 from mobile_arm.planning.planner import Goal
 from mobile_arm.runtime.camera import CameraImages, CameraSpec, CameraThread, MapSnapshot
 from mobile_arm.runtime.config import Settings
-from mobile_arm.runtime.safety import Actuators, Supervisor, realtime
+from mobile_arm.runtime.safety import (
+    Actuators,
+    Supervisor,
+    output_fault,
+    realtime,
+    signal_fault,
+)
 from mobile_arm.runtime.states import EventLog, Fault, State, StateMachine
 from mobile_arm.runtime.timebase import Timebase, VirtualClock, WallTime
 from mobile_arm.safety.cbf import SafetyFilter
 from mobile_arm.signals import INTERRUPTS, handled
-from mobile_arm.stats import median_p99
+from mobile_arm.stats import Quantiles
 
 STAGES = ("state", "controller", "filter", "send", "record")
 # Python hands the GIL over every this many s (default 5 ms): short, so that the drivers'
@@ -64,6 +71,7 @@ GC_OLD_EVERY = 50
 OBSTACLE_TOLERANCE = 0.02  # m: a map change smaller than this does not rebuild the regions
 # s: at most one replan off the control thread per this (its CPU is the control loop's too)
 REPLAN_PERIOD = 0.3
+STOP_POLL = 0.01  # s: how often the main thread checks for a stop while a driver call blocks
 # virtual s (modelled) that background work takes on a virtual clock, whatever its compute:
 REPLAN_LATENCY = 0.1  # a replan off the control thread (measured: 28-113 ms a build)
 PLAN_LATENCY = 0.2  # building the navigator or the grasp while the loop ticks braked
@@ -250,14 +258,22 @@ class Replanner:
         clock.at(clock.now() + max(REPLAN_PERIOD, REPLAN_LATENCY), self._virtual)
 
 
+def _stages() -> dict[str, Quantiles]:
+    return {s: Quantiles() for s in STAGES}
+
+
 @dataclass
 class RunStats:
-    """Timing of the ticks: per stage wall time and thread CPU (ms), start jitter (ms)."""
+    """Timing of the ticks: per stage wall time and thread CPU (ms), tick time and start jitter
+    (ms), each streamed into bounded memory (`stats.Quantiles`: exact up to its capacity,
+    then within `stats.RESOLUTION`; an 8-hour run keeps flat memory); `last_ms` the latest
+    tick's stage wall times."""
 
-    wall_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
-    cpu_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
-    tick_ms: list[float] = field(default_factory=list)
-    jitter_ms: list[float] = field(default_factory=list)
+    wall_ms: dict[str, Quantiles] = field(default_factory=_stages)
+    cpu_ms: dict[str, Quantiles] = field(default_factory=_stages)
+    tick_ms: Quantiles = field(default_factory=Quantiles)
+    jitter_ms: Quantiles = field(default_factory=Quantiles)
+    last_ms: dict[str, float] = field(default_factory=dict)
     late_ticks: int = 0
     ticks: int = 0
     braked_replans: int = 0  # map changes taken with the robot braked (rebuilt between ticks)
@@ -266,16 +282,21 @@ class RunStats:
     replans: int = 0  # map changes handed to a controller
     braked_s: float = 0.0  # s the robot was held: map changes (braked between ticks), filter
 
+    def lap(self, stage: str, wall_ms: float, cpu_ms: float) -> None:
+        """One stage of a tick took `wall_ms` wall and `cpu_ms` thread CPU (ms)."""
+        self.wall_ms[stage].add(wall_ms)
+        self.cpu_ms[stage].add(cpu_ms)
+        self.last_ms[stage] = wall_ms
+
     def summary(self) -> dict[str, Any]:
-        """{stage: {median, p99}} wall and CPU, tick time, jitter p99 (ms; None before a tick)."""
-        stats = median_p99
+        """{stage: {median, p99}} wall and CPU, tick time, jitter (ms; None before a tick)."""
         return {"ticks": self.ticks, "late_ticks": self.late_ticks,
                 "replans": self.replans, "replans_braked": self.braked_replans,
                 "replans_held": self.held_replans, "corridors_adopted": self.adopted,
                 "braked_s": round(self.braked_s, 4),
-                "tick_ms": stats(self.tick_ms), "jitter_ms": stats(self.jitter_ms),
-                "wall_ms": {s: stats(v) for s, v in self.wall_ms.items()},
-                "cpu_ms": {s: stats(v) for s, v in self.cpu_ms.items()}}
+                "tick_ms": self.tick_ms.summary(), "jitter_ms": self.jitter_ms.summary(),
+                "wall_ms": {s: v.summary() for s, v in self.wall_ms.items()},
+                "cpu_ms": {s: v.summary() for s, v in self.cpu_ms.items()}}
 
 
 class _Tripped(Exception):
@@ -286,7 +307,7 @@ class _SignalStop(Exception):
     """A stop signal arrived before anything was connected."""
 
     def __init__(self, signum: int) -> None:
-        super().__init__(f"stop requested by signal {signum} before connecting")
+        super().__init__(f"{signal_fault(signum).reason} before connecting")
         self.signum = signum
 
 
@@ -299,8 +320,7 @@ class _Clock:
 
     def lap(self, stage: str) -> None:
         wall, cpu = time.perf_counter(), time.thread_time()
-        self.stats.wall_ms[stage].append(1e3 * (wall - self.wall))
-        self.stats.cpu_ms[stage].append(1e3 * (cpu - self.cpu))
+        self.stats.lap(stage, 1e3 * (wall - self.wall), 1e3 * (cpu - self.cpu))
         self.wall, self.cpu = wall, cpu
 
 
@@ -347,47 +367,49 @@ class Daemon:
         self._logged_images: CameraImages | None = None
         self._logged_frames = 0
         self._realtime = False  # the loop runs SCHED_FIFO
+        self._signal: tuple[int, float] | None = None  # the first stop signal, when (clock s)
 
     # -- the run -------------------------------------------------------------------------------
     def run(self, *, handle_signals: bool = True) -> int:
-        """Run the mission to its end; returns the exit code. Never raises."""
-        self.log.emit("start", config=str(self.settings.source or "defaults"),
-                      period_s=self.period)
-        switch = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL)
-        policy = os.sched_getscheduler(0), os.sched_getparam(0)
-        refused = realtime(self.cfg.realtime_priority)
-        self._realtime = self.cfg.realtime_priority > 0 and not refused
-        if refused:
-            self.log.emit("realtime", "WARN", thread="control loop", refused=refused)
-        gc_was_enabled = gc.isenabled()
-        gc.freeze()  # what exists now is never scanned again
-        gc.disable()  # young generations are collected between ticks (`_drive`)
-        try:
-            with self._signals(handle_signals):
+        """Run the mission to its end; returns the exit code. Never raises once its signal
+        handlers are in: with `handle_signals`, every stop signal (`INTERRUPTS`, also one the
+        caller ignores) from here until the summary is written requests a stop (`_signals`);
+        without, the caller's KeyboardInterrupt (with its `signum`, if any) is one."""
+        with self._signals(handle_signals):
+            switch = sys.getswitchinterval()
+            sys.setswitchinterval(SWITCH_INTERVAL)
+            policy = os.sched_getscheduler(0), os.sched_getparam(0)
+            gc_was_enabled = gc.isenabled()
+            try:
+                self.log.emit("start", config=str(self.settings.source or "defaults"),
+                              period_s=self.period)
+                refused = realtime(self.cfg.realtime_priority)
+                self._realtime = self.cfg.realtime_priority > 0 and not refused
+                if refused:
+                    self.log.emit("realtime", "WARN", thread="control loop", refused=refused)
+                gc.freeze()  # what exists now is never scanned again
+                gc.disable()  # young generations are collected between ticks (`_drive`)
                 self._mission()
-        except _Tripped:
-            pass
-        except _SignalStop as e:
-            self.exit_code = 128 + e.signum
-            self.outcome, self.reason = "stopped", str(e)
-            self.sm.go(State.STOPPED, str(e))
-        except Fault as f:
-            self._fault(f)
-        except DriverError as e:
-            self._driver_fault(e)
-        except Exception as e:
-            where = traceback.extract_tb(e.__traceback__)[-1]
-            self._fault(Fault("exception", f"{type(e).__name__}: {e} "
-                                           f"({where.filename}:{where.lineno})"))
-        finally:
-            self._shutdown()
-            sys.setswitchinterval(switch)
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(0, *policy)
-            gc.unfreeze()
-            if gc_was_enabled:
-                gc.enable()
+            except _Tripped:
+                pass
+            except (_SignalStop, KeyboardInterrupt) as e:
+                self._stopped_by(getattr(e, "signum", signal.SIGINT))
+            except Fault as f:
+                self._fault(f)
+            except DriverError as e:
+                self._driver_fault(e)
+            except Exception as e:
+                where = traceback.extract_tb(e.__traceback__)[-1]
+                self._fault(Fault("exception", f"{type(e).__name__}: {e} "
+                                               f"({where.filename}:{where.lineno})"))
+            finally:
+                self._shutdown()
+                sys.setswitchinterval(switch)
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(0, *policy)
+                gc.unfreeze()
+                if gc_was_enabled:
+                    gc.enable()
         return int(self.exit_code)
 
     def _mission(self) -> None:
@@ -395,9 +417,9 @@ class Daemon:
         self._recover_arm()
         if self.cfg.home:
             self.sm.go(State.HOME)
-            self.arm.home()
+            self._unblocked(self.arm.home, "home")
         else:
-            self.arm.unlock()
+            self._unblocked(self.arm.unlock, "unlock")
         self._check_tripped()
         x, y, yaw = (float(v) for v in self.mission.start_pose)
         self.base.reset_odometry(Pose2D(x, y, yaw))
@@ -415,10 +437,12 @@ class Daemon:
         return self._done(step)
 
     def _connect(self) -> None:
-        """Open the drivers; from here on the supervisor watches them."""
+        """Open the drivers; from here on the supervisor watches them (and acts on a stop
+        signal that came while they were being opened)."""
+        self._check_tripped()
         self.sm.go(State.CONNECT)
         before = {t.ident for t in threading.enumerate()}
-        self.arm, self.base = self.connect()
+        self.arm, self.base = self._unblocked(self.connect, "connect", _close_all)
         self._realtime_driver_threads(before)
         self.actuators = Actuators(self.robot, self.arm, self.base, self.period, self.clock)
         self.supervisor = Supervisor(self.cfg, self.period, self.actuators, self.log,
@@ -428,6 +452,8 @@ class Daemon:
         self.supervisor.watch("arm", self.arm)
         self.supervisor.watch("base", self.base)
         self.supervisor.start()
+        if self._signal is not None:
+            self.supervisor.request_stop(*self._signal)
         self.log.emit("connected", arm=getattr(self.arm, "port", "?"),
                       base=getattr(self.base, "port", "?"))
 
@@ -435,10 +461,48 @@ class Daemon:
         """Start from whatever state the firmware reports: a held arm (a safe stop mid-motion
         leaves it in Hold, where it queues `$H` forever), an alarm, a motion still running,
         are stopped and reset (`recover`) before homing."""
-        state = self.arm.status().state
+        state = self._unblocked(lambda: self.arm.status().state, "arm status")
         if state is not ArmState.IDLE:
-            self.log.emit("arm_recover", "WARN", state=state.value,
-                          after=self.arm.recover().state.value)
+            after = self._unblocked(self.arm.recover, "arm recover").state
+            self.log.emit("arm_recover", "WARN", state=state.value, after=after.value)
+
+    def _unblocked(self, work: Callable[[], T], name: str,
+                   abandon: Callable[[T], None] | None = None) -> T:
+        """`work()`, a driver call that may block for seconds (connecting, `recover`, homing),
+        with the main thread free to act on a stop: it runs in a thread while the main thread
+        checks every `STOP_POLL` s (`_check_tripped`) and unwinds the mission at once (closing
+        the drivers then ends the call). A result that comes after the mission has left is
+        handed to `abandon` (connected drivers: closed). On a virtual clock, inline."""
+        if self.timebase.virtual:
+            return work()
+        lock = threading.Lock()
+        box: dict[str, Any] = {}
+
+        def call() -> None:
+            try:
+                value = work()
+            except BaseException as e:  # handed to the main thread
+                box["error"] = e
+                return
+            with lock:
+                box["value"], left = value, "left" in box
+            if left and abandon is not None:
+                abandon(value)
+        thread = threading.Thread(target=call, name=name, daemon=True)
+        thread.start()
+        try:
+            while thread.is_alive():
+                self._check_tripped()
+                thread.join(STOP_POLL)
+        except BaseException:
+            with lock:
+                box["left"] = True
+            if "value" in box and abandon is not None:
+                abandon(box["value"])
+            raise
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
 
     def _realtime_driver_threads(self, before: set[int | None]) -> None:
         """The drivers' reader threads (those `connect` started) one priority below the loop:
@@ -649,7 +713,7 @@ class Daemon:
                 self.timebase.sleep(next_t - now)
             t0 = self.clock()
             self.supervisor.tick_begin(t0)
-            self.stats.jitter_ms.append(1e3 * (t0 - next_t))
+            self.stats.jitter_ms.add(1e3 * (t0 - next_t))
             sw = _Clock(self.stats)
             q = self.read_state(query=stopped)  # braked, the arm streams no status lines
             sw.lap("state")
@@ -679,7 +743,7 @@ class Daemon:
                 sw.lap("record")
             self.supervisor.tick_end()
             t1 = self.clock()
-            self.stats.tick_ms.append(1e3 * (t1 - t0))
+            self.stats.tick_ms.add(1e3 * (t1 - t0))
             self.stats.ticks += 1
             self._tick += 1
             if t1 - t_start > self.cfg.run_timeout:
@@ -776,6 +840,7 @@ class Daemon:
         own rate, so the first frame may take one of its periods)."""
         deadline = self.clock() + self.settings.drivers.feedback_timeout
         while True:
+            self._check_tripped()
             try:
                 self.read_state()
                 return
@@ -819,8 +884,15 @@ class Daemon:
         return None if q is None else self._fk.frame_pose("camera", q)
 
     def _check_tripped(self) -> None:
-        if self.supervisor is not None and self.supervisor.tripped:
-            raise _Tripped
+        """Unwind the mission if the supervisor stopped the robot; before it watches (nothing
+        connected yet), on a stop signal or a failed event stream."""
+        if self.supervisor is not None:
+            if self.supervisor.tripped:
+                raise _Tripped
+        elif self._signal is not None:
+            raise _SignalStop(self._signal[0])
+        elif (lost := self.log.check()) is not None:
+            raise output_fault(lost)
 
     # -- endings -------------------------------------------------------------------------------
     def _fault(self, fault: Fault) -> None:
@@ -863,7 +935,22 @@ class Daemon:
         self.exit_code = ExitCode.DONE
         self.sm.go(State.DONE, f"{step.outcome}: {step.reason}")
 
+    def _stopped_by(self, signum: int) -> None:
+        """A stop signal the main thread unwound on (before the drivers, or raised as
+        KeyboardInterrupt by the caller's handler): the robot stopped if connected."""
+        self._on_signal(signum, None)
+        fault = signal_fault(signum)
+        if self.supervisor is not None:
+            self.supervisor.trip(fault, self._signal[1] if self._signal else None, signum)
+        else:
+            self.exit_code = 128 + signum
+            self.outcome, self.reason = "stopped", f"{fault.reason} before connecting"
+            self.sm.go(State.STOPPED, self.reason)
+
     def _shutdown(self) -> None:
+        """Stop the watchdogs, the camera and the drivers; the outcome of a trip; the
+        summary. A stop signal that came after the mission ended (before the summary) makes
+        the exit 128 + N, unless the run faulted."""
         sup = self.supervisor
         if sup is not None:
             sup.stop()
@@ -883,6 +970,8 @@ class Daemon:
             if driver is not None:
                 with contextlib.suppress(Exception):
                     driver.close()
+        if self._signal is not None and self.exit_code != ExitCode.FAULT:
+            self.exit_code = 128 + self._signal[0]
         summary = self.summary()
         self.log.emit("summary", **summary)
         if self.recorder is not None and getattr(self.recorder, "enabled", False):
@@ -912,10 +1001,10 @@ class Daemon:
         rec = self.recorder
         rec.set_time(self._tick, self._tick * self.period)
         rec.log_robot(self.robot, q, res.margins)
-        rec.log_filter(self.robot, step.u_nominal, res, self.stats.wall_ms["filter"][-1])
+        rec.log_filter(self.robot, step.u_nominal, res, self.stats.last_ms["filter"])
         if safe_set is not None:
             rec.log_safe_set(safe_set)
-        timing = {s: self.stats.wall_ms[s][-1] for s in STAGES[:-1]}
+        timing = {s: self.stats.last_ms[s] for s in STAGES[:-1]}
         if snap.frames != self._logged_frames and "perception" in snap.timing_ms:
             timing["perception"] = snap.timing_ms["perception"]  # the newest frame's
         self._logged_frames = snap.frames
@@ -961,20 +1050,32 @@ class Daemon:
 
     @contextlib.contextmanager
     def _signals(self, enabled: bool) -> Iterator[None]:
-        """`INTERRUPTS` request a stop (the supervisor acts on it within its period), also
-        those the caller ignores (a background job ignores SIGINT): a daemon stops on any."""
+        """`INTERRUPTS`, also those the caller ignores (a background job ignores SIGINT: a
+        daemon stops on any), request a stop (`_on_signal`); SIGPIPE is ignored, so a closed
+        output is an error the event log reports (a fault), never a silent death."""
         if not enabled:
             yield
             return
-
-        def handler(signum: int, frame: object) -> None:
-            if self.supervisor is not None:
-                self.supervisor.request_stop(signum)
-            else:
-                raise _SignalStop(signum)
-
-        with handled(INTERRUPTS, handler, keep_ignored=False):
+        with handled(INTERRUPTS, self._on_signal, keep_ignored=False), \
+                handled((signal.SIGPIPE,), signal.SIG_IGN, keep_ignored=False):
             yield
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        """A stop signal: recorded (the first one; never raises, it runs between any two
+        bytecodes of the main thread) and handed to the supervisor, which stops the robot
+        from its own thread at once; the main thread unwinds at its next `_check_tripped`
+        (at most `STOP_POLL` s in a blocking driver call, one period in the loops)."""
+        if self._signal is None:
+            self._signal = (signum, self.clock())
+        if self.supervisor is not None:
+            self.supervisor.request_stop(*self._signal)
+
+
+def _close_all(drivers: tuple[Any, Any]) -> None:
+    """Close connected drivers nobody will use (their connect ended after a stop)."""
+    for driver in drivers:
+        with contextlib.suppress(Exception):
+            driver.close()
 
 
 def _takes_map(controller: Any) -> TypeGuard[MapController]:

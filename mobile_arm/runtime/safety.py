@@ -8,14 +8,16 @@ stop is followed by the stop bytes again, so a stop is always the last thing on 
 `Supervisor` is a thread polling at `daemon.supervisor_period` (on a virtual clock an event
 at that period: `runtime.timebase`): a stop request (a stop
 signal), a driver's sticky fault (lost serial line, alarm, timeout, unreadable reply), a tick
-overrunning `daemon.overrun` periods and a stale obstacle map while moving each trip the safe
-stop at once, from this thread, whatever the control loop is doing; so does the control loop
-reading no state from the hardware for `daemon.state_timeout` while moving.
+overrunning `daemon.overrun` periods, a stale obstacle map while moving and an event stream
+that failed (stdout closed: `EventLog.check`) each trip the safe stop at once, from this
+thread, whatever the control loop is doing; so does the control loop reading no state from
+the hardware for `daemon.state_timeout` while moving.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -142,10 +144,11 @@ class Supervisor:
     def tick_end(self) -> None:
         self._tick_start = None
 
-    def request_stop(self, signum: int) -> None:
-        """From a signal handler: only records the request (the thread acts on it)."""
+    def request_stop(self, signum: int, at: float | None = None) -> None:
+        """From a signal handler: only records the request (the thread acts on it); `at`:
+        when the signal came (`clock` s; default now)."""
         if self._signal is None:
-            self._signal = (signum, self.clock())
+            self._signal = (signum, self.clock() if at is None else at)
 
     @property
     def tripped(self) -> bool:
@@ -205,7 +208,9 @@ class Supervisor:
         """The first watchdog condition that holds at `now`: (fault, trigger time, signal)."""
         if self._signal is not None:
             signum, t = self._signal
-            return Fault("signal", f"stop requested by signal {signum}"), t, signum
+            return signal_fault(signum), t, signum
+        if (lost := self.log.check()) is not None:
+            return output_fault(lost), now, None
         for name, driver in self._drivers:
             err = getattr(driver, "fault", None)
             if err is not None:
@@ -232,6 +237,21 @@ class Supervisor:
                         min(trigger, now), None)
         return None
 
+
+
+def signal_fault(signum: int) -> Fault:
+    """The fault of an operator's stop signal (`signals.INTERRUPTS`)."""
+    try:
+        name = f"{signal.Signals(signum).name} (signal {signum})"
+    except ValueError:
+        name = f"signal {signum}"
+    return Fault("signal", f"stop requested by {name}")
+
+
+def output_fault(error: BaseException) -> Fault:
+    """The fault of an event stream that failed (`EventLog.broken`): nobody can follow the run."""
+    return Fault("output", f"the event stream is closed ({type(error).__name__}: {error}); "
+                           "a run nobody can follow is stopped")
 
 
 def realtime(priority: int) -> str | None:

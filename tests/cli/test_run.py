@@ -109,3 +109,106 @@ def test_a_rod_scene_is_refused_before_anything_connects(tmp_path: Path) -> None
     out, err = p.communicate(timeout=60)
     assert p.returncode == 1 and out == ""
     assert "drives the mobile arm" in err and "'rod'" in err, err
+
+
+# -- a stop signal at any moment of start-up ends the process within a second -----------------
+
+STOP_BOUND = 1.0  # s from a stop signal (or a closed output) to the process's exit
+SLACK = 2.0  # s of scheduling on a loaded shared machine on top (the fault was a 40 s wait)
+SMALL_CAMERA = "[sim]\ncamera_width = 160\ncamera_height = 120\n"
+
+
+def _sim_run(tmp_path: Path, **kw) -> subprocess.Popen:
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL_CAMERA)
+    return mobile_arm("--config", str(cfg), "run", "--sim", "--no-grasp", cwd=tmp_path, **kw)
+
+
+def _wait_for(p: subprocess.Popen, text: str, timeout: float = 60.0) -> list[str]:
+    """The event lines up to the first that contains `text`."""
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    assert p.stdout is not None
+    for line in p.stdout:
+        lines.append(line)
+        if text in line or time.monotonic() > deadline:
+            break
+    assert lines and text in lines[-1], f"{text!r} never came: {lines[-3:]}"
+    return lines
+
+
+def _exit_after(p: subprocess.Popen, since: float) -> tuple[str, str, float]:
+    """(stdout, stderr, s from `since` to the exit); killed after STOP_BOUND + 20 s."""
+    try:
+        out, err = p.communicate(timeout=STOP_BOUND + 20.0)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+        pytest.fail(f"still running {STOP_BOUND + 20.0} s after: {err[-500:]}")
+    return out, err, time.monotonic() - since
+
+
+@pytest.mark.parametrize("when", ['"to": "connect"', '"to": "home"', '"event": "map"'])
+def test_ctrl_c_at_start_up_ends_the_process_within_a_second(tmp_path: Path, when: str) -> None:
+    """Ctrl-C while connecting, homing (it waited for the homing reply, 40 s) and perceiving:
+    exit 130 within a second, the stop and the summary logged, no traceback."""
+    p = _sim_run(tmp_path)
+    lines = _wait_for(p, when)
+    t = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    out, err, took = _exit_after(p, t)
+    assert p.returncode == 130, err
+    assert took <= STOP_BOUND + SLACK, f"exit {took:.2f} s after the signal"
+    events = [json.loads(x) for x in lines + out.splitlines()]
+    summary = [x for x in events if x["event"] == "summary"][-1]
+    assert summary["state"] == "stopped", summary
+    assert summary["exit_code"] == 130 and "SIGINT" in summary["reason"]
+    assert "Traceback" not in err and "mobile-arm run: stopped" in err, err
+
+
+def _catches(pid: int, signum: int) -> bool:
+    """Whether process `pid` has a handler for `signum` (Linux: /proc/PID/status SigCgt)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (signum - 1) & 1)
+    return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
+def test_ctrl_c_the_caller_ignores_is_not_lost_before_the_daemon_starts(tmp_path: Path) -> None:
+    """A script's background job (`mobile-arm run --sim & kill -INT $!`) starts with SIGINT
+    ignored: the command line handles it from its first handlers on (here: sent as soon as
+    SIGTERM has a handler, before the daemon's own), it was lost and the run went on."""
+    p = _sim_run(tmp_path, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    deadline = time.monotonic() + 30.0
+    while not _catches(p.pid, signal.SIGTERM) and time.monotonic() < deadline:
+        time.sleep(0.001)
+    t = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    _, err, took = _exit_after(p, t)
+    assert p.returncode == 130, err
+    assert took <= STOP_BOUND + SLACK and "Traceback" not in err, err
+    assert "stopped" in err and "SIGINT" in err, err
+
+
+@pytest.mark.parametrize("when", ['"event": "start"', '"event": "map"'])
+def test_a_reader_that_quits_is_a_safe_stop_with_exit_4(tmp_path: Path, when: str) -> None:
+    """`mobile-arm run --sim | head -1`: it died with 141, nothing said; a reader gone while
+    no line is due (after the map: the look-around logs nothing for seconds) was noticed only
+    at the next line. Now: a fault (4) within a second, the reason on stderr."""
+    p = _sim_run(tmp_path)
+    _wait_for(p, when)
+    assert p.stdout is not None
+    p.stdout.close()  # the reader quits
+    t = time.monotonic()
+    try:
+        err = p.stderr.read() if p.stderr is not None else ""
+        p.wait(timeout=STOP_BOUND + 20.0)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        pytest.fail("still running after its output closed")
+    took = time.monotonic() - t
+    assert p.returncode == 4, err
+    assert took <= STOP_BOUND + SLACK, f"exit {took:.2f} s after the output closed"
+    assert "reason: output: the event stream is closed (BrokenPipeError" in err, err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
