@@ -160,6 +160,8 @@ def launch(robot: MobileArm, scene: Scene, settings: Settings, *,
         if world is not None:
             built = world()
             spec, truth, timebase = built.camera_spec, built.camera_pose, built.timebase
+            if timebase.virtual:  # no deadline to keep: a CPU-bound loop must not starve others
+                settings = replace(settings, daemon=replace(settings.daemon, realtime_priority=0))
             drivers: Callable[[], tuple[Any, Any]] = partial(built.connect, robot, settings)
         else:
             ports = (settings.drivers.arm_port, settings.drivers.base_port)

@@ -145,6 +145,18 @@ def test_a_planted_true_collision_is_the_outcome_and_exit_4(robot: MobileArm, se
     assert r.exit_code == ExitCode.FAULT == 4
 
 
+def test_a_virtual_run_never_takes_the_realtime_class(robot: MobileArm, settings,
+                                                      monkeypatch) -> None:
+    """The loop is CPU-bound on a virtual clock: at SCHED_FIFO it would starve the machine."""
+    import mobile_arm.runtime.daemon as daemon
+
+    asked: list[int] = []
+    monkeypatch.setattr(daemon, "realtime", lambda p: asked.append(p))
+    assert settings.daemon.realtime_priority > 0
+    run(robot, small_room(robot, ()), settings, map="truth")
+    assert asked == [0]
+
+
 def test_run_sim_virtual_truth_json_says_its_map(tmp_path, capsys) -> None:
     code = main(["run", "--sim", "--clock", "virtual", "--map", "truth", "--seed", "1",
                  "--no-grasp", "--json"])
