@@ -614,25 +614,27 @@ done:
  *
  * QP2(placements, Jt, parents, offsets, eroded, radii, reach, support, v_max, g_lo, g_hi, limit,
  *     W, w_up, q, u_p, u, q_next, P, P_next, h, cand, flat, rows, upper, lower, gamma,
- *     joint_gamma, slack, noise, dt, yaw_index, locked_yaw, feasible_tol, primal_tol, daqp)
+ *     joint_gamma, slack, noise, dt, yaw_index, locked_yaw, feasible_tol, primal_tol,
+ *     update_motion, update_positions, daqp)
  * holds the buffers of one SafetyFilter and one number of faces m for its lifetime (the first 14
- * read, the rest written; `mobile_arm.safety.cbf` documents each) and runs, per tick:
+ * read, the rest written; `mobile_arm.safety.cbf` documents each) and the robot's FK callables
+ * (`MobileArm.update_motion`, `update_positions`: Pinocchio writes the placements and Jt read
+ * here). Per tick:
  *
- *   inputs(q, u_p) -> bool   copy q, u_p (float64 (nv,), finite, |u_p| ≤ limit) to its buffers;
- *                            False (nothing copied) for anything else
- *   solve(A, b) -> code      after the caller's FK with Jacobians at q (Pinocchio writes the
- *                            placements and Jt read here): the edge points P_k = placement of
- *                            joint parents_k applied to offsets_k, h = barriers of the eroded
- *                            points, the joint bounds, the candidate pairs, their rows, the stack,
- *                            the NOMINAL test and daqp's answer; u and q_next = u dt + q written.
- *                            Codes: 0 NOMINAL, 1 FILTERED (u ready), 2 an edge point outside,
- *                            3 a joint outside, 4 a row that cannot hold, 5 the QP is the
- *                            caller's (daqp absent, not optimal, or its answer fails the check)
- *   post() -> bytearray|None after the caller's FK at q_next: the edge points P_next and their
- *                            barriers (true radii); None if one is negative (or NaN), else the
- *                            record [u (nv), P (k,3), P_next (k,3), rows kept (kept,nv), their
- *                            bounds (kept,), float64; their pairs (kept,), int64]
- *   info() -> (kept, total, worst, worst_d, worst_reach, joint) of the last solve
+ *   run(q, u_p, A, b) -> (code, record | None)
+ *       q, u_p copied to their buffers (float64 (nv,), finite, |u_p| ≤ limit; else BAD_INPUT,
+ *       nothing done); update_motion(q); the edge points P_k = placement of joint parents_k
+ *       applied to offsets_k; h = barriers of the eroded points; the joint bounds; the candidate
+ *       pairs, their rows, the stack; the NOMINAL test, else daqp's answer; u and
+ *       q_next = u dt + q; update_positions(q_next); the edge points P_next and their barriers
+ *       (true radii): the record [u (nv), P (k,3), P_next (k,3), rows kept (kept,nv), their
+ *       bounds (kept,), float64; their pairs (kept,), int64], None if one is negative (or NaN).
+ *       Codes: 0 NOMINAL, 1 FILTERED (with the record or None), 2 an edge point outside,
+ *       3 a joint outside, 4 a row that cannot hold, 5 the QP is the caller's (daqp absent, not
+ *       optimal, or its answer fails the check), 6 BAD_INPUT
+ *   finish() -> record | None   after the caller solved the QP (code 5) and wrote u, q_next:
+ *       update_positions(q_next) and the check, as run's end
+ *   info() -> (kept, total, worst, worst_d, worst_reach, joint) of the last run
  *
  * `daqp` is (address of daqp_quadprog, address of daqp_default_settings) from daqp's extension
  * module, or None: daqp is then the caller's (code 5). The structs below are daqp 0.11's
@@ -663,7 +665,7 @@ typedef void (*daqp_settings_fn)(DAQPSettings *);
 
 enum { PLACE, JT, PARENT, OFFSET, ERODED, RADII, REACH, SUPPORT, VMAX, GLO, GHI, LIMIT, WROWS,
        WUP, QB, UP, UB, QNEXT, PB, PNEXT, HB, CAND, FLAT, ROWS, UPPER, LOWER, N_BUFFERS };
-enum { NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP };
+enum { NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP, BAD_INPUT };
 
 typedef struct {
     PyObject_HEAD
@@ -673,6 +675,8 @@ typedef struct {
     double gamma, joint_gamma, slack, noise, dt, locked_yaw, feasible_tol;
     Py_ssize_t yaw_index;
     Stacked stacked;
+    PyObject *motion, *positions; /* the caller's FK: update_motion(q), update_positions(q) */
+    PyObject *at_q, *at_q_next;    /* their arguments: (q,), (q_next,) */
     daqp_quadprog_fn quadprog;
     DAQPSettings settings;
     double *H, *f, *x, *lam; /* daqp's: identity (nv,nv), −u_p, answer, multipliers */
@@ -691,6 +695,10 @@ static void qp2_dealloc(PyObject *obj)
     PyTypeObject *type = Py_TYPE(obj);
     release(self->a, N_BUFFERS);
     qp2_release_set(self);
+    Py_CLEAR(self->motion);
+    Py_CLEAR(self->positions);
+    Py_CLEAR(self->at_q);
+    Py_CLEAR(self->at_q_next);
     PyMem_Free(self->H);
     PyMem_Free(self->sense);
     freefunc free_ = (freefunc)PyType_GetSlot(type, Py_tp_free);
@@ -712,14 +720,21 @@ static int qp2_init(PyObject *obj, PyObject *args, PyObject *kwargs)
     }
     release(self->a, N_BUFFERS);
     memset(self->a, 0, sizeof(self->a));
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOOOOOOdddddndddO", &o[0], &o[1], &o[2],
+    PyObject *motion, *positions;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOOOOOOOOdddddndddOOO", &o[0], &o[1], &o[2],
                           &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11],
                           &o[12], &o[13], &o[14], &o[15], &o[16], &o[17], &o[18], &o[19],
                           &o[20], &o[21], &o[22], &o[23], &o[24], &o[25], &self->gamma,
                           &self->joint_gamma, &self->slack, &self->noise, &self->dt,
                           &self->yaw_index, &self->locked_yaw, &self->feasible_tol,
-                          &self->settings.primal_tol, &daqp))
+                          &self->settings.primal_tol, &motion, &positions, &daqp))
         return -1;
+    if (!need(PyCallable_Check(motion) && PyCallable_Check(positions),
+              "QP2: update_motion and update_positions must be callable"))
+        return -1;
+    Py_CLEAR(self->motion);
+    Py_CLEAR(self->positions);
+    self->motion = Py_NewRef(motion), self->positions = Py_NewRef(positions);
     double primal_tol = self->settings.primal_tol;
     if (!get_arrays(o, self->a, "ddqdddddddddddwwwwwwwwQwww", names)) return -1;
     Array *a = self->a;
@@ -738,6 +753,10 @@ static int qp2_init(PyObject *obj, PyObject *args, PyObject *kwargs)
     for (Py_ssize_t i = 0; ok && i < k; i++) ok = Q(a[PARENT])[i] >= 0 && Q(a[PARENT])[i] < nj;
     if (!need(ok, "QP2: shapes")) return -1;
     self->k = k, self->nv = nv, self->nj = nj, self->w = w, self->pairs = pairs;
+    Py_CLEAR(self->at_q);
+    Py_CLEAR(self->at_q_next);
+    self->at_q = PyTuple_Pack(1, o[QB]), self->at_q_next = PyTuple_Pack(1, o[QNEXT]);
+    if (!self->at_q || !self->at_q_next) return -1;
     self->quadprog = NULL;
     if (daqp != Py_None) {
         unsigned long long solve_at, settings_at;
@@ -762,11 +781,11 @@ static int qp2_init(PyObject *obj, PyObject *args, PyObject *kwargs)
     return 0;
 }
 
-static PyObject *qp2_inputs(PyObject *obj, PyObject *args)
+/* Copy q and u_p to the buffers if they are float64 (nv,), finite and |u_p| ≤ limit; 1 if so,
+ * 0 (nothing copied, no error set) for anything else. */
+static int qp2_inputs(QP2 *self, PyObject *q, PyObject *u_p)
 {
-    QP2 *self = (QP2 *)obj;
-    PyObject *o[2];
-    if (!PyArg_ParseTuple(args, "OO", &o[0], &o[1])) return NULL;
+    PyObject *o[2] = {q, u_p};
     Array in[2] = {0};
     int ok = get_arrays(o, in, "dd", (const char *[]){"q", "u_p"});
     if (!ok) PyErr_Clear();
@@ -778,7 +797,7 @@ static PyObject *qp2_inputs(PyObject *obj, PyObject *args)
         memcpy(D(self->a[UP]), D(in[1]), (size_t)nv * sizeof(double));
     }
     release(in, 2);
-    return PyBool_FromLong(ok);
+    return ok;
 }
 
 /* P (k,3): edge point i at the placement of joint parents_i (12 doubles per joint: rotation
@@ -810,23 +829,22 @@ static double lowest_barrier(const double *P, const double *A, const double *b,
     return low;
 }
 
-static PyObject *qp2_solve(PyObject *obj, PyObject *args)
+/* The step after FK at q (the module's doc): a code, or −1 with an error set. */
+static int qp2_solve(QP2 *self, PyObject *A_obj, PyObject *b_obj)
 {
-    QP2 *self = (QP2 *)obj;
-    PyObject *o[2];
-    if (!PyArg_ParseTuple(args, "OO", &o[0], &o[1])) return NULL;
+    PyObject *o[2] = {A_obj, b_obj};
     qp2_release_set(self);
     if (!get_arrays(o, self->set, "dd", (const char *[]){"A", "b"})) {
         qp2_release_set(self);
-        return NULL;
+        return -1;
     }
     Array *a = self->a;
     Py_ssize_t k = self->k, nv = self->nv, w = self->w, m = self->set[1].n;
     if (!need(m >= 1 && dims(&self->set[0], 2, m, 3) && dims(&self->set[1], 1, m, -1) &&
                   k * m == self->pairs,
-              "QP2.solve: shapes")) {
+              "QP2.run: shapes")) {
         qp2_release_set(self);
-        return NULL;
+        return -1;
     }
     self->m = m;
     self->stacked = (Stacked){0, -1, 0.0, 0.0};
@@ -838,23 +856,23 @@ static PyObject *qp2_solve(PyObject *obj, PyObject *args)
     edge_points(self, P);
     if (!(barrier_values(P, A, b, D(a[ERODED]), k, m, h) >= 0) &&
         !(lowest_barrier(P, A, b, D(a[RADII]), k, m) >= 0))
-        return PyLong_FromLong(OUTSIDE);
+        return OUTSIDE;
     self->joint = joint_bounds(q, D(a[GLO]), D(a[GHI]), self->joint_gamma, D(a[VMAX]),
                                self->slack, nv, lower, upper);
-    if (self->joint >= 0) return PyLong_FromLong(JOINT);
+    if (self->joint >= 0) return JOINT;
     Py_ssize_t n = candidate_pairs(h, D(a[REACH]), k, m, flat);
     cbf_rows(P, D(a[JT]), A, flat, n, k, m, nv, D(a[CAND])); /* pairs < k·m by construction */
     double yaw = self->yaw_index >= 0 ? q[self->yaw_index] : self->locked_yaw;
     stack_rows(D(a[CAND]), flat, n, h, k, m, D(a[SUPPORT]), D(a[VMAX]), nv, rows, upper + nv,
                D(a[WROWS]), D(a[WUP]), w, self->gamma, self->noise, cos(yaw), sin(yaw),
                &self->stacked);
-    if (self->stacked.worst >= 0) return PyLong_FromLong(ROW);
+    if (self->stacked.worst >= 0) return ROW;
     Py_ssize_t r = self->stacked.kept + w;
     int status = NOMINAL;
     if (excess(rows, upper, lower, (double *)up, nv, r, 0) <= 0.0) {
         memcpy(u, up, (size_t)nv * sizeof(double));
     } else {
-        if (!self->quadprog) return PyLong_FromLong(CALLER_QP);
+        if (!self->quadprog) return CALLER_QP;
         for (Py_ssize_t i = 0; i < nv; i++) self->f[i] = -up[i];
         memset(self->sense, 0, (size_t)(nv + r) * sizeof(int));
         DAQPProblem problem = {(int)nv, (int)(nv + r), (int)nv, self->H, self->f, rows, upper,
@@ -863,20 +881,23 @@ static PyObject *qp2_solve(PyObject *obj, PyObject *args)
         self->quadprog(&result, &problem, &self->settings);
         if (result.exitflag != 1 ||
             !(excess(rows, upper, lower, self->x, nv, r, 1) <= self->feasible_tol))
-            return PyLong_FromLong(CALLER_QP);
+            return CALLER_QP;
         memcpy(u, self->x, (size_t)nv * sizeof(double));
         status = FILTERED;
     }
     double *q_next = D(a[QNEXT]);
     for (Py_ssize_t i = 0; i < nv; i++) q_next[i] = u[i] * self->dt + q[i];
-    return PyLong_FromLong(status);
+    return status;
 }
 
-static PyObject *qp2_post(PyObject *obj, PyObject *Py_UNUSED(ignored))
+/* FK at q_next by the caller's update_positions, then the check (the module's doc): the record,
+ * None when it fails, or NULL with an error set. */
+static PyObject *qp2_post(QP2 *self)
 {
-    QP2 *self = (QP2 *)obj;
     Array *a = self->a;
-    if (!need(self->set[0].view.obj != NULL, "QP2.post: no solve before it")) return NULL;
+    PyObject *done = PyObject_Call(self->positions, self->at_q_next, NULL);
+    if (!done) return NULL;
+    Py_DECREF(done);
     Py_ssize_t k = self->k, nv = self->nv, kept = self->stacked.kept;
     double *P_next = D(a[PNEXT]);
     edge_points(self, P_next);
@@ -903,6 +924,32 @@ static PyObject *qp2_post(PyObject *obj, PyObject *Py_UNUSED(ignored))
     return record;
 }
 
+static PyObject *qp2_run(PyObject *obj, PyObject *const *args, Py_ssize_t nargs)
+{
+    QP2 *self = (QP2 *)obj;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "QP2.run takes (q, u_p, A, b)");
+        return NULL;
+    }
+    if (!qp2_inputs(self, args[0], args[1])) return Py_BuildValue("iO", BAD_INPUT, Py_None);
+    PyObject *done = PyObject_Call(self->motion, self->at_q, NULL);
+    if (!done) return NULL;
+    Py_DECREF(done);
+    int code = qp2_solve(self, args[2], args[3]);
+    if (code < 0) return NULL;
+    if (code != NOMINAL && code != FILTERED) return Py_BuildValue("iO", code, Py_None);
+    PyObject *record = qp2_post(self);
+    if (!record) return NULL;
+    return Py_BuildValue("iN", code, record);
+}
+
+static PyObject *qp2_finish(PyObject *obj, PyObject *Py_UNUSED(ignored))
+{
+    QP2 *self = (QP2 *)obj;
+    if (!need(self->set[0].view.obj != NULL, "QP2.finish: no step before it")) return NULL;
+    return qp2_post(self);
+}
+
 static PyObject *qp2_info(PyObject *obj, PyObject *Py_UNUSED(ignored))
 {
     QP2 *self = (QP2 *)obj;
@@ -912,9 +959,9 @@ static PyObject *qp2_info(PyObject *obj, PyObject *Py_UNUSED(ignored))
 }
 
 static PyMethodDef qp2_methods[] = {
-    {"inputs", qp2_inputs, METH_VARARGS, "Copy q and u_p if they are valid; whether they are."},
-    {"solve", qp2_solve, METH_VARARGS, "QP2 after FK at q, up to q_next; a status code."},
-    {"post", qp2_post, METH_NOARGS, "The check after FK at q_next: the record, or None."},
+    {"run", (PyCFunction)(void (*)(void))qp2_run, METH_FASTCALL,
+     "The step for (q, u_p, A, b): (code, the record or None)."},
+    {"finish", qp2_finish, METH_NOARGS, "After the caller's QP: the check; the record or None."},
     {"info", qp2_info, METH_NOARGS, "(kept, total, worst, worst_d, worst_reach, joint)."},
     {NULL, NULL, 0, NULL},
 };

@@ -10,6 +10,7 @@ other sums run in numpy's order, so their values may differ in the last bits.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -244,12 +245,12 @@ def _mvie(A: np.ndarray, tol: float, max_steps: int) -> tuple[np.ndarray, np.nda
     return np.linalg.inv(A.T @ (A * y[:, None])), x, steps
 
 
-NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP = range(6)  # QP2.solve's codes
+NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP, BAD_INPUT = range(7)  # QP2.run's codes
 
 
 class QP2:
     """The C kernels' `QP2` (its doc in `_kernels.c`): the filter's step for a polytope over
-    buffers held for its lifetime, in numpy. It never solves the QP itself: `solve` returns
+    buffers held for its lifetime, in numpy. It never solves the QP itself: `run` returns
     CALLER_QP where the C kernels call daqp's C API (`daqp` is accepted and unused)."""
 
     def __init__(
@@ -258,7 +259,8 @@ class QP2:
         q: _F, u_p: _F, u: _F, q_next: _F, P: _F, P_next: _F, h: _F, cand: _F, flat: _I,
         rows: _F, upper: _F, lower: _F, gamma: float, joint_gamma: float, slack: float,
         noise: float, dt: float, yaw_index: int, locked_yaw: float, feasible_tol: float,
-        primal_tol: float, daqp: tuple[int, int] | None, /,
+        primal_tol: float, update_motion: Callable[[_F], object],
+        update_positions: Callable[[_F], object], daqp: tuple[int, int] | None, /,
     ) -> None:
         names = ("placements", "Jt", "parents", "offsets", "eroded", "radii", "reach", "support",
                  "v_max", "g_lo", "g_hi", "limit", "W", "w_up", "q", "u_p", "u", "q_next", "P",
@@ -284,6 +286,9 @@ class QP2:
                                                 self._q, self._u_p, self._u, self._q_next))
               and bool(((self._parents >= 0) & (self._parents < nj)).all()))
         _need(ok, "QP2: shapes")
+        _need(callable(update_motion) and callable(update_positions),
+              "QP2: update_motion and update_positions must be callable")
+        self._motion, self._positions = update_motion, update_positions
         self._k, self._nv, self._w, self._pairs = k, nv, w, pairs
         self._gamma, self._joint_gamma, self._slack, self._noise = gamma, joint_gamma, slack, noise
         self._dt, self._yaw_index, self._locked_yaw = dt, yaw_index, locked_yaw
@@ -294,7 +299,7 @@ class QP2:
         self._lift = lift.reshape(k, -1)
         self._set: tuple[np.ndarray, np.ndarray] | None = None
 
-    def inputs(self, q: Any, u_p: Any, /) -> bool:
+    def _inputs(self, q: Any, u_p: Any) -> bool:
         """Copy q and u_p (float64 (nv,), finite, |u_p| ≤ limit) to the buffers; False (nothing
         copied) for anything else."""
         try:
@@ -307,17 +312,25 @@ class QP2:
         self._q[:], self._u_p[:] = q, u_p
         return True
 
+    def run(self, q: Any, u_p: Any, A: _F, b: _F, /) -> tuple[int, bytearray | None]:
+        """The step for (q, u_p, A, b): (code, the record or None)."""
+        if not self._inputs(q, u_p):
+            return BAD_INPUT, None
+        self._motion(self._q)
+        code = self._solve(A, b)
+        return code, self.finish() if code == NOMINAL else None
+
     def _edge_points(self, out: np.ndarray) -> None:
         """The edge points as `MobileArm.positions` computes them: one BLAS product."""
         np.dot(self._lift, self._place.reshape(-1, 3), out=out)
 
-    def solve(self, A: _F, b: _F, /) -> int:
+    def _solve(self, A: _F, b: _F) -> int:
         """QP2 after FK at q: NOMINAL (u = u_p, q_next written), OUTSIDE, JOINT, ROW or
         CALLER_QP (the buffers hold the stacked QP)."""
         A, b = _arrays((A, b), "dd", ("A", "b"))
         k, nv, m = self._k, self._nv, b.size
         _need(m >= 1 and _dims(A, 2, m, 3) and _dims(b, 1, m) and k * m == self._pairs,
-              "QP2.solve: shapes")
+              "QP2.run: shapes")
         self._set, self._m, self._info = (A, b), m, (0, 0, -1, 0.0, 0.0, -1)
         P, h = self._P, self._h.reshape(k, m)
         self._edge_points(P)
@@ -351,11 +364,12 @@ class QP2:
         self._q_next += self._q
         return NOMINAL
 
-    def post(self) -> bytearray | None:
-        """After FK at q_next: None if an edge point's barrier is negative (or NaN), else the
+    def finish(self) -> bytearray | None:
+        """FK at q_next, then None if an edge point's barrier is negative (or NaN), else the
         record [u, P, P_next, rows kept, their bounds (float64), their pairs (int64)]."""
-        _need(self._set is not None, "QP2.post: no solve before it")
+        _need(self._set is not None, "QP2.finish: no step before it")
         A, b = self._set  # type: ignore[misc]
+        self._positions(self._q_next)
         self._edge_points(self._P_next)
         h = np.empty((self._k, self._m))
         barriers(self._P_next, A, b, self._radii, h)

@@ -110,8 +110,8 @@ class _Buffers:
     in daqp's layout: rows (n_rows, nv) = [barrier rows; wheel rows], upper (nv + n_rows,) =
     [ub; their bounds] and lower = [lb; −NO_BOUND], with views lb, ub, row_upper of the parts,
     and the (point, face) pairs flat (k·m,) of the barrier rows. For a polytope, `qp2` (the
-    kernels' QP2) runs the step on them and on its own: q, u_p, u, q_next (nv,) and the edge
-    points P, P_next (k, 3) at q and q + u dt."""
+    kernels' QP2) runs the step, FK included, on them and on its own: q, u_p, u, q_next (nv,)
+    and the edge points P, P_next (k, 3) at q and q + u dt."""
 
     __slots__ = ("P", "P_next", "flat", "layout", "lb", "lower", "q", "q_next", "qp2",
                  "row_upper", "rows", "u", "u_p", "ub", "upper")
@@ -135,8 +135,8 @@ class _Buffers:
             f._max_nominal, f._wheels, f._wheel_up, self.q, self.u_p, self.u, self.q_next,
             self.P, self.P_next, np.zeros(n_pairs), np.zeros((n_pairs, nv)), self.flat,
             self.rows, self.upper, self.lower, f.gamma, f.joint_gamma, f._joint_slack, ROW_NOISE,
-            f.dt, yaw, robot.locked_yaw, FEASIBLE_TOL, PRIMAL_TOL,
-            daqp_c_api() if f.solver.backend == "daqp" else None,
+            f.dt, yaw, robot.locked_yaw, FEASIBLE_TOL, PRIMAL_TOL, f._update_motion,
+            f._update_positions, daqp_c_api() if f.solver.backend == "daqp" else None,
         )
 
 
@@ -348,15 +348,14 @@ class SafetyFilter:
 
     def _polytope_step(self, q: np.ndarray, u_nominal: np.ndarray, poly: Polytope
                        ) -> FilterResult:
-        """`filter` on a polytope: the kernels' QP2 runs the step between the two FK passes and
+        """`filter` on a polytope: the kernels' QP2 runs the step, both FK passes included, and
         keeps the answer in one record; Python builds what the slow paths (a brake, a QP that
         daqp's C API did not answer) need, the same as `filter`'s general path."""
         buf = self._buffers(poly.n_faces)
         step = buf.qp2
-        if not step.inputs(q, u_nominal):
-            step.inputs(*self._check_input(q, u_nominal))  # or ValueError
-        self._update_motion(buf.q)
-        code = step.solve(poly.A, poly.b)
+        code, record = step.run(q, u_nominal, poly.A, poly.b)
+        if code == kernels.BAD_INPUT:  # converted as `filter` converts them, or ValueError
+            code, record = step.run(*self._check_input(q, u_nominal), poly.A, poly.b)
         solver = note = ""
         if code == kernels.FILTERED:
             solver = self.solver.backend  # daqp, through its C API
@@ -382,9 +381,8 @@ class SafetyFilter:
             buf.u[:] = x
             np.multiply(buf.u, self.dt, out=buf.q_next)
             buf.q_next += buf.q
-        self._update_positions(buf.q_next)
-        record = step.post()
-        if record is None:
+            code, record = kernels.FILTERED, step.finish()
+        if record is None:  # the check at q + u dt failed
             P_next = buf.P_next.copy()
             sets = _Sets(poly, self.robot.edge_radii, buf.P.copy(), P_next)
             next_h = poly.barrier_values(P_next, sets.radii)

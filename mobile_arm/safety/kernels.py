@@ -34,8 +34,8 @@ if TYPE_CHECKING:  # bound by `use` below; typed by the fallback's signatures (=
         violation,
     )
 IMPLEMENTATION = ""
-#: `QP2.solve`'s codes (the same in both implementations).
-NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP = range(6)
+#: `QP2.run`'s codes (the same in both implementations).
+NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP, BAD_INPUT = range(7)
 
 
 def module(name: str) -> ModuleType:
@@ -95,7 +95,8 @@ def requested(value: str | None = None) -> str:
 use(requested())
 
 __all__ = [
-    "CALLER_QP", "ENV", "FILTERED", "IMPLEMENTATION", "IMPLEMENTATIONS", "JOINT", "NOMINAL",
-    "OUTSIDE", "QP2", "ROW", "available", "barriers", "bounds", "candidates", "inputs_ok",
-    "module", "mvie", "polytope_rows", "requested", "stack", "use", "violation",
+    "BAD_INPUT", "CALLER_QP", "ENV", "FILTERED", "IMPLEMENTATION", "IMPLEMENTATIONS", "JOINT",
+    "NOMINAL", "OUTSIDE", "QP2", "ROW", "available", "barriers", "bounds",
+    "candidates", "inputs_ok", "module", "mvie", "polytope_rows", "requested", "stack", "use",
+    "violation",
 ]

@@ -225,19 +225,36 @@ def test_qp2_checks_its_buffers(robot: MobileArm, implementation: str) -> None:
     f = SafetyFilter(robot)
     S = Polytope.from_box(np.array([-5.0, -5.0, -1.0]), np.array([5.0, 5.0, 3.0]))
     step = f._buffers(S.n_faces).qp2
-    with pytest.raises(ValueError, match="no solve before it"):
-        step.post()
-    assert not step.inputs(np.zeros(robot.nv - 1), np.zeros(robot.nv))
-    assert not step.inputs(np.zeros(robot.nv, dtype=np.float32), np.zeros(robot.nv))
-    assert not step.inputs(np.zeros(robot.nv), np.full(robot.nv, np.inf))
-    assert step.inputs(robot.neutral(), np.zeros(robot.nv))
-    with pytest.raises(ValueError, match=r"QP2\.solve: shapes"):  # 7 faces for a 6-face buffer
-        step.solve(np.vstack([S.A, S.A[:1]]), np.r_[S.b, S.b[:1]])
+    with pytest.raises(ValueError, match="no step before it"):
+        step.finish()
+    q, u = robot.neutral(), np.zeros(robot.nv)
+    for bad_q, bad_u in ((q[:-1], u), (q.astype(np.float32), u), (q, np.full(robot.nv, np.inf)),
+                         (list(q), u)):
+        assert step.run(bad_q, bad_u, S.A, S.b) == (kernels.BAD_INPUT, None)
+    code, record = step.run(q, u, S.A, S.b)
+    assert code == kernels.NOMINAL and isinstance(record, bytearray)
+    with pytest.raises(ValueError, match=r"QP2\.run: shapes"):  # 7 faces for a 6-face buffer
+        step.run(q, u, np.vstack([S.A, S.A[:1]]), np.r_[S.b, S.b[:1]])
     with pytest.raises(ValueError, match="QP2: shapes"):
         kernels.QP2(*_qp2_arguments(f, S.n_faces, flat=np.zeros(3, dtype=np.int64)))
+    with pytest.raises(ValueError, match="must be callable"):
+        kernels.QP2(*_qp2_arguments(f, S.n_faces, update_motion=None))
 
 
-def _qp2_arguments(f: SafetyFilter, n_faces: int, **replace: np.ndarray) -> list:
+def test_an_fk_error_reaches_the_caller(robot: MobileArm, implementation: str,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    f = SafetyFilter(robot)
+
+    def broken(q: np.ndarray) -> None:
+        raise RuntimeError("FK failed")
+
+    monkeypatch.setattr(f, "_update_positions", broken)
+    S = Polytope.from_box(np.array([-5.0, -5.0, -1.0]), np.array([5.0, 5.0, 3.0]))
+    with pytest.raises(RuntimeError, match="FK failed"):
+        f.filter(robot.neutral(), np.zeros(robot.nv), S)
+
+
+def _qp2_arguments(f: SafetyFilter, n_faces: int, **replace: object) -> list:
     """QP2's arguments as `SafetyFilter` passes them, some replaced by name."""
     robot, nv, k = f.robot, f.robot.nv, len(f.robot.edge_names)
     pairs, w = k * n_faces, len(f._wheel_up)
@@ -249,6 +266,8 @@ def _qp2_arguments(f: SafetyFilter, n_faces: int, **replace: np.ndarray) -> list
         q_next=np.zeros(nv), P=np.zeros((k, 3)), P_next=np.zeros((k, 3)), h=np.zeros(pairs),
         cand=np.zeros((pairs, nv)), flat=np.zeros(pairs, dtype=np.int64),
         rows=np.zeros((pairs + w, nv)), upper=np.zeros(nv + pairs + w),
-        lower=np.zeros(nv + pairs + w))
+        lower=np.zeros(nv + pairs + w), gamma=f.gamma, joint_gamma=f.joint_gamma, slack=1e-9,
+        noise=1e-12, dt=f.dt, yaw_index=2, locked_yaw=0.0, feasible_tol=1e-9, primal_tol=1e-9,
+        update_motion=robot.update_motion, update_positions=robot.update_positions, daqp=None)
     named.update(replace)
-    return [*named.values(), f.gamma, f.joint_gamma, 1e-9, 1e-12, f.dt, 2, 0.0, 1e-9, 1e-9, None]
+    return list(named.values())
