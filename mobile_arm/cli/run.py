@@ -52,11 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true",
                    help="print one summary object on stdout (the event lines go to stderr)")
     p.add_argument("--clock", choices=("real", "virtual"), default="real",
-                   help="with --sim: 'real' (default) runs both firmware simulators on ptys "
-                   "in wall time, the daemon's loop, drivers and perception process as on the "
-                   "robot; 'virtual' runs the same daemon in process against kinematic "
-                   "drivers at the firmware's limits on a virtual clock: no waiting, the "
-                   "same seed gives the same run (background work has modelled latencies)")
+                   help="with --sim, whose time the daemon runs on (the daemon's code is the "
+                   "same either way, hence a clock and not another mode): 'real' (default) "
+                   "both firmware simulators on ptys in wall time, the drivers and the "
+                   "perception process as on the robot; 'virtual' the daemon in process "
+                   "against kinematic drivers at the firmware's limits on a virtual clock: no "
+                   "waiting, the same seed gives the same run (background work has modelled "
+                   "latencies)")
     p.add_argument("--map", choices=("perceived", "truth"), default="perceived",
                    help="with --sim: what the daemon plans on: 'perceived' (default) its "
                    "camera's map, space not seen free avoided; 'truth' the scene's true "
