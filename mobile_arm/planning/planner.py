@@ -239,7 +239,7 @@ def travel_path(
     steps = [(coarse, False)] + ([(fine, True)] if refine and fine <= coarse / 2 else [])
     postures = _postures(robot, q) if refine else [q]
     turns = len(steps) > 1 and body.heading is None and "base_yaw" in robot.joint_names
-    first = None
+    first, best = None, None  # the failure to report; a frontier path a finer grid may beat
     for turning in (False, True) if turns else (False,):
         for posture in postures:
             parts = body.parts(posture)
@@ -248,9 +248,14 @@ def travel_path(
                                   lower, upper, cfg, step, tight, turning)
                 if path.ok:
                     path.configurations[0] = q
-                    return path
+                    if not path.frontier:
+                        return path
+                    best = path if best is None or _nearer(goal, path, best, body.xy) else best
+                    continue
                 first = path if first is None or (tight and posture is q and not turning) \
                     else first
+            if best is not None:
+                return best
     assert first is not None
     if len(steps) == 1 and len(postures) == 1:
         return first
@@ -260,6 +265,14 @@ def travel_path(
     refined = " (the refined grid keeps [planner] waypoint_margin and half a step's sweep; "
     return TravelPath(False, first.reason + (refined if len(steps) > 1 else " (")
                       + ", ".join(also) + ")")
+
+
+def _nearer(goal: Goal, a: TravelPath, b: TravelPath, xy: np.ndarray) -> bool:
+    """Whether path a ends nearer the goal region's centre than path b (base x, y: joints
+    `xy` (2,) of their configurations)."""
+    centre = polytope_vertices(goal.A, goal.b).mean(axis=0)
+    return bool(np.linalg.norm(a.configurations[-1, xy] - centre)
+                < np.linalg.norm(b.configurations[-1, xy] - centre))
 
 
 def _postures(robot: MobileArm, q: np.ndarray) -> list[np.ndarray]:

@@ -125,3 +125,33 @@ def test_a_door_narrower_than_the_base_is_refused_with_the_reason(arm: MobileArm
     assert "no collision-free path" in path.reason and "0.015 m grid" in path.reason
     assert "0.1 m grid with the regions' full clearance" in path.reason
     assert "arm folded" not in path.reason  # it is folded at the start
+
+
+def test_a_frontier_path_goes_through_a_narrow_door(arm: MobileArm) -> None:
+    """The goal beyond the 0.48 m door lies in space not observed free: the coarse grid has
+    no path, not even a frontier one (its clearance closes the door); the refined grid's
+    frontier path passes the door."""
+    scene = load_scene(ROOMS / "door_048.toml")
+    goal = Goal.from_box(*scene.goal_region)
+    unknown = (Box(np.array([2.6, 0.0, 0.5]), np.array([0.5, 1.0, 0.7])),)  # x from 2.1 on
+    args = (arm, scene.start_q, goal, scene.obstacles, scene.lower, scene.upper)
+    coarse = travel_path(*args, unknown=unknown, refine=False)
+    assert not coarse.ok
+    path = travel_path(*args, unknown=unknown)
+    assert path.ok and path.frontier and path.configurations[-1, 0] > 1.6
+    assert coal_clearance(arm, scene, path.configurations).min() >= PlannerConfig().waypoint_margin
+
+
+def test_a_narrow_door_beats_a_frontier_path(arm: MobileArm) -> None:
+    """Two ways to the goal: a 0.48 m door and a wide opening behind which the space is not
+    observed free. The coarse grid finds only the frontier path toward the opening; the
+    refined grid's path through the door reaches the goal, and is the one returned."""
+    scene = load_scene(ROOMS / "door_048.toml")
+    goal = Goal.from_box(*scene.goal_region)
+    upper = scene.upper + np.array([0, 1.0, 0])  # the far wall opens from y = 1.0 to 2.0
+    unknown = (Box(np.array([2.2, 1.5, 0.5]), np.array([0.9, 0.5, 0.7])),)
+    args = (arm, scene.start_q, goal, scene.obstacles, scene.lower, upper)
+    coarse = travel_path(*args, unknown=unknown, refine=False)
+    assert coarse.ok and coarse.frontier
+    path = travel_path(*args, unknown=unknown)
+    assert path.ok and not path.frontier and goal.contains(path.configurations[-1, :2])
