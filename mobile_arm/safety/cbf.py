@@ -113,8 +113,8 @@ class _Buffers:
     kernels' QP2) runs the step, FK included, on them and on its own: q, u_p, u, q_next (nv,)
     and the edge points P, P_next (k, 3) at q and q + u dt."""
 
-    __slots__ = ("P", "P_next", "flat", "layout", "lb", "lower", "q", "q_next", "qp2",
-                 "row_upper", "rows", "u", "u_p", "ub", "upper")
+    __slots__ = ("P", "P_next", "flat", "kernels", "layout", "lb", "lower", "n_faces", "q",
+                 "q_next", "qp2", "row_upper", "rows", "u", "u_p", "ub", "upper")
 
     def __init__(self, f: SafetyFilter, n_faces: int) -> None:
         robot, nv = f.robot, f._nv
@@ -128,6 +128,7 @@ class _Buffers:
         self.q, self.u_p, self.u, self.q_next = (np.zeros(nv) for _ in range(4))
         self.P, self.P_next = np.zeros((k, 3)), np.zeros((k, 3))
         self.layout = _Layout(nv, k, n_faces, robot.edge_names, robot.edge_radii)
+        self.n_faces, self.kernels = n_faces, kernels.IMPLEMENTATION  # what qp2 is made for
         yaw = robot.index("base_yaw") if "base_yaw" in robot.joint_names else -1
         self.qp2 = kernels.QP2(
             robot.placements, robot.jacobian_columns, robot.edge_parents, robot.edge_offsets,
@@ -289,6 +290,7 @@ class SafetyFilter:
         self._support = np.ascontiguousarray(robot.support[:, 0])  # (k, nv)
         self._wheels, self._wheel_up = self._wheel_terms()
         self._stacks: dict[tuple[int, str], _Buffers] = {}
+        self._last: _Buffers | None = None  # the polytope step's last buffers
         self._update_motion, self._update_positions = robot.update_motion, robot.update_positions
 
     def _wheel_terms(self) -> tuple[np.ndarray, np.ndarray]:
@@ -306,9 +308,42 @@ class SafetyFilter:
 
     # -- public ------------------------------------------------------------------------------
     def filter(self, q: np.ndarray, u_nominal: np.ndarray, safe_set: SafeSet) -> FilterResult:
-        """Safe command for configuration q (nq,) and nominal command u_nominal (nv,)."""
-        if type(safe_set) is Polytope:
-            return self._polytope_step(q, u_nominal, safe_set)
+        """Safe command for configuration q (nq,) and nominal command u_nominal (nv,).
+
+        On a polytope the kernels' QP2 runs the step, both FK passes included, and keeps the
+        answer in one record; Python builds only what the slow paths (a brake, a QP that daqp's
+        C API did not answer) need, as the general path (`_general_step`, any other safe set)
+        does."""
+        if type(safe_set) is not Polytope:
+            return self._general_step(q, u_nominal, safe_set)
+        buf = self._last
+        if buf is None or buf.n_faces != len(safe_set.b) or buf.kernels != kernels.IMPLEMENTATION:
+            buf = self._last = self._buffers(safe_set.n_faces)
+        step = buf.qp2
+        code, record = step.run(q, u_nominal, safe_set.A, safe_set.b)
+        if code == kernels.BAD_INPUT:  # converted as the general path converts them, or refused
+            code, record = step.run(*self._check_input(q, u_nominal), safe_set.A, safe_set.b)
+        solver = note = ""
+        if code == kernels.FILTERED:
+            solver = self.solver.backend  # daqp, through its C API
+        elif code != kernels.NOMINAL:
+            slow = self._polytope_slow_path(code, buf, safe_set)
+            if isinstance(slow, FilterResult):
+                return slow
+            record, solver, note = slow
+        if record is None:  # the check at q + u dt failed
+            P_next = buf.P_next.copy()
+            sets = _Sets(safe_set, self.robot.edge_radii, buf.P.copy(), P_next)
+            next_h = safe_set.barrier_values(P_next, sets.radii)
+            return self._postcheck_brake(sets, next_h, buf.u.copy(), solver, note)
+        layout = buf.layout
+        kept = (len(record) // 8 - layout.nv - 6 * layout.k) // (layout.nv + 2)
+        return FilterResult(None, Status.NOMINAL if code == kernels.NOMINAL else Status.FILTERED,
+                            None, kept, solver, note, record=(record, layout, safe_set))
+
+    def _general_step(self, q: np.ndarray, u_nominal: np.ndarray, safe_set: SafeSet
+                      ) -> FilterResult:
+        """`filter` on any safe set, by the per-stage kernels and the solver."""
         robot, nv = self.robot, self._nv
         q, u_p = self._check_input(q, u_nominal)
         radii = robot.edge_radii
@@ -346,51 +381,34 @@ class SafetyFilter:
             return self._postcheck_brake(sets, next_h, u, solver, note)
         return FilterResult(u, status, None, len(kept.flat), solver, note, kept, sets)
 
-    def _polytope_step(self, q: np.ndarray, u_nominal: np.ndarray, poly: Polytope
-                       ) -> FilterResult:
-        """`filter` on a polytope: the kernels' QP2 runs the step, both FK passes included, and
-        keeps the answer in one record; Python builds what the slow paths (a brake, a QP that
-        daqp's C API did not answer) need, the same as `filter`'s general path."""
-        buf = self._buffers(poly.n_faces)
+    def _polytope_slow_path(self, code: int, buf: _Buffers, poly: Polytope
+                            ) -> FilterResult | tuple[bytearray | None, str, str]:
+        """After QP2.run's `code` (a brake, or a QP for the solver): the brake, or the solver's
+        answer checked at q + u dt by QP2.finish: (its record or None, solver, note)."""
         step = buf.qp2
-        code, record = step.run(q, u_nominal, poly.A, poly.b)
-        if code == kernels.BAD_INPUT:  # converted as `filter` converts them, or ValueError
-            code, record = step.run(*self._check_input(q, u_nominal), poly.A, poly.b)
+        kept, r, worst, d, reach, joint = step.info()
+        x: np.ndarray | None = None
         solver = note = ""
-        if code == kernels.FILTERED:
-            solver = self.solver.backend  # daqp, through its C API
-        elif code != kernels.NOMINAL:
-            kept, r, worst, d, reach, joint = step.info()
-            x: np.ndarray | None = None
-            if code == kernels.OUTSIDE:
-                status = Status.BRAKE_OUTSIDE
-                h_r = poly.barrier_values(buf.P, self.robot.edge_radii)
-                conflict = self._worst_face(h_r, "is outside")
-            elif code == kernels.JOINT:
-                status, conflict = Status.BRAKE_OUTSIDE, self._joint_outside(buf.q, joint)
-            elif code == kernels.ROW:
-                status = Status.BRAKE_INFEASIBLE
-                conflict = self._cannot_hold(worst, d, reach, poly.n_faces)
-            else:  # CALLER_QP
-                x, status, conflict, solver, note = self._project(
-                    buf.u_p, buf, buf.flat[:kept], poly.n_faces, r)
-            if x is None:
-                P = buf.P.copy()
-                return self._brake(status, _Sets(poly, self.robot.edge_radii, P, P), conflict,
-                                   solver, note)
-            buf.u[:] = x
-            np.multiply(buf.u, self.dt, out=buf.q_next)
-            buf.q_next += buf.q
-            code, record = kernels.FILTERED, step.finish()
-        if record is None:  # the check at q + u dt failed
-            P_next = buf.P_next.copy()
-            sets = _Sets(poly, self.robot.edge_radii, buf.P.copy(), P_next)
-            next_h = poly.barrier_values(P_next, sets.radii)
-            return self._postcheck_brake(sets, next_h, buf.u.copy(), solver, note)
-        layout = buf.layout
-        kept = (len(record) // 8 - layout.nv - 6 * layout.k) // (layout.nv + 2)
-        status = Status.NOMINAL if code == kernels.NOMINAL else Status.FILTERED
-        return FilterResult(None, status, None, kept, solver, note, record=(record, layout, poly))
+        if code == kernels.OUTSIDE:
+            status = Status.BRAKE_OUTSIDE
+            h_r = poly.barrier_values(buf.P, self.robot.edge_radii)
+            conflict = self._worst_face(h_r, "is outside")
+        elif code == kernels.JOINT:
+            status, conflict = Status.BRAKE_OUTSIDE, self._joint_outside(buf.q, joint)
+        elif code == kernels.ROW:
+            status = Status.BRAKE_INFEASIBLE
+            conflict = self._cannot_hold(worst, d, reach, poly.n_faces)
+        else:  # CALLER_QP
+            x, status, conflict, solver, note = self._project(
+                buf.u_p, buf, buf.flat[:kept], poly.n_faces, r)
+        if x is None:
+            P = buf.P.copy()
+            return self._brake(status, _Sets(poly, self.robot.edge_radii, P, P), conflict,
+                               solver, note)
+        buf.u[:] = x
+        np.multiply(buf.u, self.dt, out=buf.q_next)
+        buf.q_next += buf.q
+        return step.finish(), solver, note
 
     def _project(self, u_p: np.ndarray, buf: _Buffers, flat: np.ndarray, n_faces: int, r: int
                  ) -> tuple[np.ndarray | None, Status, str, str, str]:
