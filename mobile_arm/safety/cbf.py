@@ -32,6 +32,12 @@ The solution is checked with exact FK at q + u* dt; any doubt (an edge point alr
 an empty feasible set, a solver failure, a failed check) gives the braking command u = 0 (the
 robot is velocity-controlled, so stopping never leaves the set) and a status naming the
 constraint.
+
+**One kernel call a tick on a polytope.** For a `Polytope` the whole step (both FK passes, the
+barriers, the bounds, the rows by the same kernels as `_rows`, the NOMINAL test, daqp through
+its C API, the check) runs in the kernels' `QP2.run`, and the result keeps one record it builds
+u, the rows and the sets from on access; Python runs only for a brake or a QP daqp's C API did
+not answer. The answers are those of the general path (any other safe set), bit for bit.
 """
 
 from __future__ import annotations
