@@ -163,6 +163,10 @@ def test_run_sim_virtual_truth_json_says_its_map(tmp_path, capsys) -> None:
     s = json.loads(capsys.readouterr().out)
     assert s["map"] == "truth" and code == s["exit_code"] == ExitCode.DONE, s["reason"]
     assert s["true_collisions"] == 0 and s["outcome"] == "reached"
+    keys = {"outcome", "reason", "ticks", "time_s", "scene", "map", "true_min_clearance_m",
+            "true_collisions", "true_samples", "replans", "braked_s", "timing_ms",
+            "true_tool_error_m"}  # the shape of the real-time run's
+    assert keys <= set(s) and s["true_samples"] > s["ticks"] > 100
 
 
 def test_the_virtual_clock_and_the_true_map_need_sim(capsys) -> None:
