@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -63,7 +63,7 @@ class TrueWorld:
         self.truth: list[tuple[float, np.ndarray]] = []  # (s, true q) samples
         self.run_camera: SimCamera | None = None
 
-    def __enter__(self) -> TrueWorld:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
