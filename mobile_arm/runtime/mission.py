@@ -8,14 +8,17 @@ the planner drives to a staging square behind X_goal's dock pose, and the grasp 
 
 Before the navigation the robot looks around (`LookAround`, `[daemon] look`; in a scene that
 locks joints, when J1 and J3 are free; a scene locking a joint away from 0, where homing leaves
-it, is refused): J1 swept to
-each side with the camera tilted down by J3 and at its start tilt (`LOOK_SEQUENCE`), inside
-the safe set around the robot over the map, so that the floor around the robot is observed
-before anything drives over it.
+it, is refused): J1 swept to each side with the camera tilted down by J3 and at its start
+tilt, the base turned a quarter turn to each side with it (`LOOK_SEQUENCE`), so that the
+camera sees the floor all around the robot but straight behind it; last, J1 turns the camera
+toward the goal, the travel posture the planner keeps: the camera faces the way the robot
+goes. All of it inside the safe set around the robot over the map, so that the floor around
+the robot is observed before anything drives over it.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -43,14 +46,20 @@ from mobile_arm.runtime.daemon import Controller, Mission, Step
 from mobile_arm.runtime.locked import Reduced, locks_joints
 from mobile_arm.safety.safe_sets import Polytope
 
-LOOK_GAIN = 2.0  # 1/s: the look-around's joint command toward the next posture
-LOOK_TOLERANCE = 0.02  # rad: a posture is reached within this on every arm joint
+LOOK_GAIN = 4.0  # 1/s: the look-around's joint command toward the next posture
+LOOK_TOLERANCE = 0.02  # rad: a posture is reached within this on every joint it moves
 # The look-around's postures: (J1 turn in units of `look_j1`, J3 tilt in units of
-# `look_pitch`), from the start: down to one side, down across, back to the start's tilt on
-# that side, across, ahead. Down, the camera sees the floor from a few cm in front of the
-# robot; at the start's tilt, from 0.35 m on (the observed-free floor is what the
-# ground-standing free space needs: `perception.free_space.ground_standing`).
-LOOK_SEQUENCE = ((1, 1), (-1, 1), (-1, 0), (1, 0), (0, 0))
+# `look_pitch`, base yaw turn in rad), from the start: down to one side, the base a quarter
+# turn that way, up to the start's tilt, across (J1 and the base) to the other side, down,
+# the base back (the camera's bearing reaches ±(pi/2 + look_j1), its field of view ±28°
+# beyond; straight behind is left). Down, the camera sees the floor from a few cm in front of
+# the robot; at the start's tilt, from 0.35 m on (the observed-free floor is what the
+# ground-standing free space needs: `perception.free_space.ground_standing`). Then, last, the
+# start's tilt with J1 toward the goal (`LookAround`'s `aim`). Without the base's yaw, the
+# postures turning it are left out.
+QUARTER = np.pi / 2
+LOOK_SEQUENCE = ((1, 1, 0.0), (1, 1, QUARTER), (1, 0, QUARTER), (-1, 0, -QUARTER),
+                 (-1, 1, -QUARTER), (-1, 1, 0.0))
 LOOK_JOINTS = {"J1", "J3"}  # the look-around needs these free (a scene may lock the rest)
 LOCKED_TOLERANCE = 1e-6  # rad: a locked joint's start angle farther than this from 0 is refused
 
@@ -109,12 +118,15 @@ def scene_mission(robot: MobileArm, scene: Scene, settings: Settings, *,
                     return FailedGrasp(robot, "unreachable", str(e))
         return GraspPhase.start(robot, settings, q, target, obstacles, dock=dock[0])
 
+    target = None if scene.goal_target is None else np.asarray(scene.goal_target, float)
+    aim = (target[:2] if target is not None else
+           np.mean(np.asarray(scene.goal_region, float), axis=0))
+
     def looker(q: np.ndarray, obstacles: Sequence[Box]) -> Controller:
         cfg = settings.daemon
         return LookAround(robot, q, obstacles, scene.lower, scene.upper, settings,
-                          cfg.look_j1, cfg.look_pitch)
+                          cfg.look_j1, cfg.look_pitch, aim)
 
-    target = None if scene.goal_target is None else np.asarray(scene.goal_target, float)
     wants_grasp = grasp and target is not None
     return Mission(start, navigator, grasper if wants_grasp else None, target, scene.target_box,
                    (np.asarray(scene.lower, float), np.asarray(scene.upper, float)),
@@ -134,10 +146,12 @@ def _check_locked_start(robot: MobileArm, scene: Scene, start_q: np.ndarray) -> 
 
 
 class LookAround:
-    """The look-around (module text): arm postures in turn from q (nq,) (`LOOK_SEQUENCE`,
-    within the joint ranges), the base still; each
-    tick's command (nv,) is `LOOK_GAIN` x the arm's error to the next posture within the
-    velocity limits, its safe set the IRIS region (with the planner's margin) around the robot
+    """The look-around (module text): postures in turn from q (nq,) (`LOOK_SEQUENCE`, within
+    the joint ranges; those turning the base only when the model has its yaw), the last with
+    J1 toward `aim` (world x, y; None: J1 as at q), the base's position still; each
+    tick's command (nv,) is `LOOK_GAIN` x the error of the arm and the base yaw to the next
+    posture within the velocity limits, its safe set the IRIS region (with the planner's
+    margin) around the robot
     at q and at every posture left (at q and the next one, or at q alone, when those can't
     share a region) over `obstacles`, replanned off the control thread when they change
     (`daemon.MapController`). A posture the filter keeps the robot from (no progress for the
@@ -145,21 +159,28 @@ class LookAround:
 
     def __init__(self, robot: MobileArm, q: np.ndarray, obstacles: Sequence[Box],
                  lower: np.ndarray, upper: np.ndarray, settings: Settings, j1: float,
-                 pitch: float) -> None:
+                 pitch: float, aim: np.ndarray | None = None) -> None:
         self.robot = robot
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.cfg = settings.core.section("planner", PlannerConfig)
         self.rho = float(robot.edge_radii.max()) + self.cfg.margin
         self.dt = settings.core.filter.dt
-        self.arm = np.array([i for i, n in enumerate(robot.joint_names)
-                             if n.startswith("joint")])
+        names = robot.joint_names
+        yaw = robot.index("base_yaw") if "base_yaw" in names else None
+        self.moved = np.array([i for i, n in enumerate(names)
+                               if n.startswith("joint") or i == yaw])
         i1, i3 = robot.index("joint1"), robot.index("joint3")
         self.postures = []
-        for turn, tilt in LOOK_SEQUENCE:
+        for turn, tilt, base in LOOK_SEQUENCE:
+            if base and yaw is None:
+                continue
             p = q.copy()
             p[i1] += turn * j1
             p[i3] += tilt * pitch
+            if base:
+                p[yaw] += base
             self.postures.append(np.clip(p, robot.lower, robot.upper))
+        self.postures.append(_facing(robot, q, aim, yaw))
         self.index = 0
         self.obstacles: tuple[Box, ...] = ()
         self.safe_set: Polytope | None = None
@@ -222,13 +243,14 @@ class LookAround:
                 return Step(np.zeros(self.robot.nv), self.safe_set, True, "looked",
                             f"{len(self.postures)} postures")
         u = np.zeros(self.robot.nv)
-        e = self.postures[self.index][self.arm] - q[self.arm]
-        u[self.arm] = np.clip(LOOK_GAIN * e, -self.robot.velocity_limit[self.arm],
-                              self.robot.velocity_limit[self.arm])
+        m = self.moved
+        e = self.postures[self.index][m] - q[m]
+        u[m] = np.clip(LOOK_GAIN * e, -self.robot.velocity_limit[m], self.robot.velocity_limit[m])
         return Step(u, self.safe_set)
 
     def _error(self, q: np.ndarray) -> float:
-        return float(np.max(np.abs(self.postures[self.index][self.arm] - q[self.arm])))
+        m = self.moved
+        return float(np.max(np.abs(self.postures[self.index][m] - q[m])))
 
     def _stalled(self, err: float) -> bool:
         if err < self._best - LOOK_TOLERANCE / 2:
@@ -254,6 +276,31 @@ class LookAround:
             if S is not None and S.barrier_values(here, robot.edge_radii).min() > 0:
                 return S
         return None
+
+
+def _facing(robot: MobileArm, q: np.ndarray, aim: np.ndarray | None,
+            yaw: int | None) -> np.ndarray:
+    """q (nq,) with the camera turned toward `aim` (world x, y; None: q): J1 to its bearing,
+    and, when that lies beyond J1's range, the base (index `yaw`; None: none) by the quarter
+    turns nearest it first (quarter turns keep the robot's footprint, which the planner's grid
+    bounds by its axis-aligned box)."""
+    out = q.copy()
+    if aim is None:
+        return out
+    i1 = robot.index("joint1")
+    d = np.asarray(aim, float) - robot.frame_pose("joint1", q)[:2, 3]
+    bearing = _wrap(math.atan2(d[1], d[0]) - robot.base_yaw(q) - q[i1]) + q[i1]
+    if yaw is not None and not robot.lower[i1] <= bearing <= robot.upper[i1]:
+        turn = QUARTER * round(bearing / QUARTER)
+        out[yaw] += turn
+        bearing = _wrap(bearing - turn)
+    out[i1] = bearing
+    return np.clip(out, robot.lower, robot.upper)
+
+
+def _wrap(angle: float) -> float:
+    """angle (rad) in [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def scene_goal(robot: MobileArm, scene: Scene, obstacles: Sequence[Box],
