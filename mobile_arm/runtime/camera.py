@@ -108,6 +108,7 @@ class CameraThread:
         self._thread: threading.Thread | None = None
         self._process: Any = None
         self._conn: Any = None
+        self._ready = False  # the worker said hello (its camera open)
 
     def latest(self) -> MapSnapshot:
         with self._lock:
@@ -161,6 +162,8 @@ class CameraThread:
         if self._process is not None:
             with contextlib.suppress(OSError, ValueError):
                 self._conn.send(None)
+            if not self._ready:  # still starting (a spawn imports for ~1 s): nothing to close
+                self._process.terminate()
             self._process.join(timeout=2.0)
             if self._process.is_alive():
                 self._process.terminate()
@@ -171,6 +174,7 @@ class CameraThread:
     def _run(self) -> None:
         if not self._wait_ready():
             return
+        self._ready = True
         next_t = self.clock()
         while self._running:
             request = self._request()

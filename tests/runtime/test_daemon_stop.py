@@ -200,3 +200,15 @@ def test_run_stats_before_a_tick_are_null() -> None:
     s = RunStats().summary()
     assert s["tick_ms"] == {"median": None, "p99": None}
     assert all(v == {"median": None, "p99": None} for v in s["wall_ms"].values())
+
+
+def test_a_camera_stopped_while_its_worker_starts_stops_at_once(rig_factory) -> None:
+    """Stopped while its spawned worker still imports (~1 s on a loaded machine), the camera
+    waited for the worker to come up before it could tell it to go."""
+    from mobile_arm.runtime.camera import CameraThread
+
+    camera = CameraThread(rig_factory().camera.spec, 15.0, lambda: None)
+    camera.start()
+    t = time.monotonic()
+    camera.stop()
+    assert time.monotonic() - t < 0.5
