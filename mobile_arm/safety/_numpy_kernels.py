@@ -327,6 +327,7 @@ class QP2:
     def _solve(self, A: _F, b: _F) -> int:
         """QP2 after FK at q: NOMINAL (u = u_p, q_next written), OUTSIDE, JOINT, ROW or
         CALLER_QP (the buffers hold the stacked QP)."""
+        self._set = None  # until A and b pass
         A, b = _arrays((A, b), "dd", ("A", "b"))
         k, nv, m = self._k, self._nv, b.size
         _need(m >= 1 and _dims(A, 2, m, 3) and _dims(b, 1, m) and k * m == self._pairs,

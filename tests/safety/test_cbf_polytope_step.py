@@ -235,6 +235,12 @@ def test_qp2_checks_its_buffers(robot: MobileArm, implementation: str) -> None:
     assert code == kernels.NOMINAL and isinstance(record, bytearray)
     with pytest.raises(ValueError, match=r"QP2\.run: shapes"):  # 7 faces for a 6-face buffer
         step.run(q, u, np.vstack([S.A, S.A[:1]]), np.r_[S.b, S.b[:1]])
+    with pytest.raises(ValueError, match=r"QP2\.run: shapes"):  # A (m, 2)
+        step.run(q, u, np.ascontiguousarray(S.A[:, :2]), S.b)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        step.run(q, u, np.asfortranarray(S.A), S.b)
+    with pytest.raises(ValueError, match="no step before it"):  # a failed run leaves no step
+        step.finish()
     with pytest.raises(ValueError, match="QP2: shapes"):
         kernels.QP2(*_qp2_arguments(f, S.n_faces, flat=np.zeros(3, dtype=np.int64)))
     with pytest.raises(ValueError, match="must be callable"):
