@@ -198,6 +198,7 @@ class TravelPath:
     reason: str
     configurations: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     frontier: bool = False  # the path ends at the observed-free pose nearest the goal
+    refined: bool = False  # on the refined grid: its poses may keep less than ρ from the boxes
 
 
 def travel_path(
@@ -383,7 +384,7 @@ def _grid_path(body: _Body, q: np.ndarray, parts: np.ndarray, goal: Goal,
     Q[0] = q
     why = ("the goal region lies beyond space not observed free: to the nearest observed-free "
            "approach" if frontier else "")
-    return TravelPath(True, why, Q, frontier)
+    return TravelPath(True, why, Q, frontier, refined=tight)
 
 
 def _at(shape: tuple[int, ...], node: tuple[int, ...]) -> np.ndarray:
@@ -818,7 +819,7 @@ class ReachAvoidPlanner:
                 seeds = np.vstack([seeds, current[:, :dim]])
             t0 = time.perf_counter()
             try:
-                region = self._region(everything, seeds)
+                region = self._region(everything, seeds, not regions or path.refined)
             except NoRegionError as e:
                 return Corridor([], path.configurations, points, f"region {len(regions)}: {e}")
             ms = 1e3 * (time.perf_counter() - t0)
@@ -842,11 +843,14 @@ class ReachAvoidPlanner:
                                 f"region {len(regions) - 1} holds no further pose of the path")
             k = j
 
-    def _region(self, boxes: tuple[Box, ...], seeds: np.ndarray) -> Region:
-        """The IRIS region around `seeds` (k, dim) with radius ρ, or half the seeds' clearance
-        when that is less (the robot where it is, close to a wall, or a path through a narrow
-        passage), halved again up to `RADIUS_HALVINGS` times while the seeds' hull comes
-        closer than that to a box (the safe set keeps every box out all the same)."""
+    def _region(self, boxes: tuple[Box, ...], seeds: np.ndarray, shrink: bool) -> Region:
+        """The IRIS region around `seeds` (k, dim) with radius ρ; to `shrink` (the robot where
+        it is among the seeds, or a refined path's poses, which may keep less than ρ from a
+        box), half the seeds' clearance when that is less, halved again up to
+        `RADIUS_HALVINGS` times while the seeds' hull comes closer than that to a box (the
+        safe set keeps every box out all the same)."""
+        if not shrink:
+            return iris(boxes, seeds, self._iris_lower(), self.upper, self.rho)
         radius = seed_radius(seeds, boxes, self.rho)
         for _ in range(RADIUS_HALVINGS):
             try:

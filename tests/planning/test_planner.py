@@ -221,9 +221,9 @@ def test_frontier_look_turns_the_base_beyond_j1_and_sweeps(arm: MobileArm) -> No
 def test_region_radius_shrinks_for_a_hull_near_a_box(arm: MobileArm) -> None:
     """A region's seeds (the robot where it is, or path poses through a narrow passage) each
     15 cm from a box whose face comes 3.5 cm from their hull: IRIS with radius ρ refuses it
-    (the run ended no_corridor); the planner's region shrinks its radius."""
+    (the run ended no_corridor); the first region, or any on a refined path, shrinks its
+    radius."""
     from mobile_arm.errors import NoRegionError
-    from mobile_arm.planning.regions import iris
 
     planner = ReachAvoidPlanner(arm, Goal.from_box([1.0, 1.0], [1.2, 1.2]),
                                 np.array([-1.0, -1.0, -0.01]), np.array([2.0, 2.0, 1.2]))
@@ -231,6 +231,6 @@ def test_region_radius_shrinks_for_a_hull_near_a_box(arm: MobileArm) -> None:
     box = Box(np.array([0.2, 0.135, 0.3]), np.array([0.05, 0.1, 0.05]))
     assert 0.035 < planner.rho < float(np.min(box.distance(seeds)))
     with pytest.raises(NoRegionError):
-        iris((box,), seeds, planner._iris_lower(), planner.upper, planner.rho)
-    region = planner._region((box,), seeds)
+        planner._region((box,), seeds, shrink=False)  # a coarse path's later region
+    region = planner._region((box,), seeds, shrink=True)
     assert region.contains(seeds).all()
