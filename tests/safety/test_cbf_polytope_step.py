@@ -10,7 +10,12 @@ bit, on both kernel implementations: statuses, conflicts, commands, rows, margin
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -277,3 +282,77 @@ def _qp2_arguments(f: SafetyFilter, n_faces: int, **replace: object) -> list:
         update_motion=robot.update_motion, update_positions=robot.update_positions, daqp=None)
     named.update(replace)
     return list(named.values())
+
+
+QP2_FUZZ = textwrap.dedent("""
+    import os
+    import numpy as np
+    from mobile_arm.model.robot import MobileArm
+    from mobile_arm.safety import kernels
+    from mobile_arm.safety.cbf import ROW_NOISE, SafetyFilter
+    from mobile_arm.safety.qp import daqp_c_api
+    from mobile_arm.safety.safe_sets import Polytope
+    kernels.use(os.environ["KERNELS"])
+    robot = MobileArm.load()
+    f = SafetyFilter(robot)
+    rng = np.random.default_rng(7)
+    PAD = 8
+    def padded(shape, dtype=float):
+        n = int(np.prod(shape))
+        big = np.full(n + 2 * PAD, np.nan if dtype is float else -7).astype(dtype)
+        return big, big[PAD:PAD + n].reshape(shape)
+    def intact(big):
+        g = np.concatenate((big[:PAD], big[-PAD:]))
+        return bool(np.isnan(g).all()) if big.dtype == float else bool((g == -7).all())
+    nv, k = robot.nv, len(robot.edge_names)
+    compared = 0
+    for m in (1, 6, 20):
+        pairs, w = k * m, len(f._wheel_up)
+        shapes = dict(q=(nv,), u_p=(nv,), u=(nv,), q_next=(nv,), P=(k, 3), P_next=(k, 3),
+                      h=(pairs,), cand=(pairs, nv), flat=(pairs,), rows=(pairs + w, nv),
+                      upper=(nv + pairs + w,), lower=(nv + pairs + w,))
+        bufs = {n: padded(s, np.int64 if n == "flat" else float) for n, s in shapes.items()}
+        bufs["lower"][1][:] = -1e30
+        step = kernels.QP2(
+            robot.placements, robot.jacobian_columns, robot.edge_parents, robot.edge_offsets,
+            f._eroded, robot.edge_radii, f._reach_h, f._support, f.v_max, f._g_lo, f._g_hi,
+            f._max_nominal, f._wheels, f._wheel_up, *(b[1] for b in bufs.values()), f.gamma,
+            f.joint_gamma, f._joint_slack, ROW_NOISE, f.dt, robot.index("base_yaw"),
+            robot.locked_yaw, 1e-9, 1e-9, robot.update_motion, robot.update_positions,
+            daqp_c_api())
+        for it in range(300):
+            q = robot.random_configuration(rng, base_range=0.5)
+            P = robot.edge_points(q)
+            A = rng.normal(size=(m, 3))
+            A /= np.linalg.norm(A, axis=1, keepdims=True)
+            if m >= 6:
+                A[:6] = np.vstack([np.eye(3), -np.eye(3)])
+            b = (P @ A.T + robot.edge_radii[:, None]).max(axis=0) + rng.uniform(-0.01, 0.1, m)
+            u_p = rng.normal(size=nv) * robot.velocity_limit * 2
+            code, record = step.run(q, u_p, np.ascontiguousarray(A), b)
+            assert all(intact(big) for big, _ in bufs.values()), (m, it, code)
+            if record is not None:
+                try:
+                    S = Polytope(A, b)
+                except ValueError:
+                    continue  # unbounded: the step does not need it bounded, the filter does
+                want = f.filter(q, u_p, S)
+                got = np.frombuffer(record, count=nv)
+                assert np.abs(got - want.u).max() <= 1e-9, (m, it)
+                compared += 1
+    assert compared > 200, compared
+    print("qp2 fuzz ok", compared)
+""")
+
+
+@pytest.mark.parametrize("name", kernels.IMPLEMENTATIONS)
+def test_qp2_never_touches_memory_outside_its_buffers(name: str) -> None:
+    """Guard-padded buffers (NaN or −7 either side) through 900 steps of 1, 6 and 20 faces, in
+    a subprocess (a crash is a failed test): the guards stay, the answers are the filter's."""
+    if name not in kernels.available():
+        pytest.skip("the C kernels are not built here")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[2]), KERNELS=name)
+    run = subprocess.run([sys.executable, "-c", QP2_FUZZ], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert run.returncode == 0 and "qp2 fuzz ok" in run.stdout, (run.returncode,
+                                                                  run.stderr[-2000:])
