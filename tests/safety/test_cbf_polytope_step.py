@@ -330,6 +330,16 @@ QP2_FUZZ = textwrap.dedent("""
             b = (P @ A.T + robot.edge_radii[:, None]).max(axis=0) + rng.uniform(-0.01, 0.1, m)
             u_p = rng.normal(size=nv) * robot.velocity_limit * 2
             code, record = step.run(q, u_p, np.ascontiguousarray(A), b)
+            if code == kernels.CALLER_QP:  # the filter's solver, then finish
+                r = step.info()[1]
+                sol = f.solver.project_stacked(bufs["u_p"][1], bufs["rows"][1][:r],
+                                               bufs["upper"][1][:nv + r],
+                                               bufs["lower"][1][:nv + r], nv)
+                if sol.status != "optimal":
+                    continue
+                bufs["u"][1][:] = sol.x
+                bufs["q_next"][1][:] = sol.x * f.dt + bufs["q"][1]
+                record = step.finish()
             assert all(intact(big) for big, _ in bufs.values()), (m, it, code)
             if record is not None:
                 try:
