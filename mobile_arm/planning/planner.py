@@ -227,8 +227,8 @@ def travel_path(
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     body = _Body(robot, len(lower))
     q = robot.check_configuration(q)
-    parts = body.parts(q)
-    _, _, z_lo, z_hi = _bounds(parts)
+    start_parts = body.parts(q)
+    _, _, z_lo, z_hi = _bounds(start_parts)
     if len(lower) == 3 and not (z_lo >= lower[2] - FLOOR_DEPTH and z_hi + cfg.margin <= upper[2]):
         return TravelPath(False, f"the robot (z from {z_lo:.3f} to {z_hi:.3f} m with its radii) "
                           f"does not fit between the workspace's z bounds {lower[2]}..{upper[2]} "
@@ -243,7 +243,7 @@ def travel_path(
     first, best = None, None  # the failure to report; a frontier path a finer grid may beat
     for turning in (False, True) if turns else (False,):
         for posture in postures:
-            parts = body.parts(posture)
+            parts = start_parts if posture is q else body.parts(posture)
             for step, tight in steps[1:] if turning else steps:
                 path = _grid_path(body, posture, parts, goal, tuple(obstacles), tuple(unknown),
                                   lower, upper, cfg, step, tight, turning)
