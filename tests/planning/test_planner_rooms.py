@@ -155,3 +155,39 @@ def test_a_narrow_door_beats_a_frontier_path(arm: MobileArm) -> None:
     assert coarse.ok and coarse.frontier
     path = travel_path(*args, unknown=unknown)
     assert path.ok and not path.frontier and goal.contains(path.configurations[-1, :2])
+
+
+def test_tilted_boxes_are_separated_exactly_and_soundly(arm: MobileArm) -> None:
+    """The refined grid's test of a tilted box (3-D separating axes against the box around the
+    robot's bodies in its height range): every pose it calls free is free by coal, and it
+    frees poses under a tilted beam whose bounding box covers the robot's height."""
+    from mobile_arm.planning.planner import _Body, _bounds, _Clearance
+
+    rng = np.random.default_rng(3)
+    q = arm.neutral()
+    body = _Body(arm, 3)
+    parts = body.parts(q)
+    center, half, _, _ = _bounds(parts)
+    axes = [np.linspace(-0.8, 0.8, 17), np.linspace(-0.8, 0.8, 17), np.array([0.4])]
+    lower, upper = np.array([-5.0, -5.0, -0.01]), np.array([5.0, 5.0, 2.0])
+    sat = _Clearance(axes, center, half, parts, 0.0, lower, upper, exact=True)
+    counts = np.zeros(2, dtype=int)
+    for _ in range(12):
+        angles = rng.uniform(-0.6, 0.6, 3)
+        c, s = np.cos(angles), np.sin(angles)
+        R = (np.array([[1, 0, 0], [0, c[0], -s[0]], [0, s[0], c[0]]])
+             @ np.array([[c[1], 0, s[1]], [0, 1, 0], [-s[1], 0, c[1]]])
+             @ np.array([[c[2], -s[2], 0], [s[2], c[2], 0], [0, 0, 1]]))
+        box = Box(np.r_[rng.uniform(-0.3, 0.3, 2), rng.uniform(0.3, 0.9)],
+                  np.r_[rng.uniform(0.05, 0.6, 2), rng.uniform(0.02, 0.1)], R)
+        free = sat.free([box], 0.0, 0.0)[..., 0]
+        counts += [free.sum(), (~free).sum()]
+        for i, j in zip(*np.nonzero(free), strict=True):
+            pose = q.copy()
+            pose[:3] = axes[0][i], axes[1][j], 0.4
+            assert arm.distances(pose, [box]).min() > -1e-9
+    assert counts.min() > 100  # both free and blocked poses were tested
+    beam = load_scene(ROOMS / "beam.toml").obstacles[0]
+    assert beam.corners()[:, 2].min() < 0.49  # the bounding box reaches the arm's height
+    lifted = Box(beam.center - [1.5, 0, 0], beam.half_sizes, beam.rotation)  # over the grid
+    assert sat.free([lifted], 0.015, 0.015).all()
