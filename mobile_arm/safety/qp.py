@@ -41,7 +41,7 @@ DUAL_TOL = 1e-9  # accepted negative multiplier in the polished KKT point
 PROXQP_EPS = 1e-9  # ProxQP's absolute tolerance before the polish
 ACTIVE_Z = 1e-7  # a ProxQP multiplier above this marks its row or bound active
 POLISH_STEPS = 3  # active-set repairs the polish may make, per row and bound
-DAQP_C_ABI = "0.11."  # the daqp releases whose C structs _kernels.c mirrors (types.h, api.h)
+DAQP_C_ABI = ("0.11.0",)  # the daqp releases whose C structs _kernels.c mirrors (types.h, api.h)
 
 
 def solve_qp(
@@ -224,7 +224,7 @@ def daqp_c_api() -> tuple[int, int] | None:
     a daqp release whose C structs are not the ones `_kernels.c` mirrors (DAQP_C_ABI), or a
     build without the symbols (the QP then goes through daqp's Python API)."""
     try:
-        if not metadata.version("daqp").startswith(DAQP_C_ABI):
+        if metadata.version("daqp") not in DAQP_C_ABI:  # a layout unchecked is never guessed
             return None
         lib = ctypes.CDLL(daqp.__file__)  # the loaded module: dlopen returns its handle
         solve, settings = (ctypes.cast(getattr(lib, name), ctypes.c_void_p).value

@@ -188,10 +188,12 @@ def test_daqps_c_api_is_used_only_for_the_release_it_mirrors(monkeypatch: pytest
                                                             ) -> None:
     qp.daqp_c_api.cache_clear()
     try:
-        assert qp.daqp_c_api() is not None  # the daqp installed here
-        monkeypatch.setattr(qp.metadata, "version", lambda name: "0.12.0")
-        qp.daqp_c_api.cache_clear()
-        assert qp.daqp_c_api() is None
+        monkeypatch.setattr(qp.metadata, "version", lambda name: qp.DAQP_C_ABI[0])
+        assert qp.daqp_c_api() is not None  # the release mirrored (installed here)
+        for other in ("0.12.0", "0.11.1", "0.10.3"):  # a patch release may move a field too
+            monkeypatch.setattr(qp.metadata, "version", lambda name, v=other: v)
+            qp.daqp_c_api.cache_clear()
+            assert qp.daqp_c_api() is None
     finally:
         monkeypatch.undo()
         qp.daqp_c_api.cache_clear()
