@@ -250,7 +250,7 @@ def signal_fault(signum: int) -> Fault:
 
 def output_fault(error: BaseException) -> Fault:
     """The fault of an event stream that failed (`EventLog.broken`): nobody can follow the run."""
-    return Fault("output", f"the event stream is closed ({type(error).__name__}: {error}); "
+    return Fault("output", f"the event stream cannot be written ({type(error).__name__}: {error}); "
                            "a run nobody can follow is stopped")
 
 

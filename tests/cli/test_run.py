@@ -210,5 +210,5 @@ def test_a_reader_that_quits_is_a_safe_stop_with_exit_4(tmp_path: Path, when: st
     took = time.monotonic() - t
     assert p.returncode == 4, err
     assert took <= STOP_BOUND + SLACK, f"exit {took:.2f} s after the output closed"
-    assert "reason: output: the event stream is closed (BrokenPipeError" in err, err
+    assert "reason: output: the event stream cannot be written (BrokenPipeError" in err, err
     assert "Traceback" not in err and "Exception ignored" not in err, err

@@ -154,7 +154,7 @@ def test_the_supervisor_trips_on_a_failed_stream() -> None:
     assert s.check(1.0) is None
     log.emit("x")
     fault, trigger, signum = s.check(2.0)
-    assert fault.source == "output" and "event stream is closed" in fault.reason
+    assert fault.source == "output" and "event stream cannot be written" in fault.reason
     assert trigger == 2.0 and signum is None
 
 
