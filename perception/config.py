@@ -54,7 +54,8 @@ class FreeSpaceConfig:
     cell: float = 0.05  # voxel side (m)
     ray_stride: int = 4  # every this many pixels (px, in u and in v) carves its ray
     step: float = 1.0  # samples along a ray every step x cell (a voxel it skips stays unknown)
-    surface_margin: float = 0.05  # a ray carves up to this short of its (off-ground) return (m)
+    # a ray carves up to this plus 3 depth-noise sigmas short of its return (m)
+    surface_margin: float = 0.01
     box_height: float = 0.1  # unknown boxes' heights are rounded (outward) to this (m)
     max_height: float = 0.8  # free runs end at this height above the ground (fewer boxes) (m)
     # Unseen things stand on the ground (as extend_to_ground assumes): a column whose floor is

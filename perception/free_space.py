@@ -1,16 +1,19 @@
 """Observed-free space: a voxel grid over the floor carved by the camera's depth rays.
 
 A voxel is **observed free** once a depth ray has crossed it on its way to a return at least
-`surface_margin` beyond it, or holds a return on the ground (within `ground_contact` of
-`ground_z`, or within three standard deviations of the depth noise: the floor seen there;
-what is lower counts as floor), and no return off the
-ground has ever fallen in it or in a voxel next to it, and every voxel next to it is carved
-too: a surface may cross part of a voxel that rays pass through (beside a box's edge, or a
-face seen edge-on), and a return wins for good. A pixel without depth, or with depth outside
+`surface_margin` plus three standard deviations of the depth noise (`depth_noise` z^2 at depth
+z, along the ray) beyond it (2 cm short at 1 m, 6 cm at 2.5 m: no ray carves past the true
+surface), or holds a return on the ground (within `ground_contact` of `ground_z`, or within
+three standard deviations of the depth noise: the floor seen there; what is lower counts as
+floor), and no return off the ground has ever fallen in it, and every voxel next to it is
+carved too: a surface may cross part of a voxel that rays pass through (beside a box's edge, or
+a face seen edge-on; the inside of a box is never carved), and a return wins for good. A face
+seen head-on so leaves unknown the voxel holding it and, where the rays that reach it stop
+short of it, the one in front. A pixel without depth, or with depth outside
 `min_depth..max_depth`, carves nothing. Returns on the grasp target (its detected box) occupy
 nothing: the robot reaches for it. The volumes given to `mark_free` (the robot's own, at the
-start) are free without being seen. Everything else is unknown. Observations do not expire:
-the room is taken as static apart from what the camera sees again.
+start) are free without being seen. Everything else is unknown. Observations do not expire: the
+room is taken as static apart from what the camera sees again.
 
 With `ground_standing` (the world model of `perception.extend_to_ground`: whatever the camera
 has not seen stands on the ground), a column observed free at its floor is free from the floor
@@ -121,7 +124,9 @@ class FreeSpace:
         # on the ground: within ground_contact, or within 3 sigma of the depth noise (std
         # depth_noise z^2 along the ray) of the ground plane
         ground = ends[:, 2] <= p.ground_z + p.ground_contact + 3.0 * p.depth_noise * z**2
-        reach = length - c.surface_margin  # carved length (m)
+        # carved length (m): short of the return by the margin and 3 sigma of its depth along
+        # the ray (sigma = depth_noise z^2 in depth, times length / z along the ray)
+        reach = length - c.surface_margin - 3.0 * p.depth_noise * z * length
         step = c.step * self.grid.cell
         n = np.maximum(np.ceil(reach / step).astype(np.int64) + 1, 0)
         n[reach <= 0] = 0
@@ -134,7 +139,7 @@ class FreeSpace:
         solid = ends[~ground]
         if target is not None:
             solid = solid[~target.inflated(self.grid.cell).contains(solid)]
-        _set(self.occupied, self.grid, solid, grow=1)
+        _set(self.occupied, self.grid, solid)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """(k,) bool: which points (k, 3) lie in an observed-free voxel."""
@@ -193,19 +198,10 @@ class FreeSpace:
         return boxes
 
 
-def _set(voxels: np.ndarray, grid: Grid, points: np.ndarray, grow: int = 0) -> None:
-    """Set the voxels holding points (k, 3), and those within `grow` voxels of them (in the
-    grid)."""
+def _set(voxels: np.ndarray, grid: Grid, points: np.ndarray) -> None:
+    """Set the voxels holding points (k, 3) (those in the grid)."""
     ijk, inside = grid.index(points)
     ijk = ijk[inside]
-    if grow:
-        shape = np.array(grid.shape)
-        ijk = np.array(np.unravel_index(np.unique(np.ravel_multi_index(ijk.T, grid.shape)),
-                                        grid.shape)).T
-        r = np.arange(-grow, grow + 1)
-        offsets = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
-        ijk = (ijk[:, None, :] + offsets[None]).reshape(-1, 3)
-        ijk = ijk[np.all((ijk >= 0) & (ijk < shape), axis=1)]
     voxels[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
 
 

@@ -200,3 +200,27 @@ def test_frontier_path_when_only_unknown_space_blocks_the_goal(robot: MobileArm)
     assert 1.0 < end[0] < 1.8
     wall = travel_path(robot, q, goal, unknown, lower, upper, cfg)
     assert not wall.ok
+
+
+def test_free_space_reaches_the_voxel_in_front_of_a_face_seen_head_on(robot: MobileArm) -> None:
+    """A wall 1 m ahead, its face 2 cm into a voxel: the voxel in front of that one is observed
+    free where the camera sees the face below its view's top edge (rays carve to within
+    1 cm + 3 sigma of the returns; a return occupies its own voxel only), none beyond the face.
+    It used to end a voxel earlier (returns occupied their neighbours, rays stopped 5 cm
+    short): every face grew by 5-10 cm, closing doors the robot fits through."""
+    face = 1.22
+    wall = Box(np.array([face + 0.15, 0.0, 0.4]), np.array([0.15, 0.6, 0.4]))
+    scene = Scene((SceneObject(wall, "red"),))
+    space = FreeSpace.over(LOWER, UPPER)
+    rng = np.random.default_rng(0)
+    k = Intrinsics.d435(320, 240)
+    T = robot.frame_pose("camera", robot.neutral())
+    for _ in range(3):
+        space.carve(render(scene, T, k, NoiseModel(), rng), T)
+    g = space.grid
+    i = round((face - g.lower[0]) / g.cell) - 1  # the voxel [1.15, 1.20)
+    assert g.lower[0] + (i + 1) * g.cell == pytest.approx(1.2)
+    j = slice(*np.searchsorted(g.lower[1] + g.cell * np.arange(g.shape[1]), [-0.2, 0.2]))
+    z = slice(*np.searchsorted(g.z(np.arange(g.shape[2])), [0.05, 0.2]))
+    assert space.free[i, j, z].mean() > 0.9
+    assert not space.free[i + 1:].any()
