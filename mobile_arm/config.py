@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import tomllib
 import types
 import typing
@@ -250,15 +252,53 @@ class Config:
         return self.tables
 
 
+#: The largest config or scene file read (bytes): a longer one is a mistake (a device, a log),
+#: refused before it is read into memory.
+MAX_TEXT_BYTES = 1 << 20
+
+
+def read_text_file(path: str | Path, what: str, error: type[ValueError] = ValueError) -> str:
+    """The UTF-8 text of the regular file `path` of at most `MAX_TEXT_BYTES`; `error` (one line
+    naming `what`, e.g. "config file", and the path) for a missing file, a folder, anything
+    that is not a regular file (a device, a pipe, a socket: never opened, it could block or
+    never end), a longer file or one that is not UTF-8."""
+    p = Path(path)
+    try:
+        mode = os.stat(p).st_mode
+    except FileNotFoundError:
+        raise error(f"{what} {p} does not exist") from None
+    except OSError as e:
+        raise error(f"{what} {p} cannot be read: {e.strerror or e}") from None
+    if stat.S_ISDIR(mode):
+        raise error(f"{what} {p} is a folder, expected a TOML file")
+    if not stat.S_ISREG(mode):
+        kind = "a pipe or socket" if stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode) else "a device"
+        raise error(f"{what} {p} is {kind}, expected a TOML file")
+    too_long = error(f"{what} {p} is larger than {MAX_TEXT_BYTES >> 20} MiB: not a TOML "
+                     "file of this kind")
+    try:
+        if os.stat(p).st_size > MAX_TEXT_BYTES:
+            raise too_long
+        with open(p, "rb") as f:
+            raw = f.read(MAX_TEXT_BYTES + 1)
+    except OSError as e:
+        raise error(f"{what} {p} cannot be read: {e.strerror or e}") from None
+    if len(raw) > MAX_TEXT_BYTES:
+        raise too_long
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise error(f"{what} {p} is not UTF-8 text (a TOML file is)") from None
+
+
 def read_toml(path: str | Path | None) -> dict[str, Any]:
-    """Parse a config file and reject unknown sections. None gives an empty mapping."""
+    """Parse a config file (`read_text_file`) and reject unknown sections. None gives an empty
+    mapping."""
     if path is None:
         return {}
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file {p} does not exist") from None
+        data = tomllib.loads(read_text_file(p, "config file", ConfigError))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file {p} is not valid TOML: {e}") from None
     unknown = sorted(set(data) - set(SECTIONS))

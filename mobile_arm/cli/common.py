@@ -51,16 +51,11 @@ def load_config_file(path: str | Path | None, option: str = "--config") -> Confi
     """Read `path` (None: defaults) and validate every section in it; ConfigError names the
     first bad key and value. The file is read here only (its sections are kept in the `Config`,
     see `Config.section`); nothing is printed and no port is opened before this passes."""
-    from mobile_arm.config import SECTIONS, Config, ConfigError, read_toml
+    from mobile_arm.config import SECTIONS, Config, read_toml
 
     if path is not None:
         check_input_path(option, path)
-    try:
-        data = read_toml(path)
-    except UnicodeDecodeError:
-        raise ConfigError(f"config file {path} is not UTF-8 text (a TOML file is)") from None
-    except IsADirectoryError:
-        raise ConfigError(f"config file {path} is a folder, expected a TOML file") from None
+    data = read_toml(path)
     core = Config.from_tables(data, path)
     for name in data:
         if SECTIONS[name] is not None:

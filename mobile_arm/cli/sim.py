@@ -13,7 +13,7 @@ import argparse
 import sys
 from typing import Any
 
-from mobile_arm.cli.common import UsageError, count, number, write_trajectory
+from mobile_arm.cli.common import UsageError, check_paths, count, number, write_trajectory
 from mobile_arm.exit_codes import for_outcome
 from mobile_arm.jsonout import dumps
 from mobile_arm.recording.live import add_arguments
@@ -106,7 +106,8 @@ def run_demo(args: argparse.Namespace) -> int:
     config = args.config_file.core
     if args.no_record and args.record:
         raise UsageError(f"--no-record and --record {args.record}: give one of them")
-    if args.record is None and not args.no_record:
+    if args.record is None and not args.no_record:  # checked as an explicit one would be
+        check_paths(args, outputs=[("the default --record", DEMO_RECORDING)])
         args.record = DEMO_RECORDING
     if args.task == "grasp":
         return _grasp(args, grasp_room(DEMO_SEED, config), "demo", progress=True)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from mobile_arm.config import Config
+from mobile_arm.config import Config, read_text_file
 from mobile_arm.geometry.box import Box
 from mobile_arm.model.dh import ARM_JOINTS
 from mobile_arm.model.robot import MobileArm, coal_box
@@ -134,17 +134,7 @@ def load_scene(path: str | Path) -> Scene:
     """Read and validate a TOML scene file; SceneError names the first bad key."""
     p = Path(path)
     try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise SceneError(f"scene file {p} does not exist") from None
-    except IsADirectoryError:
-        raise SceneError(f"scene file {p} is a folder, expected a TOML file") from None
-    except UnicodeDecodeError:
-        raise SceneError(f"scene file {p} is not UTF-8 text (a TOML file is)") from None
-    except OSError as e:
-        raise SceneError(f"scene file {p} cannot be read: {e}") from None
-    try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(read_text_file(p, "scene file", SceneError))
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"scene file {p} is not valid TOML: {e}") from None
     if not data:

@@ -1,0 +1,63 @@
+"""Issue 18, second review: a default output is checked as an explicit one (never overwrites
+an input or another output), and inputs that are not regular files, or too large, are refused
+in one line before they are read. Each over a subprocess, as a user runs it."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mobile_arm.config import MAX_TEXT_BYTES
+
+CLI = [sys.executable, "-m", "mobile_arm.cli"]
+
+
+def _run(*argv: str, cwd: Path, stdin: int | None = subprocess.DEVNULL
+         ) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*CLI, *argv], cwd=cwd, capture_output=True, text=True, timeout=60,
+                          stdin=stdin)
+
+
+def test_the_default_recording_never_overwrites_the_config(tmp_path: Path) -> None:
+    config = tmp_path / "cfg.toml"
+    config.write_text("[filter]\ndt = 0.02\n")
+    os.link(config, tmp_path / "demo.rrd")
+    proc = _run("--config", "cfg.toml", "demo", cwd=tmp_path)
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1
+    assert "demo.rrd is the same file as --config cfg.toml" in proc.stderr
+    assert config.read_text() == "[filter]\ndt = 0.02\n"
+    assert "written" not in proc.stdout + proc.stderr
+
+
+def test_the_default_recording_is_no_other_output(tmp_path: Path) -> None:
+    proc = _run("demo", "--trajectory", "demo.rrd", cwd=tmp_path)
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1
+    assert "demo.rrd is the same file as --trajectory demo.rrd" in proc.stderr
+    assert not (tmp_path / "demo.rrd").exists()
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (("sim", "arm", "--scene", "/dev/zero"), "scene file /dev/zero is a device"),
+    (("sim", "arm", "--scene", "/dev/urandom"), "scene file /dev/urandom is a device"),
+    (("--config", "/dev/zero", "check"), "config file /dev/zero is a device"),
+    (("config", "--check", "/dev/zero"), "config file /dev/zero is a device"),
+    (("sim", "arm", "--scene", "big.toml"), "scene file big.toml is larger than 1 MiB"),
+    (("--config", "big.toml", "check"), "config file big.toml is larger than 1 MiB"),
+])
+def test_inputs_that_are_no_regular_file_or_too_large_are_refused(
+        tmp_path: Path, argv: tuple[str, ...], expected: str) -> None:
+    (tmp_path / "big.toml").write_text("#" * (MAX_TEXT_BYTES + 1))
+    proc = _run(*argv, cwd=tmp_path)
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
+    assert expected in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_config_from_a_terminal_or_pipe_on_stdin_is_refused(tmp_path: Path) -> None:
+    proc = _run("--config", "/dev/stdin", "check", cwd=tmp_path, stdin=subprocess.PIPE)
+    assert proc.returncode == 1 and "is a pipe or socket" in proc.stderr
+    proc = _run("--config", "/dev/stdin", "check", cwd=tmp_path)  # /dev/null: a device
+    assert proc.returncode == 1 and "config file /dev/stdin is a device" in proc.stderr
