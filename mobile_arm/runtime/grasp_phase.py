@@ -1,6 +1,8 @@
 """The grasp on the hardware, one tick at a time: dock (the base straight to the pose the goal
-region chose, arm held), pre-grasp above the target, the final approach (base held), the
-gripper closed. Every command is the SafetyFilter's.
+region chose, arm held; when no convex safe set holds the robot there and where it is, such as
+a dock beside the support turned from the robot's heading, in two legs: to `DOCK_BACKOFF` behind
+the dock pose along its heading, then straight in), pre-grasp above the target, the final
+approach (base held), the gripper closed. Every command is the SafetyFilter's.
 
 Postures come from grasp IK (`mobile_arm.planning.grasp.GraspIK`), safe sets from
 `grasp.grasp_safe_set` (a set for the base, one for the arm, IRIS around the edge
@@ -29,6 +31,7 @@ from mobile_arm.runtime.daemon import Step
 POSTURE_TOL = 2e-3  # rad: a phase ends when every arm joint is this close to its posture
 DOCK_TOL = 0.003  # m, rad: docking ends when the base is this close to the dock pose
 APPROACH_SAMPLES = 6  # postures between pre-grasp and grasp seeding the approach's safe set
+DOCK_BACKOFF = 0.3  # m behind the dock pose (along its heading): the second leg's start
 
 
 @dataclass
@@ -66,14 +69,11 @@ class GraspPhase:
         hi = np.r_[q[:2] + 2.0, 2.0]
         phases = []
         if dock is not None:
-            docked = q.copy()
-            docked[[robot.index(n) for n in BASE_JOINTS]] = dock
             try:
-                S = grasp_safe_set(robot, [q, docked], list(obstacles), lo, hi, base_postures=2)
+                phases += _dock(robot, q, np.asarray(dock, float), list(obstacles), lo, hi)
             except NoRegionError as e:
                 return FailedGrasp(robot, "no_safe_set", f"dock: no convex safe set: {e}")
-            phases.append(_Phase("dock", docked, S))
-            q = docked
+            q = phases[-1].posture
         ik = GraspIK(robot, cfg)
         grasp = ik.solve(t, q, a)
         if not grasp.ok:
@@ -145,6 +145,30 @@ class GraspPhase:
 
     def _set(self) -> Any:
         return self.phases[min(self.index, len(self.phases) - 1)].safe_set
+
+
+def _dock(robot: MobileArm, q: np.ndarray, dock: np.ndarray, obstacles: list[Box],
+          lo: np.ndarray, hi: np.ndarray) -> list[_Phase]:
+    """The dock phases from q (nq,) to the base pose `dock` (x, y, yaw), the arm held: one
+    leg, or two by the pose `DOCK_BACKOFF` behind it (module text), each in the safe set around
+    the robot at both its ends; NoRegionError (both tried) when neither holds them."""
+    base = [robot.index(n) for n in BASE_JOINTS]
+    docked = q.copy()
+    docked[base] = dock
+    try:
+        return [_Phase("dock", docked, grasp_safe_set(robot, [q, docked], obstacles, lo, hi,
+                                                      base_postures=2))]
+    except NoRegionError as e:
+        straight = e
+    behind = docked.copy()
+    behind[base[:2]] -= DOCK_BACKOFF * np.array([np.cos(dock[2]), np.sin(dock[2])])
+    try:
+        return [_Phase("dock", leg[1], grasp_safe_set(robot, list(leg), obstacles, lo, hi,
+                                                      base_postures=2))
+                for leg in ((q, behind), (behind, docked))]
+    except NoRegionError as e:
+        raise NoRegionError(f"straight: {straight}; from {DOCK_BACKOFF:g} m behind it: {e}") \
+            from e
 
 
 class FailedGrasp:
