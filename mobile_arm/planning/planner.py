@@ -58,7 +58,7 @@ FLOOR_DEPTH = 0.1  # m: regions reach this far below z = 0 (the floor carries th
 LIFT_Z = 1.0  # m: a planar (rod) region is lifted to a prism over |z| ≤ this
 GRID_NODES = 90  # at most this many grid steps across the workspace (the step grows beyond)
 FINE_STEP = 0.015  # m, the refined travel-path grid (when the coarse one finds no path)
-FINE_NODES = 60_000  # at most this many nodes (x, y, heading) on the refined grid
+FINE_NODES = 150_000  # at most this many nodes (x, y, heading) on the refined grid
 TURN_STEPS = 16  # a quarter turn of the base on the refined grid is checked in this many steps
 TURN_EVERY = 3  # the base may turn at every this many-th node of the refined grid (x and y)
 LOOK_TOLERANCE = 0.05  # rad: a frontier look turns the base when J1 leaves more than this

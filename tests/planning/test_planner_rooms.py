@@ -191,3 +191,16 @@ def test_tilted_boxes_are_separated_exactly_and_soundly(arm: MobileArm) -> None:
     assert beam.corners()[:, 2].min() < 0.49  # the bounding box reaches the arm's height
     lifted = Box(beam.center - [1.5, 0, 0], beam.half_sizes, beam.rotation)  # over the grid
     assert sat.free([lifted], 0.015, 0.015).all()
+
+
+def test_a_narrow_door_in_a_large_room(arm: MobileArm) -> None:
+    """The 0.48 m door in a 7 m x 5 m room: the coarse grid's step grows with the room, the
+    refined grid's stays fine enough (at most `FINE_NODES` nodes); every pose clear by coal."""
+    lower, upper = np.array([-2.0, -2.5, -0.01]), np.array([5.0, 2.5, 1.2])
+    walls = [Box(np.array([1.5, (a + b) / 2, 0.5]), np.array([0.05, (b - a) / 2, 0.5]))
+             for a, b in ((lower[1], 0.037 - 0.24), (0.037 + 0.24, upper[1]))]
+    goal = Goal.from_box([2.2, -0.3], [2.7, 0.3])
+    path = travel_path(arm, arm.neutral(), goal, walls, lower, upper)
+    assert path.ok, path.reason
+    clear = min(arm.distances(q, walls).min() for q in path.configurations)
+    assert clear >= PlannerConfig().waypoint_margin
