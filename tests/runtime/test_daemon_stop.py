@@ -54,7 +54,10 @@ def test_a_stop_signal_while_homing_ends_the_run_at_once(rig_factory) -> None:
     assert stop["source"] == "signal"
     assert [t for t in rig.world.arm.event_times("rt", "!") if t >= sent[0]]  # feed hold
     assert rig.daemon.summary()["state"] == "stopped"
-    assert not [t for t in threading.enumerate() if t.name == "home"]  # the call ended too
+    homing = [t for t in threading.enumerate() if t.name == "home"]
+    for t in homing:  # the call ends too: closing the driver ends its wait (a loaded machine
+        t.join(STOP_BOUND + SLACK)  # may run the thread's last lines a little later)
+    assert not [t for t in homing if t.is_alive()]
 
 
 def test_a_stop_signal_while_connecting_closes_what_opened(rig_factory) -> None:
