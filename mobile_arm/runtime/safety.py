@@ -4,6 +4,12 @@
 command leaves that the SafetyFilter did not check) and it owns the safe stop (zero base
 velocity frame, arm feed hold). Once stopped it sends nothing else; a command that raced the
 stop is followed by the stop bytes again, so a stop is always the last thing on both lines.
+The arm streams ahead of its status (the queued blocks and the status line's age: 0.05 s
+median, over 0.1 s on a loaded machine), and the filter's joint-limit barrier starts from the
+status: with a lag beyond 1/joint_gamma − dt its command would take the streamed position past
+a firmware soft limit, which the arm refuses. So the gate keeps the position its streamed
+blocks end at and scales the whole command down (s u, 0 ≤ s ≤ 1: every barrier row holds for
+s u when it holds for u and for 0) so that position stays within the joint ranges.
 
 `Supervisor` is a thread polling at `daemon.supervisor_period` (on a virtual clock an event
 at that period: `runtime.timebase`): a stop request (a stop
@@ -34,6 +40,8 @@ from mobile_arm.runtime.states import EventLog, Fault
 from mobile_arm.runtime.timebase import Timebase, VirtualClock
 from mobile_arm.safety.cbf import FilterResult
 
+RANGE_MARGIN = 1e-5  # rad: the streamed arm position is kept this far inside its joint ranges
+
 
 @dataclass(frozen=True)
 class Trip:
@@ -60,25 +68,43 @@ class Actuators:
         self.robot = robot
         self.arm, self.base, self.dt, self.clock = arm, base, dt, clock
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
+        self._lo = robot.lower[self._arm_idx] + RANGE_MARGIN
+        self._hi = robot.upper[self._arm_idx] - RANGE_MARGIN
+        self.streamed: np.ndarray | None = None  # (6,) rad: where the streamed blocks end
         self.stopped = False
         self.commands = 0
         self._lock = threading.Lock()
 
     def send(self, res: FilterResult, q: np.ndarray) -> np.ndarray:
         """Send the filter's command for one period at state q; returns the u sent ((nv,),
-        zero when the filter braked or the gate is stopped)."""
+        zero when the filter braked or the gate is stopped, scaled down when it would stream
+        the arm past a joint range)."""
         if not isinstance(res, FilterResult):
             raise TypeError(f"only SafetyFilter results are sent, got {type(res).__name__}")
         u = np.zeros(self.robot.nv) if res.braking else res.u
         if self.stopped:
             return np.zeros_like(u)
+        if self.streamed is None:  # the first block: the arm streams from where it stands
+            self.streamed = np.array(q[self._arm_idx], dtype=float)
+        u = u * self._in_range(u[self._arm_idx] * self.dt)
         body = self.robot.base_velocity_map(q) @ u
         self.arm.stream_velocity(u[self._arm_idx], self.dt)
+        self.streamed = self.streamed + u[self._arm_idx] * self.dt
         self.base.send_velocity(body)
         self.commands += 1
         if self.stopped:  # a stop was written while this command was: stop again, last
             self._stop_bytes()
         return u
+
+    def _in_range(self, step: np.ndarray) -> float:
+        """The largest s in [0, 1] that keeps `streamed` + s `step` (6,) rad within the joint
+        ranges on every joint moving outward (0 for one already past its range)."""
+        assert self.streamed is not None
+        room = np.where(step < 0, self.streamed - self._lo, self._hi - self.streamed)
+        moving = step != 0
+        if not moving.any():
+            return 1.0
+        return float(np.clip(np.min(room[moving] / np.abs(step[moving])), 0.0, 1.0))
 
     def brake(self) -> None:
         """The filter's braking command u = 0 for the coming period: a zero base frame (the arm

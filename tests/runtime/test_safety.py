@@ -11,7 +11,9 @@ import threading
 import numpy as np
 import pytest
 
+from drivers.errors import JointLimitError
 from mobile_arm.geometry.box import Box
+from mobile_arm.model.dh import ARM_JOINTS
 from mobile_arm.model.mecanum import compose
 from mobile_arm.model.robot import MobileArm
 from mobile_arm.runtime.config import DaemonConfig
@@ -132,6 +134,46 @@ def test_gate_reports_a_stop_it_could_not_send(robot) -> None:
     gate = Actuators(robot, Recorder(), Recorder(fail=True), 0.02)
     _, notes = gate.safe_stop()
     assert len(notes) == 1 and notes[0].startswith("base stop not sent")
+
+
+class StreamedArm(Recorder):
+    """An arm that streams like the Mirobot driver: the blocks' end (its start + ∫ q̇ dt) is
+    checked against the joint ranges, a block moving outward past one refused."""
+
+    def __init__(self, robot: MobileArm, q: np.ndarray) -> None:
+        super().__init__()
+        idx = [robot.index(j) for j in ARM_JOINTS]
+        self.end, self.lo, self.hi = q[idx].copy(), robot.lower[idx], robot.upper[idx]
+
+    def stream_velocity(self, qdot, dt) -> None:
+        step = np.asarray(qdot) * dt
+        end = self.end + step
+        if np.any(((end < self.lo) & (step < 0)) | ((end > self.hi) & (step > 0))):
+            raise JointLimitError(f"joint target outside limits: {np.degrees(end)} deg")
+        self.end = end
+
+
+def test_gate_keeps_the_streamed_arm_within_its_ranges_when_the_status_lags(robot) -> None:
+    """J2 driven into its lower limit (−30°) while the status the filter starts from lags the
+    streamed blocks by 0.12 s (a loaded machine): the filter's barrier alone lets the stream
+    end past the limit, the firmware refuses it (`JointLimitError`, J2 = −30.01° in a daemon
+    run). The gate scales the command so the blocks end within the range, and J2 still goes
+    all the way to the limit."""
+    j2, lag = robot.index("J2"), 6  # ticks of 0.02 s
+    q = robot.neutral()
+    q[j2] = robot.lower[j2] + 0.05
+    arm = StreamedArm(robot, q)
+    gate, filt = Actuators(robot, arm, Recorder(), 0.02), SafetyFilter(robot)
+    u_nom = np.zeros(robot.nv)
+    u_nom[j2] = -robot.velocity_limit[j2]
+    ends = [arm.end.copy()] * lag
+    for _ in range(150):
+        status = q.copy()
+        status[[robot.index(j) for j in ARM_JOINTS]] = ends[-lag]
+        gate.send(filt.filter(status, u_nom, ROOM), status)
+        ends.append(arm.end.copy())
+    lowest = min(e[ARM_JOINTS.index("J2")] for e in ends)
+    assert robot.lower[j2] <= lowest < robot.lower[j2] + 1e-4
 
 
 def supervisor(**kw) -> tuple[Supervisor, list[float | None]]:
