@@ -193,7 +193,7 @@ class Replanner:
         self._serial = 0
         self._thread: threading.Thread | None = None
         self._busy = False  # virtual clock: a replan is running or its period not over
-        self.builds_ms: list[float] = []
+        self.builds_ms = Quantiles()  # ms a replan took, streamed (bounded memory)
 
     def request(self, q: np.ndarray, obstacles: Sequence[Box], unknown: Sequence[Box], *,
                 keep: bool = True) -> None:
@@ -226,7 +226,7 @@ class Replanner:
         t0 = time.perf_counter()
         corridor = self.controller.replan(q, self.robot, obstacles, unknown, corridor, index)
         spent = time.perf_counter() - t0
-        self.builds_ms.append(1e3 * spent)
+        self.builds_ms.add(1e3 * spent)
         return serial, corridor, spent
 
     def _publish(self, serial: int, corridor: Any) -> None:
