@@ -82,8 +82,8 @@ def _closed_loop(args: argparse.Namespace, robot: Any, f: Any, box: Any, rec: An
         statuses[res.status.name] = statuses.get(res.status.name, 0) + 1
         if res.braking:
             brakes.append((k, res.conflict or res.status.value))
+        rec.set_time(k, float(t[k]))  # also when off: an interruption says this tick
         if rec.enabled:
-            rec.set_time(k, float(t[k]))
             rec.log_robot(robot, q, res.margins)
             rec.log_filter(robot, u_p, res, times[-1] / 1e6)
         q = q + res.u * f.dt

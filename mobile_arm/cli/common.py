@@ -19,7 +19,7 @@ import stat
 import sys
 import typing
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
@@ -189,26 +189,40 @@ def number(low: float, high: float, unit: str = "", *, low_open: bool = True) ->
 
 @contextmanager
 def recording(args: argparse.Namespace, application_id: str = "mobile_arm",
-              stream: Any = None) -> Iterator[Any]:
+              stream: Any = None, ticks: Callable[[], int] | None = None) -> Iterator[Any]:
     """The command's `Recorder` (``--record``, ``--live``, ``[recording]``), closed at the end
     of the block with one line on `stream` (default stdout) saying what became of the file:
-    written, incomplete, or not written. On an interruption the line says so first
-    ("interrupted at tick N; ...") and the interruption goes on."""
+    written, incomplete, or not written. On an interruption the recording gets the outcome
+    "interrupted" (`interruption`), the line says so first ("interrupted at tick N; ...") and
+    the interruption goes on. `ticks()`: the run's last tick where the recorder may not see
+    it (recording off); default the recorder's."""
     from mobile_arm.recording import Recorder
 
     rec = Recorder.from_args(args, application_id)
     out = sys.stdout if stream is None else stream
     try:
         yield rec
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        tick = max(rec.tick, ticks() if ticks is not None else -1, 0)
+        outcome = interruption(e, tick)
+        rec.log_outcome(outcome["outcome"], outcome["reason"], {"ticks": tick})
         rec.close()
         line = rec.report()
-        print(f"interrupted at tick {max(rec.tick, 0)}" + (f"; {line}" if line else ""),
+        print(f"interrupted at tick {tick}" + (f"; {line}" if line else ""),
               file=sys.stderr, flush=True)
         raise
     rec.close()
     if (line := rec.report()) is not None:
         print(line, file=out, flush=True)
+
+
+def interruption(e: KeyboardInterrupt, tick: int) -> dict[str, Any]:
+    """The outcome of a run stopped by `e` (Ctrl-C, or `Terminated`) at `tick`, as a run's
+    JSON summary and its recording say it: outcome "interrupted", reason, ticks, exit code."""
+    name = e.name if isinstance(e, Terminated) else "SIGINT"
+    code = e.exit_code if isinstance(e, Terminated) else EXIT_SIGINT
+    return {"outcome": "interrupted", "reason": f"stopped by {name} at tick {tick}",
+            "ticks": tick, "exit_code": code}
 
 
 class UsageError(Exception):

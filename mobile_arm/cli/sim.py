@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from mobile_arm.cli.common import UsageError, check_paths, count, number, write_trajectory
@@ -116,14 +118,10 @@ def run_demo(args: argparse.Namespace) -> int:
 
 
 def _reach(args: argparse.Namespace, scene: Any, title: str, progress: bool) -> int:
-    from mobile_arm.cli.common import recording
     from mobile_arm.sim.kinematic import simulate
 
-    with recording(args, stream=sys.stderr if args.json else None) as rec:
-        show = _Progress(scene) if progress else None
+    with _running(args, scene, progress) as (rec, show):
         result = simulate(scene, config=args.config_file.core, recorder=rec, progress=show)
-        if show is not None:
-            show.done()
     if args.json:
         print(dumps(result.to_json()), flush=True)
     else:
@@ -139,13 +137,9 @@ def _grasp(args: argparse.Namespace, scene: Any, title: str, progress: bool) -> 
         from mobile_arm.sim.grasp_task import run_grasp_task
     except ImportError as e:
         raise RuntimeError(f"{title}: the grasp task is not available ({e})") from None
-    from mobile_arm.cli.common import recording
 
-    with recording(args, stream=sys.stderr if args.json else None) as rec:
-        show = _Progress(scene) if progress else None
+    with _running(args, scene, progress) as (rec, show):
         out = run_grasp_task(scene, config=args.config_file.core, recorder=rec, progress=show)
-        if show is not None:
-            show.done()
     trajectory = out.get("trajectory")
     shown = {k: v for k, v in out.items() if k != "trajectory"}
     if args.json:
@@ -158,17 +152,41 @@ def _grasp(args: argparse.Namespace, scene: Any, title: str, progress: bool) -> 
     return for_outcome(out.get("outcome"), out.get("collisions") or 0)
 
 
-class _Progress:
-    """A status line on stderr while the run goes: rewritten in place on a terminal (every 0.5 s
-    simulated), one line every 2 s simulated otherwise (logs). Called with the tick, the full
-    q and the stage: the planner's step (its region) or the grasp's phase name."""
+@contextmanager
+def _running(args: argparse.Namespace, scene: Any, progress: bool
+             ) -> Iterator[tuple[Any, _Progress]]:
+    """The run's recorder and its progress callback (`_Progress`; silent unless `progress`);
+    an interruption is the recorder's line and, with --json, the summary object of an
+    interrupted run (`common.interruption`) on stdout."""
+    from mobile_arm.cli.common import interruption, recording
 
-    def __init__(self, scene: Any) -> None:
-        self.scene, self.width = scene, 0
+    show, rec = _Progress(scene, shown=progress), None
+    try:
+        with recording(args, stream=sys.stderr if args.json else None,
+                       ticks=lambda: show.tick) as rec:
+            yield rec, show
+            show.done()
+    except KeyboardInterrupt as e:
+        show.done()
+        if args.json:  # the tick the recorder's line says
+            tick = max(show.tick, -1 if rec is None else rec.tick, 0)
+            print(dumps(interruption(e, tick)), flush=True)
+        raise
+
+
+class _Progress:
+    """A status line on stderr while the run goes (unless not `shown`): rewritten in place on a
+    terminal (every 0.5 s simulated), one line every 2 s simulated otherwise (logs). Called
+    with the tick, the full q and the stage: the planner's step (its region) or the grasp's
+    phase name; `tick` is the last one (-1 before the first)."""
+
+    def __init__(self, scene: Any, shown: bool = True) -> None:
+        self.scene, self.width, self.shown, self.tick = scene, 0, shown, -1
         self.tty = sys.stderr.isatty()
 
     def __call__(self, tick: int, q: Any, stage: Any) -> None:
-        if tick % (25 if self.tty else 100):
+        self.tick = tick
+        if not self.shown or tick % (25 if self.tty else 100):
             return
         where = f"grasp: {stage}" if isinstance(stage, str) else f"region {stage.region_index}"
         line = f"tick {tick:5d}  base ({q[0]:+.2f}, {q[1]:+.2f}) m  {where}"
@@ -182,6 +200,7 @@ class _Progress:
         if self.width:
             sys.stderr.write("\r" + " " * self.width + "\r")
             sys.stderr.flush()
+            self.width = 0
 
 
 def _summary(title: str, scene: Any, out: dict[str, Any], args: argparse.Namespace) -> None:

@@ -2,10 +2,11 @@
 
 `inspect_recording(path)` gives a JSON-ready dict: ticks (the run's own count, from its summary;
 without one, the ticks the file holds) and duration, the outcome and reason (``run/summary``),
-whether the file is complete (has its footer) and holds what the summary says was recorded
-(``consistent``), the smallest margin of each edge point with the tick, time and position where
-it happened, every braking event with its conflict (``log``), the filter statuses, per-stage
-timing statistics (``timing/<stage>_ms``) and the count of log entries per level.
+whether the run was interrupted and the file complete (has its footer, and the run was not
+interrupted) and holds what the summary says was recorded (``consistent``), the smallest
+margin of each edge point with the tick, time and position where it happened, every braking
+event with its conflict (``log``), the filter statuses, per-stage timing statistics
+(``timing/<stage>_ms``) and the count of log entries per level.
 `format_text` renders it for a terminal. Nothing here needs a display.
 """
 
@@ -27,6 +28,7 @@ MARGIN_PREFIX = "/control/margin/"
 TIMING_PREFIX = "/timing/"
 #: Image data inspect never reads: left in the file, so memory stays small for long runs.
 IMAGE_COMPONENTS = ("EncodedImage:blob", "DepthImage:buffer", "SegmentationImage:buffer")
+INTERRUPTED = "interrupted"  # the outcome of a run a stop signal ended (`cli.common.recording`)
 
 
 @dataclass
@@ -152,9 +154,11 @@ def inspect_recording(path: str | Path) -> dict[str, Any]:
     lo, hi = rec.time_range
     margins, events = _min_margins(rec), _braking_events(rec)
     ran = summary.get("ticks")
+    interrupted = summary.get("outcome") == INTERRUPTED
     return {
         "path": str(path),
-        "complete": rec.complete,
+        "complete": rec.complete and not interrupted,
+        "interrupted": interrupted,
         "recordings": rec.recordings,
         "ticks": ran if isinstance(ran, int) and not isinstance(ran, bool) else len(ticks),
         "recorded_ticks": len(ticks),
@@ -266,8 +270,9 @@ def _timing(rec: _Recording) -> dict[str, dict[str, Any]]:
 
 def format_text(report: dict[str, Any]) -> str:
     """The report as lines for a terminal."""
-    lines = [f"recording {report['path']}"
-             + ("" if report["complete"] else " (no footer: cut short or captured live)")
+    cut = ("interrupted: the run did not finish" if report.get("interrupted")
+           else "no footer: cut short or captured live")
+    lines = [f"recording {report['path']}" + ("" if report["complete"] else f" ({cut})")
              + ("" if report["recordings"] <= 1
                 else f" (the first of {report['recordings']} recordings)"),
              f"  ticks {report['ticks']} (recorded at {report['first_tick']}.."

@@ -254,13 +254,14 @@ class Recorder:
     # -- per tick ---------------------------------------------------------------------------
     @_guarded
     def set_time(self, tick: int, seconds: float) -> None:
-        """Set the timelines ``tick`` and ``time`` (s) for everything logged next."""
-        if self.stream is None:
-            return
+        """Set the timelines ``tick`` and ``time`` (s) for everything logged next (off: only
+        `tick` follows)."""
         if not math.isfinite(seconds):
             raise ValueError(f"recording time must be a finite number of seconds, got {seconds}")
         self._tick, self._time = int(tick), float(seconds)
-        self._ticks = max(self._ticks, self._tick)
+        self._ticks = max(self._ticks, self._tick)  # also when off: `tick` says how far it got
+        if self.stream is None:
+            return
         self.stream.set_time("tick", sequence=self._tick)
         self.stream.set_time("time", duration=self._time)
         self._send(self._cols.set_time, self._tick, self._time)
