@@ -17,8 +17,10 @@ room is taken as static apart from what the camera sees again.
 
 With `ground_standing` (the world model of `perception.extend_to_ground`: whatever the camera
 has not seen stands on the ground), a column observed free at its floor is free from the floor
-up to its lowest return: nothing unseen can hang above a floor the camera has seen. Without
-it, a column is free only where rays have crossed it.
+up to its lowest return: nothing unseen can hang above a floor the camera has seen; so is one
+whose lowest free run starts on a return (the top of a box seen from above, such as the
+grasp target's support), from there up to its next return. Without it, a column is free only
+where rays have crossed it.
 
 For planning, the unknown space is a few boxes (`unknown_boxes`): per floor column, the
 lowest run of free voxels [lo, hi) is kept (ending at most at `max_height`, rounded inward to
@@ -151,7 +153,8 @@ class FreeSpace:
 
     def runs(self) -> tuple[np.ndarray, np.ndarray]:
         """(nx, ny) int layers [lo, hi) of each column's lowest free run (with
-        `ground_standing`, a column free from the floor is free up to its lowest return),
+        `ground_standing`, a run from the floor or from a return just below it is free up to
+        the column's next return),
         ending at most at `max_height`, rounded inward to `box_height` steps (lo == hi: the
         column is unknown)."""
         f = self.free
@@ -162,12 +165,12 @@ class FreeSpace:
         gap = above & ~f
         hi = np.where(gap.any(axis=2), np.argmax(gap, axis=2), nz)
         hi = np.where(any_free, hi, 0)
-        if self.config.ground_standing:  # a column seen down to its floor: up to a return
+        if self.config.ground_standing:  # a run seen from its bottom up: up to a return
             floor = min(max(int((self.perception.ground_z - self.grid.lower[2])
                                 // self.grid.cell), 0), nz - 1)
-            seen = f[:, :, floor] & (lo == 0)
-            hit = self.occupied[:, :, floor:]
-            top = np.where(hit.any(axis=2), floor + np.argmax(hit, axis=2), nz)
+            seen = (f[:, :, floor] & (lo == 0)) | (any_free & self._on_return(lo))
+            hit = self.occupied & (np.arange(nz) >= np.maximum(lo, floor)[..., None])
+            top = np.where(hit.any(axis=2), np.argmax(hit, axis=2), nz)
             hi = np.where(seen, top, hi)
         cap = np.floor((self.perception.ground_z + self.config.max_height - self.grid.lower[2])
                        / self.grid.cell)
@@ -177,6 +180,13 @@ class FreeSpace:
         hi_r = np.where(hi < nz, (hi // s) * s, nz)
         empty = hi_r <= lo_r
         return np.where(empty, 0, lo_r), np.where(empty, 0, hi_r)
+
+    def _on_return(self, lo: np.ndarray) -> np.ndarray:
+        """(nx, ny) bool: whether layer lo (nx, ny) lies on a return, just above it or above
+        one carved voxel on it (the one the every-neighbour rule leaves unknown)."""
+        def at(voxels: np.ndarray, k: np.ndarray) -> np.ndarray:
+            return np.take_along_axis(voxels, np.maximum(k, 0)[..., None], 2)[..., 0] & (k >= 0)
+        return at(self.occupied, lo - 1) | (at(self.carved, lo - 1) & at(self.occupied, lo - 2))
 
     def unknown_boxes(self) -> list[Box]:
         """Axis-aligned boxes covering every voxel that is not observed free (see the module

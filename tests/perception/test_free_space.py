@@ -224,3 +224,19 @@ def test_free_space_reaches_the_voxel_in_front_of_a_face_seen_head_on(robot: Mob
     z = slice(*np.searchsorted(g.z(np.arange(g.shape[2])), [0.05, 0.2]))
     assert space.free[i, j, z].mean() > 0.9
     assert not space.free[i + 1:].any()
+
+
+def test_ground_standing_column_free_above_a_surface_seen_from_above() -> None:
+    """A run that starts on a return (a support's top seen from above) is free up to the
+    column's next return, as one from the floor (it ended where the rays stopped crossing it,
+    so the arm could not reach over the support beside the grasp target); a run in mid-air
+    (nothing seen under it) keeps only the voxels rays crossed."""
+    space = FreeSpace.over(np.array([0.0, 0.0, 0.0]), np.array([0.5, 0.5, 1.0]))
+    space.carved[1:8, 1:8, 5:9] = True  # crossed just above the top of a support...
+    space.occupied[1:8, 1:8, 4] = True  # ... seen at layer 4
+    space.occupied[4, 4, 12] = True
+    space.occupied[2, 2, 4] = False  # no return under this column's run: in mid-air
+    lo, hi = space.runs()
+    assert (lo[4, 4], hi[4, 4]) == (6, 12)  # rounded up to a box_height step, to the return
+    assert (lo[3, 3], hi[3, 3]) == (6, 16)  # up to max_height
+    assert (lo[2, 2], hi[2, 2]) == (6, 8)  # the layers rays crossed (and their neighbours)
