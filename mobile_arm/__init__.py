@@ -23,10 +23,14 @@ def _interrupted_at_start_up(signum: int, frame: object) -> None:
 
 
 # The `mobile-arm` command: a Ctrl-C before its main() installs the command's own signal
-# handling (while Python imports it) is one line and exit 130, never a traceback.
+# handling (while Python imports it) is one line and exit 130, never a traceback. A process
+# multiprocessing spawned from it (the perception worker, which imports the command's script
+# again and never runs main()) ignores SIGINT: the terminal's Ctrl-C reaches the whole process
+# group, and the command, which owns the run, says what happened and ends its workers.
 if (os.path.basename(sys.argv[0] if sys.argv else "") == "mobile-arm"
         and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-    signal.signal(signal.SIGINT, _interrupted_at_start_up)
+    signal.signal(signal.SIGINT, signal.SIG_IGN if "--multiprocessing-fork" in sys.orig_argv
+                  else _interrupted_at_start_up)
 
 import importlib  # noqa: E402
 import importlib.machinery  # noqa: E402
