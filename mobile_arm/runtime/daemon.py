@@ -57,6 +57,7 @@ from mobile_arm.runtime.timebase import Timebase, VirtualClock, WallTime
 from mobile_arm.safety.cbf import SafetyFilter
 from mobile_arm.signals import INTERRUPTS, handled
 from mobile_arm.stats import Quantiles
+from mobile_arm.text import plural
 
 STAGES = ("state", "controller", "filter", "send", "record")
 # Python hands the GIL over every this many s (default 5 ms): short, so that the drivers'
@@ -532,7 +533,7 @@ class Daemon:
             navigator.update_obstacles(_joined(self._moving_map(snap)))
         self._record_goal(navigator, target, snap)
         self.read_state()  # building the planner may have taken a while
-        self.sm.go(State.NAVIGATE, f"{len(snap.obstacles)} obstacles in the map")
+        self.sm.go(State.NAVIGATE, f"{plural(len(snap.obstacles), 'obstacle')} in the map")
         self.supervisor.moving = True
         return self._drive(navigator, snap, self._moving_map)
 
@@ -608,8 +609,8 @@ class Daemon:
                 break
             if self.clock() > deadline:
                 raise Fault("perception", f"no usable obstacle map within "
-                                          f"{self.cfg.perceive_timeout} s ({snap.frames} frames, "
-                                          f"last: {snap.status})")
+                                          f"{self.cfg.perceive_timeout} s "
+                                          f"({plural(snap.frames, 'frame')}, last: {snap.status})")
             self.timebase.sleep(self.period)
         if self.mission.looker is None:
             return snap

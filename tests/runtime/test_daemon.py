@@ -23,6 +23,10 @@ def test_nominal_run_reaches_goal_with_state_from_hardware(rig_factory) -> None:
     summary = lines[-1]
     assert summary["event"] == "summary" and summary["state"] == "done"
     assert summary["ticks"] > 10
+    # the room's one box, seen as one: a count in a message has its noun in the right number
+    # (it said "1 obstacles in the map")
+    assert [x["reason"] for x in lines if x["event"] == "state" and x["to"] == "navigate"] == [
+        "1 obstacle in the map"]
 
 
 def test_navigator_built_while_the_loop_ticks_braked(rig_factory) -> None:
