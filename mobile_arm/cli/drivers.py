@@ -19,6 +19,8 @@ import time
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
+from mobile_arm.cli.common import UsageError, number
+
 if TYPE_CHECKING:
     from drivers.config import DriversConfig
     from drivers.contracts import ArmStatus, BaseFeedback
@@ -34,6 +36,13 @@ MOVE_CHECK_AFTER = 0.3  # s of driving after which no measured motion is a failu
 MOTORS_DISABLED = "DISABLED by the controller (enable switch off or fault)"
 UNLOCK_HINT = "run `mobile-arm arm home` (or `mobile-arm arm unlock` to move without homing)"
 D = TypeVar("D", bound="_Closable")  # a driver (`_session`)
+# Command-line plausibility bounds (a larger value is a typo: exit 2); the drivers then check
+# the configured joint ranges and cap speeds to the firmware's and the wheels' limits.
+MAX_JOINT_DEG = 720.0  # |angle| of a joint move, absolute or relative (J6 spans ±360°)
+MAX_JOINT_SPEED = 3600.0  # °/s along the joint vector
+MAX_BASE_SPEED = 10.0  # |vx|, |vy| (m/s)
+MAX_BASE_RATE = 20.0  # |wz| (rad/s)
+MAX_SECONDS = 3600.0  # --duration, --homing-time (s)
 
 
 class _Closable(Protocol):
@@ -48,7 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "paths (labelled 'mirobot:' and 'mecanum:'), serve until Ctrl-C. A --arm-link or "
         "--base-link path must not exist: the simulator never replaces a file, device or "
         "link it did not create, and removes only its own link on exit.")
-    p.add_argument("--homing-time", type=float, default=0.5, help="simulated homing time (s)")
+    p.add_argument("--homing-time", type=number(0.0, MAX_SECONDS, "s"),
+                   default=0.5, help="simulated homing time (s)")
     p.add_argument("--arm-link", help="also expose the arm under this new symlink path")
     p.add_argument("--base-link", help="also expose the base under this new symlink path")
     p.set_defaults(run=_sim_hw)
@@ -71,9 +81,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                             description="Joint move; angles in degrees, checked against the "
                             "client-side joint limits before anything is sent. Prints progress "
                             "about once a second while it waits.")
-    mv.add_argument("joints", nargs="+", type=str, metavar="J", help="J1..J6 in degrees (6)")
+    mv.add_argument("joints", nargs="+", metavar="J", help="J1..J6 in degrees (6)",
+                    type=number(-MAX_JOINT_DEG, MAX_JOINT_DEG, "degrees", low_open=False))
     mv.add_argument("--relative", action="store_true", help="move by the angles (G91)")
-    mv.add_argument("--speed", type=str, metavar="DEG_S",
+    mv.add_argument("--speed", type=number(0.0, MAX_JOINT_SPEED, "°/s"), metavar="DEG_S",
                     help="speed along the joint vector (°/s); capped by the firmware's "
                     "per-joint max speeds (default: drivers.move_feed_deg_min)")
     mv.add_argument("--no-wait", action="store_true", help="return after the `ok`")
@@ -93,10 +104,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                                 "then print the feedback once the base stands still, and the "
                                 "odometry. Velocities beyond the wheel-speed limit are scaled "
                                 "down (with a notice).")
-    drive.add_argument("vx", type=str, help="forward velocity (m/s)")
-    drive.add_argument("vy", type=str, help="leftward velocity (m/s)")
-    drive.add_argument("wz", type=str, help="yaw rate, counter-clockwise (rad/s)")
-    drive.add_argument("--duration", type=str, default="1", help="seconds, > 0")
+    speed = number(-MAX_BASE_SPEED, MAX_BASE_SPEED, "m/s", low_open=False)
+    drive.add_argument("vx", type=speed, help="forward velocity (m/s)")
+    drive.add_argument("vy", type=speed, help="leftward velocity (m/s)")
+    drive.add_argument("wz", type=number(-MAX_BASE_RATE, MAX_BASE_RATE, "rad/s", low_open=False),
+                       help="yaw rate, counter-clockwise (rad/s)")
+    drive.add_argument("--duration", type=number(0.0, MAX_SECONDS, "s"), default=1.0,
+                       help="seconds, > 0")
     drive.set_defaults(run=_base_drive)
     base_sub.add_parser("status", help="print one feedback frame",
                         description="Print one feedback frame.").set_defaults(run=_base_status)
@@ -114,25 +128,14 @@ def _port_args(p: argparse.ArgumentParser, device: str, default: Any = None) -> 
 
 
 def _baud(text: str) -> int:
-    """An argparse `type`: a positive integer (0 would hang up a real serial line)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer (e.g. 115200), got {text}")
-    return value
+    """An argparse `type`: one of the standard baud rates the drivers accept
+    (`drivers.config.BAUD_RATES`, as ``[drivers] arm_baud`` / ``base_baud``)."""
+    from drivers.config import BAUD_RATES
 
-
-def _number(name: str, text: str, unit: str, *, positive: bool = False) -> float:
-    """`text` as a finite float in `unit`; ValueError in the user's own words otherwise."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not math.isfinite(value) or (positive and value <= 0):
-        kind = "a positive" if positive else "a finite"
-        raise ValueError(f"{name} must be {kind} number of {unit}, got {text}")
+    value = int(text) if text.strip().isdigit() else None
+    if value not in BAUD_RATES:
+        raise argparse.ArgumentTypeError(
+            f"expected a standard baud rate ({', '.join(map(str, BAUD_RATES))}), got {text}")
     return value
 
 
@@ -179,8 +182,6 @@ def _sim_hw(args: argparse.Namespace) -> int:
     from drivers.sim.mirobot import MirobotSim
     from drivers.sim.pty import serve_until_killed
 
-    if not args.homing_time > 0:
-        raise ValueError(f"--homing-time must be a positive number of s, got {args.homing_time}")
     arm = MirobotSim(_drivers_config(args), homing_time=args.homing_time, link=args.arm_link)
     try:
         base = MecanumSim(link=args.base_link)
@@ -337,11 +338,9 @@ def _move_request(args: argparse.Namespace) -> tuple[list[float], float | None]:
     """The joint angles (deg) and speed (°/s or None) of `arm move`, checked in the user's
     units before the port is opened."""
     if len(args.joints) != 6:
-        raise ValueError(f"arm move needs 6 joint angles J1..J6 in degrees, got "
-                         f"{len(args.joints)}: {' '.join(args.joints)}")
-    joints = [_number(f"J{i + 1}", t, "degrees") for i, t in enumerate(args.joints)]
-    speed = None if args.speed is None else _number("--speed", args.speed, "°/s", positive=True)
-    return joints, speed
+        raise UsageError(f"arm move needs 6 joint angles J1..J6 in degrees, got "
+                         f"{len(args.joints)}: {' '.join(f'{j:g}' for j in args.joints)}")
+    return list(args.joints), args.speed
 
 
 def _capped_speed(args: argparse.Namespace, arm: MirobotDriver, delta_deg: Any,
@@ -445,9 +444,7 @@ def _print_feedback(fb: BaseFeedback) -> None:
 def _base_drive(args: argparse.Namespace) -> int:
     import numpy as np
 
-    velocity = np.array([_number("vx", args.vx, "m/s"), _number("vy", args.vy, "m/s"),
-                         _number("wz", args.wz, "rad/s")])
-    duration = _number("--duration", args.duration, "seconds", positive=True)
+    velocity, duration = np.array([args.vx, args.vy, args.wz]), args.duration
     with _base_session(args) as base:
         limited = base.kinematics.saturate(velocity)
         if limited is not velocity:

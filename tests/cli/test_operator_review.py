@@ -148,13 +148,14 @@ def test_broken_pipe_is_named_not_an_error(homed_sim: MirobotSim,
 
 # -- baud rates and the [drivers] messages ------------------------------------------------------
 
-@pytest.mark.parametrize("baud", ["0", "-5"])
+@pytest.mark.parametrize("baud", ["0", "-5", "12345", "115200.0"])
 def test_bad_baud_on_the_command_line(baud: str, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as e:
         main(["arm", "--port", "/dev/nonexistent", "--baud", baud, "status"])
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert f"argument --baud: expected a positive integer (e.g. 115200), got {baud}" in err
+    assert "argument --baud: expected a standard baud rate (9600, " in err
+    assert err.rstrip().endswith(f"got {baud} (see mobile-arm arm --help)")
 
 
 @pytest.mark.parametrize(("text", "expected"), [

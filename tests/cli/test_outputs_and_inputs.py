@@ -61,3 +61,20 @@ def test_config_from_a_terminal_or_pipe_on_stdin_is_refused(tmp_path: Path) -> N
     assert proc.returncode == 1 and "is a pipe or socket" in proc.stderr
     proc = _run("--config", "/dev/stdin", "check", cwd=tmp_path)  # /dev/null: a device
     assert proc.returncode == 1 and "config file /dev/stdin is a device" in proc.stderr
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (("arm", "move", "1", "2", "3"), "arm move needs 6 joint angles J1..J6 in degrees, got 3"),
+    (("arm", "move", "nan", "0", "0", "0", "0", "0"), "argument J: expected a number in"),
+    (("arm", "move", "--speed", "-5", "0", "0", "0", "0", "0", "0"), "argument --speed:"),
+    (("base", "drive", "a", "0", "0"), "argument vx: expected a number, got 'a'"),
+    (("base", "drive", "0.1", "0", "0", "--duration", "0"), "argument --duration:"),
+    (("arm", "--baud", "12345", "status"), "argument --baud: expected a standard baud rate"),
+    (("sim-hw", "--homing-time", "-1"), "argument --homing-time:"),
+])
+def test_malformed_driver_values_are_usage_errors(tmp_path: Path, argv: tuple[str, ...],
+                                                  expected: str) -> None:
+    port = () if argv[0] == "sim-hw" else ("--port", "/dev/nonexistent")  # never opened
+    proc = _run(*argv, *port, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert expected in proc.stderr
