@@ -994,9 +994,10 @@ class Daemon:
 
     def _record(self, q: np.ndarray, step: Any, res: Any, safe_set: Any,
                 snap: MapSnapshot) -> None:
-        """One tick: the robot at q, the filter, this tick's stage times (ms; `perception` when
-        a new frame came back), the camera when a frame came with its images, the safe set
-        when it changed."""
+        """One tick: the robot at q, the filter, the summary's stage times (ms: this tick's,
+        `record` the previous tick's, known once it was recorded; `perception` when a new
+        frame came back), the camera when a frame came with its images, the safe set when it
+        changed."""
         if not self._recording:
             return
         rec = self.recorder
@@ -1005,7 +1006,7 @@ class Daemon:
         rec.log_filter(self.robot, step.u_nominal, res, self.stats.last_ms["filter"])
         if safe_set is not None:
             rec.log_safe_set(safe_set)
-        timing = {s: self.stats.last_ms[s] for s in STAGES[:-1]}
+        timing = {s: self.stats.last_ms[s] for s in STAGES if s in self.stats.last_ms}
         if snap.frames != self._logged_frames and "perception" in snap.timing_ms:
             timing["perception"] = snap.timing_ms["perception"]  # the newest frame's
         self._logged_frames = snap.frames

@@ -7,6 +7,7 @@ import time
 
 from mobile_arm.exit_codes import ExitCode
 from mobile_arm.recording import Recorder
+from mobile_arm.runtime.daemon import STAGES
 from tests.reference.daemon import rig_factory  # noqa: F401  (fixture)
 from tests.reference.rerun import texts
 
@@ -31,7 +32,8 @@ def test_fault_reason_and_transitions_are_in_the_recording(rig_factory, tmp_path
     # The camera at its recording rate, with its images, and the loop's stage times.
     assert {"/world/camera", "/world/camera/rgb", "/world/camera/depth",
             "/world/camera/mask"} <= paths, sorted(paths)
-    assert {"/timing/filter_ms", "/timing/state_ms", "/timing/perception_ms"} <= paths
+    # every stage the run's summary gives (it had no `record`), and the camera's
+    assert {f"/timing/{s}_ms" for s in (*STAGES, "perception")} <= paths, sorted(paths)
     joined = "\n".join(logged)
     assert '"to": "navigate"' in joined and '"to": "fault"' in joined, joined[-2000:]
     assert "safe_stop" in joined and "ArmAlarm" in joined
