@@ -22,6 +22,7 @@ from mobile_arm.runtime.launch import connect
 from mobile_arm.runtime.mission import scene_mission
 from mobile_arm.runtime.states import EventLog
 from mobile_arm.sim.world import SimWorld
+from tests.reference.daemon import DRIVERS
 
 NAMED = {"reached", "no_corridor", "stalled", "unreachable"}
 
@@ -37,11 +38,15 @@ def side_box_room() -> Scene:
 
 
 def _run(robot: MobileArm, scene: Scene) -> tuple[Daemon, dict[str, Any], list[Any]]:
-    """The daemon's run in `scene` (watchdogs relaxed for a shared machine), the true
-    trajectory's safety report, and (safe set, map snapshot in force) for every set used."""
+    """The daemon's run in `scene` (watchdogs and the drivers' stall timeouts relaxed for a
+    shared machine, as `tests.reference.daemon`: an unacknowledged line for 0.25 s faulted a
+    run under load), the true trajectory's safety report, and (safe set, map snapshot in
+    force) for every set used."""
     settings = load_settings()
     settings = replace(settings, daemon=replace(settings.daemon, overrun=20.0,
-                                                perception_timeout=2.0, state_timeout=0.5))
+                                                perception_timeout=2.0, state_timeout=0.5),
+                       drivers=replace(settings.drivers, ack_timeout=DRIVERS.ack_timeout,
+                                       feedback_timeout=DRIVERS.feedback_timeout))
     mission = scene_mission(robot, scene, settings, grasp=False)
     world = SimWorld.for_run(robot, scene, settings, seed=0)
     daemon = Daemon(settings, robot, mission, lambda: connect(robot, settings, *world.ports),
