@@ -360,7 +360,7 @@ class Daemon:
         self.outcome, self.reason = "", ""
         self.exit_code = ExitCode.FAULT
         self.q: np.ndarray | None = None  # last state read from the hardware
-        self._q_time = 0.0
+        self._q_stamps = np.zeros(robot.nq)  # when each coordinate of q was measured (s)
         self._state_stamp = 0.0
         self._base_idx = np.array([robot.index(n) for n in BASE_JOINTS])
         self._arm_idx = np.array([robot.index(j) for j in ARM_JOINTS])
@@ -826,8 +826,10 @@ class Daemon:
         q[self._base_idx] = compose(np.array((pose.x, pose.y, pose.yaw)),
                                     np.asarray(fb.velocity, float) * lag)
         q[self._arm_idx] = status.joints
-        self._check_jump(q, now)
-        self.q, self._q_time = q, now
+        stamps = np.full(self.robot.nq, now)  # the base extrapolated to now, the arm as reported
+        stamps[self._arm_idx] = status.stamp
+        self._check_jump(q, stamps)
+        self.q, self._q_stamps = q, stamps
         self._state_stamp = min(status.stamp, fb.stamp)
         return q
 
@@ -850,17 +852,21 @@ class Daemon:
                     raise
             self.timebase.sleep(0.005)
 
-    def _check_jump(self, q: np.ndarray, now: float) -> None:
+    def _check_jump(self, q: np.ndarray, stamps: np.ndarray) -> None:
+        """Fault unless q (nq,) moved from the last state by at most 2 v_max · the time
+        between the two measurements of each coordinate (`stamps` (nq,) s: a status line read
+        again is 0 s newer, a fresh one after a stale one its age newer) + `state_jump`."""
         if not np.all(np.isfinite(q)):
             raise Fault("state", f"reported state is not finite: {q}")
         if self.q is None:
             return
-        allowed = 2.0 * self.robot.velocity_limit * (now - self._q_time) + self.cfg.state_jump
+        elapsed = np.maximum(stamps - self._q_stamps, 0.0)
+        allowed = 2.0 * self.robot.velocity_limit * elapsed + self.cfg.state_jump
         jump = np.abs(q - self.q)
         if np.any(jump > allowed):
             i = int(np.argmax(jump - allowed))
             raise Fault("state", f"{self.robot.joint_names[i]} jumped {jump[i]:.4f} in "
-                                 f"{now - self._q_time:.3f} s (allowed {allowed[i]:.4f})")
+                                 f"{elapsed[i]:.3f} s (allowed {allowed[i]:.4f})")
 
     def _brake_watch(self, res: Any, since: float | None, now: float) -> float | None:
         if not res.braking:
