@@ -81,7 +81,7 @@ def run_sim(args: argparse.Namespace) -> int:
 
     config = args.config_file.core
     if args.scene:
-        scene = load_scene(args.scene)
+        scene = load_scene(args.scene, config.limits)
         wanted = WORLD_KINDS[args.world]
         if scene.kind != wanted:
             other = next(w for w, k in WORLD_KINDS.items() if k == scene.kind)

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from mobile_arm.config import Config, read_text_file
+from mobile_arm.config import Config, LimitsConfig, read_text_file
 from mobile_arm.geometry.box import Box
-from mobile_arm.model.dh import ARM_JOINTS
+from mobile_arm.model.dh import ARM_JOINTS, joint_ranges
 from mobile_arm.model.robot import MobileArm, coal_box
 from mobile_arm.model.rod import ROD_JOINTS, rod_robot
 from mobile_arm.planning.planner import Goal, travel_path
@@ -130,8 +130,10 @@ def _list(a: np.ndarray) -> list[float]:
 
 
 # -- scene files --------------------------------------------------------------------------------
-def load_scene(path: str | Path) -> Scene:
-    """Read and validate a TOML scene file; SceneError names the first bad key."""
+def load_scene(path: str | Path, limits: LimitsConfig | None = None) -> Scene:
+    """Read and validate a TOML scene file (the arm's start within the joint ranges of
+    `limits`, default the firmware's: `scene_from_dict`); SceneError names the first bad
+    key."""
     p = Path(path)
     try:
         data = tomllib.loads(read_text_file(p, "scene file", SceneError))
@@ -142,13 +144,16 @@ def load_scene(path: str | Path) -> Scene:
             f"scene file {p} is empty: expected at least [workspace], [goal] and [[obstacles]]"
         )
     try:
-        return scene_from_dict(data, name=p.stem)
+        return scene_from_dict(data, name=p.stem, limits=limits)
     except SceneError as e:
         raise SceneError(f"scene file {p}: {e}") from None
 
 
-def scene_from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
-    """Build a Scene from a parsed scene file (the TOML layout); SceneError on a bad entry."""
+def scene_from_dict(data: dict[str, Any], name: str = "scene",
+                    limits: LimitsConfig | None = None) -> Scene:
+    """Build a Scene from a parsed scene file (the TOML layout); SceneError on a bad entry,
+    e.g. an arm joint of `start.q` outside the model's range (`dh.joint_ranges` of `limits`,
+    default `LimitsConfig()`: the firmware's soft limits ∩ the DH table's)."""
     data = dict(data)
     label = data.pop("name", name)
     _expect(isinstance(label, str), "name", label, "a string")
@@ -183,11 +188,23 @@ def scene_from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
             f"every entry greater than workspace.lower {lower.tolist()}")
     nq = 3 if rod else 9
     start_q = _vector(data.get("start", {}).get("q", [0.0] * nq), "start.q", nq)
+    if not rod:
+        _start_in_range(start_q, limits or LimitsConfig())
     goal_region, goal_target = _goal(data.get("goal", {}), n)
     listed = data.get("obstacles", [])
     obstacles = tuple(_obstacle(o, f"obstacles[{i}]", n) for i, o in enumerate(listed))
     return Scene(kind, joints, length, lower, upper, start_q, goal_region, goal_target,
                  obstacles, name=label)
+
+
+def _start_in_range(start_q: np.ndarray, limits: LimitsConfig) -> None:
+    """Each arm joint of a mobile arm's start q (9,) within its range (rad, `joint_ranges`):
+    the arm cannot start elsewhere, nor could a joint locked there."""
+    for i, (lo, hi) in enumerate(joint_ranges(limits)):
+        v = float(start_q[3 + i])
+        _expect(lo <= v <= hi, f"start.q[{3 + i}]", v,
+                f"J{i + 1} within its range [{lo:.4g}, {hi:.4g}] rad (the firmware's soft "
+                "limits [limits] joint_range_deg ∩ the DH table's)")
 
 
 def _expect(ok: bool, key: str, value: Any, expected: str) -> None:

@@ -78,3 +78,27 @@ def test_malformed_driver_values_are_usage_errors(tmp_path: Path, argv: tuple[st
     proc = _run(*argv, *port, cwd=tmp_path)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert expected in proc.stderr
+
+
+SCENE = """\
+[workspace]
+lower = [-1.0, -1.0, -0.01]
+upper = [1.0, 1.0, 1.2]
+[start]
+q = [0, 0, 0, 0, 0, 0, 0, 0, {j6}]
+[goal]
+region = {{ lower = [-0.3, -0.3], upper = [0.3, 0.3] }}
+"""
+
+
+def test_a_scene_starting_outside_a_joint_range_is_refused_at_load(tmp_path: Path) -> None:
+    (tmp_path / "far.toml").write_text(SCENE.format(j6=99))
+    proc = _run("sim", "arm", "--scene", "far.toml", cwd=tmp_path)
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "start.q[8] = 99.0: expected J6 within its range [-3.142, 3.142] rad" in proc.stderr
+    # the config's own (narrower) soft limits are the range
+    (tmp_path / "near.toml").write_text(SCENE.format(j6=1.0))
+    (tmp_path / "cfg.toml").write_text("[limits]\njoint_range_deg = [[-100, 160], [-30, 70], "
+                                       "[-170, 60], [-350, 350], [-205, 36], [-45, 45]]\n")
+    proc = _run("--config", "cfg.toml", "sim", "arm", "--scene", "near.toml", cwd=tmp_path)
+    assert proc.returncode == 1 and "J6 within its range [-0.7854, 0.7854] rad" in proc.stderr
