@@ -47,14 +47,18 @@ def require(section: str, key: str, value: Any, ok: bool, expected: str) -> None
         raise ConfigError(f"{section}.{key} = {value!r}: expected {expected}")
 
 
-def _within(section: str, obj: Any, ranges: Mapping[str, tuple[float, float, str]]) -> None:
-    """Every value of each key (a number or a tuple of numbers) finite, > lo and ≤ hi: the
-    physically plausible range of that key, in its unit."""
+def within(section: str, obj: Any, ranges: Mapping[str, tuple[float, float, str]], *,
+           low_open: bool = True) -> None:
+    """Every value of each key of `obj` (a number or a tuple of numbers) finite, > lo (≥ lo
+    unless `low_open`) and ≤ hi: the physically plausible range of that key, in its unit;
+    ConfigError naming `section.key`, the value and the range otherwise."""
     for key, (lo, hi, unit) in ranges.items():
         v = getattr(obj, key)
         values = v if isinstance(v, tuple) else (v,)
-        ok = all(math.isfinite(x) and lo < x <= hi for x in values)
-        require(section, key, v, ok, f"value(s) in ({lo:g}, {hi:g}] {unit}".rstrip())
+        ok = all(math.isfinite(x) and (lo < x if low_open else lo <= x) and x <= hi
+                 for x in values)
+        span = f"{'(' if low_open else '['}{lo:g}, {hi:g}]"
+        require(section, key, v, ok, f"value(s) in {span} {unit}".rstrip())
 
 
 #: `RobotConfig.protect` choices: every body the robot carries, or the paper's abstraction.
@@ -89,7 +93,7 @@ class RobotConfig:
     protect: str = "whole_robot"  # points kept clear: "whole_robot" | "paper" (see above)
 
     def __post_init__(self) -> None:
-        _within("robot", self, {"base_size": (0.0, 5.0, "m"), "camera_size": (0.0, 0.5, "m"),
+        within("robot", self, {"base_size": (0.0, 5.0, "m"), "camera_size": (0.0, 0.5, "m"),
                                 "tool_size": (0.0, 0.5, "m")})
         require("robot", "link_radius", self.link_radius, 0 <= self.link_radius <= 0.2,
                 "a radius in [0, 0.2] m")
@@ -152,7 +156,7 @@ class LimitsConfig:
         for i, (lo, hi) in enumerate(ranges):
             require("limits", f"joint_range_deg[J{i + 1}]", [lo, hi], lo < hi,
                     "[min, max] with min < max (degrees)")
-        _within("limits", self, {"joint_velocity": (0.0, 10.0, "rad/s"),
+        within("limits", self, {"joint_velocity": (0.0, 10.0, "rad/s"),
                                  "base_velocity": (0.0, 5.0, "m/s, m/s, rad/s"),
                                  "base_travel": (0.0, 1e4, "m, m, rad")})
 
@@ -179,7 +183,7 @@ class FilterConfig:
     solver: str = QP_SOLVERS[0]  # QP2 backend: "daqp" | "proxqp"
 
     def __post_init__(self) -> None:
-        _within("filter", self, {"dt": (0.0, 1.0, "s"), "gamma": (0.0, 1e4, "1/s"),
+        within("filter", self, {"dt": (0.0, 1.0, "s"), "gamma": (0.0, 1e4, "1/s"),
                                  "joint_gamma": (0.0, 1e4, "1/s")})
         require("filter", "margin", self.margin, 0 <= self.margin <= 0.5,
                 "a distance in [0, 0.5] m")
@@ -197,7 +201,7 @@ class MecanumConfig:
     max_wheel_speed: float = 0.6  # rim speed limit of every wheel (m/s)
 
     def __post_init__(self) -> None:
-        _within("mecanum", self, {"half_wheelbase": (0.0, 2.0, "m"), "half_track": (0.0, 2.0, "m"),
+        within("mecanum", self, {"half_wheelbase": (0.0, 2.0, "m"), "half_track": (0.0, 2.0, "m"),
                                   "wheel_radius": (0.0, 0.5, "m"),
                                   "max_wheel_speed": (0.0, 5.0, "m/s")})
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from mobile_arm.config import ConfigError, load_section
+from mobile_arm.config import ConfigError, load_section, within
 
 HsvRange = tuple[int, int, int, int, int, int]
 
@@ -63,16 +63,11 @@ class FreeSpaceConfig:
     ground_standing: bool = True
 
     def __post_init__(self) -> None:
-        for key in ("cell", "step", "box_height", "max_height"):
-            if not getattr(self, key) > 0:
-                raise ConfigError(f"perception.free_space.{key} must be > 0, got "
-                                  f"{getattr(self, key)}")
-        if self.ray_stride < 1:
-            raise ConfigError(f"perception.free_space.ray_stride must be >= 1, got "
-                              f"{self.ray_stride}")
-        if self.surface_margin < 0:
-            raise ConfigError(f"perception.free_space.surface_margin must be >= 0, got "
-                              f"{self.surface_margin}")
+        section = "perception.free_space"  # cells of 1 cm: two bytes each, 32 MB for a room
+        within(section, self, {"step": (0.0, 10.0, "cells"), "box_height": (0.0, 2.0, "m"),
+                               "max_height": (0.0, 5.0, "m")})
+        within(section, self, {"cell": (0.01, 0.5, "m"), "ray_stride": (1, 64, "px"),
+                               "surface_margin": (0.0, 0.5, "m")}, low_open=False)
 
 
 #: Recordings librealsense plays back: ROS 2 bags (``.db3``, the only kind its recorder writes in

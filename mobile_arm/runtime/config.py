@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mobile_arm.config import Config, ConfigError, core_sections, require
+from mobile_arm.config import Config, ConfigError, core_sections, require, within
 
 CAMERAS = ("realsense", "file", "synthetic")
 
@@ -60,14 +60,15 @@ class DaemonConfig:
     live: str = ""  # stream the recording to a viewer at this URL; empty: none (or --live)
 
     def __post_init__(self) -> None:
-        for key in ("camera_rate", "perception_timeout", "state_timeout", "state_jump",
-                    "brake_timeout", "perceive_timeout", "run_timeout", "supervisor_period"):
-            v = getattr(self, key)
-            require("daemon", key, v, v > 0, "a positive number")
-        require("daemon", "overrun", self.overrun, self.overrun >= 1.0, "≥ 1 period")
-        for key in ("start_clearance", "look_j1", "look_pitch"):
-            v = getattr(self, key)
-            require("daemon", key, v, v >= 0, "a number ≥ 0")
+        within("daemon", self, {
+            "camera_rate": (0.0, 100.0, "Hz"), "perception_timeout": (0.0, 10.0, "s"),
+            "state_timeout": (0.0, 5.0, "s"), "state_jump": (0.0, 1.0, "m or rad"),
+            "brake_timeout": (0.0, 60.0, "s"), "perceive_timeout": (0.0, 120.0, "s"),
+            "run_timeout": (0.0, 3600.0, "s"), "supervisor_period": (0.0, 0.1, "s")})
+        within("daemon", self, {"overrun": (1.0, 50.0, "periods"),
+                                "start_clearance": (0.0, 2.0, "m"),
+                                "look_j1": (0.0, math.pi, "rad"),
+                                "look_pitch": (0.0, math.pi, "rad")}, low_open=False)
         require("daemon", "realtime_priority", self.realtime_priority,
                 0 <= self.realtime_priority <= 99, "0 (off) or a priority 1 … 99")
         require("daemon", "camera", self.camera, self.camera in CAMERAS, f"one of {CAMERAS}")
@@ -102,6 +103,7 @@ def settings_from(config: Config) -> Settings:
     not read again), with the checks across sections; ConfigError names the first bad key and
     its value."""
     from drivers.config import DriversConfig
+    from mobile_arm.model.dh import joint_ranges
     from perception.config import PerceptionConfig
 
     daemon = config.section("daemon", DaemonConfig)
@@ -111,6 +113,9 @@ def settings_from(config: Config) -> Settings:
             f"≤ 1 / max(filter.gamma, filter.joint_gamma) = {1.0 / gamma:g} s (γ dt ≤ 1)")
     require("daemon", "supervisor_period", daemon.supervisor_period,
             daemon.supervisor_period <= 0.25 * f.dt, f"≤ filter.dt / 4 = {0.25 * f.dt:g} s")
+    lo, hi = joint_ranges(config.limits)[0]  # the look-around turns J1 by ± look_j1 from 0
+    require("daemon", "look_j1", daemon.look_j1, daemon.look_j1 <= min(-lo, hi),
+            f"≤ {min(-lo, hi):.4g} rad, within J1's range [{lo:.4g}, {hi:.4g}] rad each side")
     return Settings(config, daemon, config.section("drivers", DriversConfig),
                     config.section("perception", PerceptionConfig))
 

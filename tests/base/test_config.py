@@ -80,3 +80,16 @@ def test_whole_robot_entries_reach_the_model(tmp_path: Path) -> None:
 def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="does not exist"):
         Config.load(tmp_path / "nope.toml")
+
+
+def test_within_has_an_open_or_a_closed_lower_bound() -> None:
+    from types import SimpleNamespace
+
+    from mobile_arm.config import within
+
+    obj = SimpleNamespace(a=0.0, b=(1.0, 2.0))
+    within("s", obj, {"a": (0.0, 1.0, "m")}, low_open=False)
+    with pytest.raises(ConfigError, match=r"s.a = 0.0: expected value\(s\) in \(0, 1\] m"):
+        within("s", obj, {"a": (0.0, 1.0, "m")})
+    with pytest.raises(ConfigError, match=r"s.b = \(1.0, 2.0\): expected value\(s\) in \[0, 1\]"):
+        within("s", obj, {"b": (0.0, 1.0, "")}, low_open=False)
