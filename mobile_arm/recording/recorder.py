@@ -118,6 +118,7 @@ class Recorder:
         self.stream: Any = None
         self._warned: set[str] = set()
         self._models: dict[int, Any] = {}  # robots whose model is logged (kept: ids stay unique)
+        self._model_parts: set[tuple[Any, ...]] = set()  # what they logged (`log_robot_model`)
         self._boxes: dict[str, Any] = {}  # path -> the boxes last logged there
         self._corridor_size = 0
         self._brake: tuple[str, str, int] | None = None  # (status, conflict, first tick)
@@ -276,7 +277,7 @@ class Recorder:
 
         if id(robot) not in self._models:
             self._models[id(robot)] = robot
-            rerun_log.log_robot_model(self.stream, robot)
+            rerun_log.log_robot_model(self.stream, robot, self._model_parts)
         rerun_log.robot_rows(self._cols, robot, q, margins)
 
     @_guarded

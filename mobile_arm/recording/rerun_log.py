@@ -264,25 +264,63 @@ def margin_colors(margins: np.ndarray) -> np.ndarray:
     return _PALETTE[(s * (len(_PALETTE) - 1) + 0.5).astype(np.intp)]
 
 
-def log_robot_model(stream: rr.RecordingStream, robot: MobileArm) -> None:
+def log_robot_model(stream: rr.RecordingStream, robot: MobileArm,
+                    logged: set[tuple[Any, ...]] | None = None) -> None:
     """The URDF collision geometry (boxes, cylinders, spheres) under ``world/robot/model/<joint>``
-    (static, in each joint's frame), and the edge point and joint names at ``world/robot``."""
-    stream.log("world/robot", rr.AnyValues(edge_names=list(robot.edge_names),
-                                           joint_names=list(robot.joint_names)), static=True)
+    (static, in each joint's frame), and the edge point and joint names at ``world/robot``.
+    `logged`: what earlier models logged (updated here); the same shape at the same path and
+    placement is not sent again (a reduced model shares most of the full one's)."""
+    logged = set() if logged is None else logged
+    names = ("names", tuple(robot.edge_names), tuple(robot.joint_names))
+    if names not in logged:
+        logged -= {e for e in logged if e[0] == "names"}
+        logged.add(names)
+        stream.log("world/robot", rr.AnyValues(edge_names=list(robot.edge_names),
+                                               joint_names=list(robot.joint_names)), static=True)
     for i, (placement, shape) in enumerate(_collision_shapes(robot)):
-        joint = robot.model.names[placement[0]]
-        path = f"world/robot/model/{joint}/geometry_{i}"
+        path = f"world/robot/model/{robot.model.names[placement[0]]}/geometry_{i}"
         M = placement[1]
+        key = (path, M.homogeneous.tobytes(), id(shape))
+        if key in logged:
+            continue
+        logged.add(key)
         stream.log(path, rr.Transform3D(translation=M.translation, mat3x3=M.rotation), static=True)
         stream.log(path, shape, static=True)
 
 
-def _collision_shapes(robot: MobileArm) -> list[tuple[tuple[int, pin.SE3], Any]]:
-    """(parent joint id, placement in it) and a Rerun shape per collision geometry object."""
+@functools.lru_cache(maxsize=8)
+def _collision_shapes(robot: MobileArm) -> tuple[tuple[tuple[int, pin.SE3], Any], ...]:
+    """(parent joint id, placement in it) and a Rerun shape per collision geometry object of
+    `robot` (worked out once per model: its first drawing happens inside a control tick)."""
+    model = robot.model
+    if not model.existFrame("base_link"):
+        return ()
+    out = []
+    for link, link_T_geometry, shape in _urdf_shapes(robot.config.robot, robot.config.limits):
+        if not model.existFrame(link):
+            continue
+        frame = model.frames[model.getFrameId(link)]
+        out.append(((frame.parentJoint, frame.placement * link_T_geometry), shape))
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=4)
+def _urdf_shapes(robot_config: Any, limits: Any) -> tuple[tuple[str, pin.SE3, Any], ...]:
+    """(link frame name, placement in that link's frame, Rerun shape) of every collision
+    object of the URDF of these [robot] and [limits] sections that Rerun can draw (boxes,
+    cylinders, spheres): built and parsed once per configuration, shared by its full and
+    reduced models. A reduced model keeps every link's frame (on the joint that now carries
+    it), so locked joints' links are placed correctly."""
     import coal
 
+    from mobile_arm.model.urdf import mobile_arm_urdf
+
+    xml = mobile_arm_urdf(robot_config, limits)
+    full = pin.buildModelFromXML(xml)
+    geom = pin.buildGeomFromUrdfString(full, xml, pin.GeometryType.COLLISION)
     out = []
-    for joint, placement, s in _geometry(robot):
+    for g in geom.geometryObjects:
+        s = g.geometry
         if isinstance(s, coal.Box):
             shape = rr.Boxes3D(half_sizes=[s.halfSide], colors=MODEL_COLOR)
         elif isinstance(s, coal.Cylinder):
@@ -292,39 +330,15 @@ def _collision_shapes(robot: MobileArm) -> list[tuple[tuple[int, pin.SE3], Any]]
             shape = rr.Ellipsoids3D(half_sizes=[[s.radius] * 3], colors=MODEL_COLOR)
         else:
             continue
-        out.append(((joint, placement), shape))
-    return out
+        link = full.frames[g.parentFrame]
+        out.append((link.name, link.placement.inverse() * g.placement, shape))
+    return tuple(out)
 
 
 @functools.lru_cache(maxsize=8)
 def _geometry_joints(robot: MobileArm) -> tuple[int, ...]:
     """Ids of the joints that carry collision geometry (their transforms are logged per tick)."""
     return tuple(sorted({placement[0] for placement, _ in _collision_shapes(robot)} - {0}))
-
-
-def _geometry(robot: MobileArm) -> list[tuple[int, pin.SE3, Any]]:
-    """(joint id in `robot.model`, placement in that joint's frame, coal shape) of every
-    collision object of the default URDF; none for a model without a base (e.g. the rod).
-
-    Objects are attached through their link's frame, which a reduced model keeps (on the joint
-    that now carries it), so locked joints' links are placed correctly."""
-    from mobile_arm.model.urdf import mobile_arm_urdf
-
-    model = robot.model
-    if not model.existFrame("base_link"):
-        return []
-    xml = mobile_arm_urdf(robot.config.robot, robot.config.limits)
-    full = pin.buildModelFromXML(xml)
-    geom = pin.buildGeomFromUrdfString(full, xml, pin.GeometryType.COLLISION)
-    out = []
-    for g in geom.geometryObjects:
-        link = full.frames[g.parentFrame]
-        if not model.existFrame(link.name):
-            continue
-        frame = model.frames[model.getFrameId(link.name)]
-        placement = frame.placement * link.placement.inverse() * g.placement
-        out.append((frame.parentJoint, placement, g.geometry))
-    return out
 
 
 @dataclass(frozen=True)

@@ -428,9 +428,9 @@ def test_reduced_models_place_locked_links_where_the_full_model_has_them(
 
     def world_poses(arm: MobileArm, q: np.ndarray) -> list[np.ndarray]:
         pin.forwardKinematics(arm.model, arm.data, q)
-        from mobile_arm.recording.rerun_log import _geometry
+        from mobile_arm.recording.rerun_log import _collision_shapes
 
-        return [(arm.data.oMi[j] * M).homogeneous for j, M, _ in _geometry(arm)]
+        return [(arm.data.oMi[j] * M).homogeneous for (j, M), _ in _collision_shapes(arm)]
 
     np.testing.assert_allclose(world_poses(small, q_small), world_poses(robot, q_full),
                                atol=1e-9)
