@@ -681,6 +681,7 @@ typedef struct {
     DAQPSettings settings;
     double *H, *f, *x, *lam; /* daqp's: identity (nv,nv), −u_p, answer, multipliers */
     int *sense;
+    int ready; /* 1 after an __init__ that succeeded; run and finish refuse to run without it */
 } QP2;
 
 static void qp2_release_set(QP2 *self)
@@ -710,6 +711,7 @@ static int qp2_init(PyObject *obj, PyObject *args, PyObject *kwargs)
 {
     QP2 *self = (QP2 *)obj;
     PyObject *o[N_BUFFERS], *daqp;
+    self->ready = 0; /* until every check below passed: a failed __init__ leaves no QP2 */
     static const char *const names[N_BUFFERS] = {
         "placements", "Jt", "parents", "offsets", "eroded", "radii", "reach", "support",
         "v_max", "g_lo", "g_hi", "limit", "W", "w_up", "q", "u_p", "u", "q_next", "P",
@@ -778,7 +780,17 @@ static int qp2_init(PyObject *obj, PyObject *args, PyObject *kwargs)
     }
     self->f = self->H + nv * nv, self->x = self->f + nv, self->lam = self->x + nv;
     for (Py_ssize_t i = 0; i < nv; i++) self->H[i * nv + i] = 1.0;
+    self->ready = 1;
     return 0;
+}
+
+/* 1 if self was initialised; else 0 with a RuntimeError set (no buffers to run on). */
+static int qp2_ready(const QP2 *self, const char *what)
+{
+    if (!self->ready)
+        PyErr_Format(PyExc_RuntimeError, "%s: this QP2 is not initialised (its __init__ did "
+                     "not complete)", what);
+    return self->ready;
 }
 
 /* Copy q and u_p to the buffers if they are float64 (nv,), finite and |u_p| ≤ limit; 1 if so,
@@ -801,18 +813,22 @@ static int qp2_inputs(QP2 *self, PyObject *q, PyObject *u_p)
 }
 
 /* P (k,3): edge point i at the placement of joint parents_i (12 doubles per joint: rotation
- * columns, then translation) applied to offsets_i: R t + p in fused multiply-adds, in order,
- * the rounding of the BLAS product `MobileArm.positions` computes the same points with (on
- * FMA hardware: the same bits). */
-static void edge_points(const QP2 *self, double *P)
+ * columns, then translation) applied to offsets_i: R t + p in fused multiply-adds, in order.
+ * QP2 and the module's `edge_points` (the filter's general path) both compute the points here,
+ * so the two paths see the same bits on every machine. */
+static void place_points(const double *place, const int64_t *parent, const double *offset,
+                         Py_ssize_t k, double *P)
 {
-    const double *place = D(self->a[PLACE]), *offset = D(self->a[OFFSET]);
-    const int64_t *parent = Q(self->a[PARENT]);
-    for (Py_ssize_t i = 0; i < self->k; i++) {
+    for (Py_ssize_t i = 0; i < k; i++) {
         const double *M = place + 12 * parent[i], *t = offset + 3 * i;
         for (int c = 0; c < 3; c++)
             P[3 * i + c] = fma(t[2], M[6 + c], fma(t[1], M[3 + c], t[0] * M[c])) + M[9 + c];
     }
+}
+
+static void edge_points(const QP2 *self, double *P)
+{
+    place_points(D(self->a[PLACE]), Q(self->a[PARENT]), D(self->a[OFFSET]), self->k, P);
 }
 
 /* The smallest barrier b_j − r_i − a_j·p_i (NaN if one is NaN), nothing stored. */
@@ -931,6 +947,7 @@ static PyObject *qp2_run(PyObject *obj, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_TypeError, "QP2.run takes (q, u_p, A, b)");
         return NULL;
     }
+    if (!qp2_ready(self, "QP2.run")) return NULL;
     if (!qp2_inputs(self, args[0], args[1])) return Py_BuildValue("iO", BAD_INPUT, Py_None);
     PyObject *done = PyObject_Call(self->motion, self->at_q, NULL);
     if (!done) return NULL;
@@ -946,6 +963,7 @@ static PyObject *qp2_run(PyObject *obj, PyObject *const *args, Py_ssize_t nargs)
 static PyObject *qp2_finish(PyObject *obj, PyObject *Py_UNUSED(ignored))
 {
     QP2 *self = (QP2 *)obj;
+    if (!qp2_ready(self, "QP2.finish")) return NULL;
     if (!need(self->set[0].view.obj != NULL, "QP2.finish: no step before it")) return NULL;
     return qp2_post(self);
 }
@@ -978,7 +996,75 @@ static PyType_Slot qp2_slots[] = {
 static PyType_Spec qp2_spec = {"mobile_arm.safety._kernels.QP2", sizeof(QP2), 0,
                                Py_TPFLAGS_DEFAULT, qp2_slots};
 
+/* edge_points(placements (nj,4,3), parents (k,), offsets (k,3), out (k,3)): out_i = the
+ * placement of joint parents_i (rotation columns, then translation) applied to offsets_i, in
+ * QP2's arithmetic (`place_points`). */
+static PyObject *edge_points_of(PyObject *self, PyObject *args)
+{
+    PyObject *o[4];
+    Array a[4] = {0};
+    if (!PyArg_ParseTuple(args, "OOOO", &o[0], &o[1], &o[2], &o[3])) return NULL;
+    PyObject *result = NULL;
+    if (!get_arrays(o, a, "dqdw", (const char *[]){"placements", "parents", "offsets", "out"}))
+        goto done;
+    Py_ssize_t k = a[1].n, nj = a[0].n / 12;
+    int ok = a[0].n == 12 * nj && dims(&a[1], 1, k, -1) && dims(&a[2], 2, k, 3) &&
+             dims(&a[3], 2, k, 3);
+    for (Py_ssize_t i = 0; ok && i < k; i++) ok = Q(a[1])[i] >= 0 && Q(a[1])[i] < nj;
+    if (!need(ok, "edge_points: shapes")) goto done;
+    place_points(D(a[0]), Q(a[1]), D(a[2]), k, D(a[3]));
+    result = Py_NewRef(Py_None);
+done:
+    release(a, 4);
+    return result;
+}
+
+/* _daqp_solve(daqp, H (n,n), f (n,), A (m,n), upper (n+m,), lower (n+m,), x (n,)) -> flag:
+ * x = argmin ½ xᵀHx + fᵀx s.t. lower ≤ [x; A x] ≤ upper (the first n simple bounds) by daqp's C
+ * API at the addresses `daqp` (QP2's argument), through the structs QP2 passes it, with daqp's
+ * default settings: the self-test of those structs (`mobile_arm.safety.qp.daqp_c_api`). daqp
+ * may write to every array it is given. */
+static PyObject *daqp_solve(PyObject *self, PyObject *args)
+{
+    PyObject *o[6];
+    Array a[6] = {0};
+    unsigned long long solve_at, settings_at;
+    if (!PyArg_ParseTuple(args, "(KK)OOOOOO", &solve_at, &settings_at, &o[0], &o[1], &o[2],
+                          &o[3], &o[4], &o[5]))
+        return NULL;
+    PyObject *result = NULL;
+    int *sense = NULL;
+    double *lam = NULL;
+    if (!get_arrays(o, a, "wwwwww", (const char *[]){"H", "f", "A", "upper", "lower", "x"}))
+        goto done;
+    Py_ssize_t n = a[1].n, m = rows_of(&a[2]);
+    if (!need(n >= 1 && dims(&a[0], 2, n, n) && dims(&a[2], 2, m, m ? n : -1) &&
+                  dims(&a[3], 1, n + m, -1) && dims(&a[4], 1, n + m, -1) &&
+                  dims(&a[5], 1, n, -1) && solve_at && settings_at,
+              "_daqp_solve: shapes"))
+        goto done;
+    sense = PyMem_Calloc((size_t)(n + m), sizeof(int));
+    lam = PyMem_Calloc((size_t)(n + m), sizeof(double));
+    if (!sense || !lam) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    DAQPSettings settings;
+    ((daqp_settings_fn)(uintptr_t)settings_at)(&settings);
+    DAQPProblem problem = {(int)n, (int)(n + m), (int)n, D(a[0]), D(a[1]), D(a[2]), D(a[3]),
+                           D(a[4]), sense, NULL, 0, 0};
+    DAQPResult answer = {D(a[5]), lam, 0, 0, 0, 0, 0, 0, 0};
+    ((daqp_quadprog_fn)(uintptr_t)solve_at)(&answer, &problem, &settings);
+    result = PyLong_FromLong(answer.exitflag);
+done:
+    PyMem_Free(sense);
+    PyMem_Free(lam);
+    release(a, 6);
+    return result;
+}
+
 static PyMethodDef methods[] = {
+    {"edge_points", edge_points_of, METH_VARARGS, "Edge points from the joint placements."},
     {"barriers", barriers, METH_VARARGS, "out[k, j] = b_j − r_k − a_j·p_k (polytope barriers)."},
     {"polytope_rows", polytope_rows, METH_VARARGS, "CBF rows a_j·J_lin + (p_k × a_j)·J_ang."},
     {"candidates", candidates, METH_VARARGS, "Pairs with h_kj < reach_k; returns their count."},
@@ -987,6 +1073,7 @@ static PyMethodDef methods[] = {
     {"violation", violation, METH_VARARGS, "Largest excess of lower ≤ [x; A x] ≤ upper."},
     {"bounds", bounds, METH_VARARGS, "Velocity bounds ∩ joint-limit barriers."},
     {"inputs_ok", inputs_ok, METH_VARARGS, "Finite q and |u| within its limit."},
+    {"_daqp_solve", daqp_solve, METH_VARARGS, "One QP by daqp's C API (its ABI self-test)."},
     {"mvie", mvie, METH_VARARGS, "Maximum-volume inscribed ellipsoid, Newton steps."},
     {NULL, NULL, 0, NULL},
 };

@@ -68,6 +68,33 @@ def _rows_of(a: np.ndarray) -> int:
     return a.shape[0] if a.ndim else 0
 
 
+def _lift(parents: np.ndarray, offsets: np.ndarray, nj: int) -> np.ndarray:
+    """(k, 4 nj): row i holds (offsets_i, 1) in joint parents_i's four placement rows."""
+    k = parents.size
+    lift = np.zeros((k, nj, 4))
+    lift[np.arange(k), parents] = np.column_stack((offsets, np.ones(k)))
+    return lift.reshape(k, -1)
+
+
+def _apply_lift(lift: np.ndarray, placements: np.ndarray, out: np.ndarray) -> None:
+    """out (k, 3) = the edge points of `lift` (`_lift`) from placements (nj, 4, 3): one BLAS
+    product, `MobileArm.positions`'s (QP2 and `edge_points` share it: the same bits)."""
+    np.dot(lift, placements.reshape(-1, 3), out=out)
+
+
+def edge_points(placements: _F, parents: _I, offsets: _F, out: _F, /) -> None:
+    """out (k, 3): the placement of joint parents_i (placements (nj, 4, 3): rotation columns,
+    then translation) applied to offsets (k, 3)_i, in this QP2's arithmetic (a BLAS product:
+    the C kernels' fused multiply-adds may differ in the last bit)."""
+    placements, parents, offsets, out = _arrays(
+        (placements, parents, offsets, out), "dqdw", ("placements", "parents", "offsets", "out"))
+    k, nj = parents.size, placements.size // 12
+    _need(placements.size == 12 * nj and _dims(parents, 1, k) and _dims(offsets, 2, k, 3)
+          and _dims(out, 2, k, 3) and bool(((parents >= 0) & (parents < nj)).all()),
+          "edge_points: shapes")
+    _apply_lift(_lift(parents, offsets, nj), placements, out)
+
+
 def barriers(P: _F, A: _F, b: _F, radii: _F, out: _F, /) -> None:
     """out (k, m) = b_j − r_k − a_j·p_k for P (k, 3), A (m, 3), b (m,), radii (k,)."""
     P, A, b, radii, out = _arrays((P, A, b, radii, out), "ddddw",
@@ -251,7 +278,10 @@ NOMINAL, FILTERED, OUTSIDE, JOINT, ROW, CALLER_QP, BAD_INPUT = range(7)  # QP2.r
 class QP2:
     """The C kernels' `QP2` (its doc in `_kernels.c`): the filter's step for a polytope over
     buffers held for its lifetime, in numpy. It never solves the QP itself: `run` returns
-    CALLER_QP where the C kernels call daqp's C API (`daqp` is accepted and unused)."""
+    CALLER_QP where the C kernels call daqp's C API (`daqp` is accepted and unused). One that
+    was not initialised, or whose last `__init__` failed, refuses to run (RuntimeError)."""
+
+    _ready = False  # True after an __init__ that succeeded
 
     def __init__(
         self, placements: _F, Jt: _F, parents: _I, offsets: _F, eroded: _F, radii: _F,
@@ -262,6 +292,7 @@ class QP2:
         primal_tol: float, update_motion: Callable[[_F], object],
         update_positions: Callable[[_F], object], daqp: tuple[int, int] | None, /,
     ) -> None:
+        self._ready = False
         names = ("placements", "Jt", "parents", "offsets", "eroded", "radii", "reach", "support",
                  "v_max", "g_lo", "g_hi", "limit", "W", "w_up", "q", "u_p", "u", "q_next", "P",
                  "P_next", "h", "cand", "flat", "rows", "upper", "lower")
@@ -293,11 +324,14 @@ class QP2:
         self._gamma, self._joint_gamma, self._slack, self._noise = gamma, joint_gamma, slack, noise
         self._dt, self._yaw_index, self._locked_yaw = dt, yaw_index, locked_yaw
         self._m, self._info = 0, (0, 0, -1, 0.0, 0.0, -1)
-        # (k, 4 nj): row i holds (offsets_i, 1) in joint parents_i's four placement rows
-        lift = np.zeros((k, nj, 4))
-        lift[np.arange(k), self._parents] = np.column_stack((self._offsets, np.ones(k)))
-        self._lift = lift.reshape(k, -1)
+        self._lift = _lift(self._parents, self._offsets, nj)
         self._set: tuple[np.ndarray, np.ndarray] | None = None
+        self._ready = True
+
+    def _check_ready(self, what: str) -> None:
+        if not self._ready:
+            raise RuntimeError(f"{what}: this QP2 is not initialised (its __init__ did not "
+                               "complete)")
 
     def _inputs(self, q: Any, u_p: Any) -> bool:
         """Copy q and u_p (float64 (nv,), finite, |u_p| ≤ limit) to the buffers; False (nothing
@@ -314,15 +348,12 @@ class QP2:
 
     def run(self, q: Any, u_p: Any, A: _F, b: _F, /) -> tuple[int, bytearray | None]:
         """The step for (q, u_p, A, b): (code, the record or None)."""
+        self._check_ready("QP2.run")
         if not self._inputs(q, u_p):
             return BAD_INPUT, None
         self._motion(self._q)
         code = self._solve(A, b)
         return code, self.finish() if code == NOMINAL else None
-
-    def _edge_points(self, out: np.ndarray) -> None:
-        """The edge points as `MobileArm.positions` computes them: one BLAS product."""
-        np.dot(self._lift, self._place.reshape(-1, 3), out=out)
 
     def _solve(self, A: _F, b: _F) -> int:
         """QP2 after FK at q: NOMINAL (u = u_p, q_next written), OUTSIDE, JOINT, ROW or
@@ -334,7 +365,7 @@ class QP2:
               "QP2.run: shapes")
         self._set, self._m, self._info = (A, b), m, (0, 0, -1, 0.0, 0.0, -1)
         P, h = self._P, self._h.reshape(k, m)
-        self._edge_points(P)
+        _apply_lift(self._lift, self._place, P)
         barriers(P, A, b, self._eroded, h)
         if not np.minimum.reduce(h, None) >= 0:
             h_r = np.empty_like(h)
@@ -368,10 +399,11 @@ class QP2:
     def finish(self) -> bytearray | None:
         """FK at q_next, then None if an edge point's barrier is negative (or NaN), else the
         record [u, P, P_next, rows kept, their bounds (float64), their pairs (int64)]."""
+        self._check_ready("QP2.finish")
         _need(self._set is not None, "QP2.finish: no step before it")
         A, b = self._set  # type: ignore[misc]
         self._positions(self._q_next)
-        self._edge_points(self._P_next)
+        _apply_lift(self._lift, self._place, self._P_next)
         h = np.empty((self._k, self._m))
         barriers(self._P_next, A, b, self._radii, h)
         if not np.minimum.reduce(h, None) >= 0:

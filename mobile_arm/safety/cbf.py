@@ -37,7 +37,9 @@ constraint.
 barriers, the bounds, the rows by the same kernels as `_rows`, the NOMINAL test, daqp through
 its C API, the check) runs in the kernels' `QP2.run`, and the result keeps one record it builds
 u, the rows and the sets from on access; Python runs only for a brake or a QP daqp's C API did
-not answer. The answers are those of the general path (any other safe set), bit for bit.
+not answer. The answers are those of the general path (any other safe set), bit for bit, on
+any machine: both place the edge points by the kernels' `edge_points` arithmetic, not by a BLAS
+product whose rounding depends on the CPU.
 """
 
 from __future__ import annotations
@@ -262,7 +264,11 @@ class FilterResult:
 
 
 class SafetyFilter:
-    """QP2 for one robot model, solved exactly by the configured backend (`[filter] solver`)."""
+    """QP2 for one robot model, solved exactly by the configured backend (`[filter] solver`).
+
+    A filter and its robot serve one thread: a step runs FK in the robot's Pinocchio data and
+    keeps its state in the filter's buffers between the two FK passes, so two threads sharing
+    either see each other's numbers or errors (give each thread its own robot and filter)."""
 
     def __init__(self, robot: MobileArm, dt: float | None = None, config: Config | None = None):
         config = config or robot.config
@@ -353,7 +359,8 @@ class SafetyFilter:
         robot, nv = self.robot, self._nv
         q, u_p = self._check_input(q, u_nominal)
         radii = robot.edge_radii
-        P, J = robot.motion(q)
+        self._update_motion(q)
+        P, J = self._edge_points(), robot.data.J  # J (6, nv): linear rows, then angular
         h = safe_set.barrier_values(P, self._eroded)  # (k, m): h − δ
         sets = _Sets(safe_set, radii, P, P)
         if not _min(h, None) >= 0:  # NaN-safe; some point is inside its margin or outside
@@ -380,12 +387,21 @@ class SafetyFilter:
             u = x
         q_next = u * self.dt
         q_next += q
-        P_next = robot.positions(q_next)
+        self._update_positions(q_next)
+        P_next = self._edge_points()
         next_h = safe_set.barrier_values(P_next, radii)
         sets = _Sets(safe_set, radii, P, P_next)
         if not _min(next_h, None) >= 0:  # NaN-safe
             return self._postcheck_brake(sets, next_h, u, solver, note)
         return FilterResult(u, status, None, len(kept.flat), solver, note, kept, sets)
+
+    def _edge_points(self) -> np.ndarray:
+        """(k, 3) the edge points of the robot's last FK by the kernel QP2 computes them with
+        (`kernels.edge_points`): the two paths see the same bits on any machine and BLAS."""
+        robot = self.robot
+        P = np.empty((len(robot.edge_names), 3))
+        kernels.edge_points(robot.placements, robot.edge_parents, robot.edge_offsets, P)
+        return P
 
     def _polytope_slow_path(self, code: int, buf: _Buffers, poly: Polytope
                             ) -> FilterResult | tuple[bytearray | None, str, str]:

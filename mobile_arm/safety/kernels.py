@@ -27,6 +27,7 @@ if TYPE_CHECKING:  # bound by `use` below; typed by the fallback's signatures (=
         barriers,
         bounds,
         candidates,
+        edge_points,
         inputs_ok,
         mvie,
         polytope_rows,
@@ -68,8 +69,9 @@ def use(name: str) -> None:
     """Route every kernel call through implementation `name` ("C" or "numpy"), from the next
     call on (for benchmarks and tests; not while a filter runs in another thread)."""
     global barriers, polytope_rows, candidates, stack, violation, bounds, inputs_ok, mvie, QP2
-    global IMPLEMENTATION
+    global edge_points, IMPLEMENTATION
     impl = module(name)
+    edge_points = impl.edge_points
     barriers, polytope_rows, candidates = impl.barriers, impl.polytope_rows, impl.candidates
     stack, violation, bounds, inputs_ok = impl.stack, impl.violation, impl.bounds, impl.inputs_ok
     mvie, QP2 = impl.mvie, impl.QP2  # type: ignore[misc]  # a class, rebound
@@ -97,6 +99,6 @@ use(requested())
 __all__ = [
     "BAD_INPUT", "CALLER_QP", "ENV", "FILTERED", "IMPLEMENTATION", "IMPLEMENTATIONS", "JOINT",
     "NOMINAL", "OUTSIDE", "QP2", "ROW", "available", "barriers", "bounds",
-    "candidates", "inputs_ok", "module", "mvie", "polytope_rows", "requested", "stack", "use",
-    "violation",
+    "candidates", "edge_points", "inputs_ok", "module", "mvie", "polytope_rows", "requested",
+    "stack", "use", "violation",
 ]

@@ -221,8 +221,9 @@ _SOLVE = {"daqp": _daqp, "proxqp": _proxqp}
 def daqp_c_api() -> tuple[int, int] | None:
     """The addresses of `daqp_quadprog` and `daqp_default_settings` in daqp's extension module,
     for the C kernels' QP2 to call `_daqp`'s solve without Python objects in between; None for
-    a daqp release whose C structs are not the ones `_kernels.c` mirrors (DAQP_C_ABI), or a
-    build without the symbols (the QP then goes through daqp's Python API)."""
+    a daqp release whose C structs are not the ones `_kernels.c` mirrors (DAQP_C_ABI), a build
+    without the symbols, or one whose C API fails the self-test `_c_api_agrees` (the QP then
+    goes through daqp's Python API)."""
     try:
         if metadata.version("daqp") not in DAQP_C_ABI:  # a layout unchecked is never guessed
             return None
@@ -231,7 +232,29 @@ def daqp_c_api() -> tuple[int, int] | None:
                            for name in ("daqp_quadprog", "daqp_default_settings"))
     except (metadata.PackageNotFoundError, OSError, AttributeError):
         return None
-    return (solve, settings) if solve and settings else None
+    address = (solve, settings) if solve and settings else None
+    return address if address is not None and _c_api_agrees(address) else None
+
+
+def _abi_test_qp() -> tuple[np.ndarray, ...]:
+    """(H, f, A, upper, lower) of min ½‖x‖² − (2, 0.5)·x s.t. x₁ + 2 x₂ ≤ 1.5, −1 ≤ x ≤ 0.8:
+    x* = (0.8, 0.35), a bound and a row active (fresh arrays: daqp may write to them)."""
+    return (np.eye(2), np.array([-2.0, -0.5]), np.array([[1.0, 2.0]]),
+            np.array([0.8, 0.8, 1.5]), np.array([-1.0, -1.0, -NO_BOUND]))
+
+
+def _c_api_agrees(address: tuple[int, int]) -> bool:
+    """Whether daqp's C API at `address`, called through the structs `_kernels.c` mirrors
+    (`_kernels._daqp_solve`), solves one small QP as daqp's Python API does; False without the
+    C kernels (nothing would call it)."""
+    try:
+        c_kernels = kernels.module("C")
+    except ImportError:
+        return False
+    x = np.zeros(2)
+    flag = c_kernels._daqp_solve(address, *_abi_test_qp(), x)
+    want, want_flag = solve_qp(*_abi_test_qp())
+    return flag == want_flag == OPTIMAL and bool(np.allclose(x, want, rtol=0.0, atol=1e-12))
 
 
 def solve_lp(

@@ -118,8 +118,7 @@ def test_the_post_check_brakes_as_the_general_path(robot: MobileArm, implementat
     cases = list(problems(robot, np.random.default_rng(12), 300))  # (on the true FK)
     shift = np.zeros(robot.nv)
     shift[robot.index("base_x")] = 0.3
-    positions, update = robot.positions, robot.update_positions
-    monkeypatch.setattr(robot, "positions", lambda q: positions(q + shift))
+    update = robot.update_positions
     monkeypatch.setattr(f, "_update_positions", lambda q: update(q + shift))
     braked = 0
     for i, (q, u_p, S) in enumerate(cases):
@@ -130,6 +129,41 @@ def test_the_post_check_brakes_as_the_general_path(robot: MobileArm, implementat
             assert "would leave the set at q + u dt" in got["conflict"]
             assert got["next_barriers"].min() < 0 and not got["u"].any()
     assert braked > 50
+
+
+@pytest.mark.parametrize("core", ["Sandybridge", "SkylakeX", "Haswell"])
+def test_every_blas_kernel_gives_the_same_bits(core: str) -> None:
+    """The bit-for-bit test above in a Python whose OpenBLAS runs the kernels of `core`
+    (ignored by another BLAS; a CPU without the core's instructions gets OpenBLAS's fallback):
+    both paths compute the edge points by the kernels' `edge_points` arithmetic, never by a
+    BLAS product whose rounding depends on the machine."""
+    env = dict(os.environ, OPENBLAS_CORETYPE=core, PYTHONPATH=str(Path(__file__).parents[2]))
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-x",
+         f"{__file__}::test_the_step_is_the_general_path_bit_for_bit"],
+        capture_output=True, text=True, env=env, timeout=600, cwd=Path(__file__).parents[2])
+    assert run.returncode == 0, run.stdout[-3000:]
+
+
+def test_both_paths_place_the_edge_points_by_the_kernel(robot: MobileArm, implementation: str
+                                                        ) -> None:
+    """QP2's edge points (the record's P, P_next) are `kernels.edge_points` of the joint
+    placements, bit for bit, and the general path's are the same (its barriers)."""
+    f = SafetyFilter(robot)
+    S = Polytope.from_box(np.full(3, -100.0), np.full(3, 100.0))
+    rng = np.random.default_rng(11)
+    k = len(robot.edge_names)
+    for _ in range(200):
+        q = robot.random_configuration(rng, base_range=2.0)
+        res = f.filter(q, np.zeros(robot.nv), S)
+        robot.update_positions(q)
+        P = np.empty((k, 3))
+        kernels.edge_points(robot.placements, robot.edge_parents, robot.edge_offsets, P)
+        np.testing.assert_array_equal(res._given_sets().P, P)
+        np.testing.assert_array_equal(res._given_sets().P_next, P)  # u = 0
+        np.testing.assert_array_equal(f.filter(q, np.zeros(robot.nv), general(S)).barriers,
+                                      S.barrier_values(P, robot.edge_radii))
+        np.testing.assert_allclose(P, robot.positions(q), rtol=0, atol=1e-15)
 
 
 def test_the_c_step_and_the_numpy_step_agree(robot: MobileArm) -> None:
@@ -186,6 +220,8 @@ def test_a_qp_daqps_c_api_leaves_goes_to_the_solver(robot: MobileArm,
 
 def test_daqps_c_api_is_used_only_for_the_release_it_mirrors(monkeypatch: pytest.MonkeyPatch
                                                             ) -> None:
+    if "C" not in kernels.available():
+        pytest.skip("the C kernels are not built here: no C API is used")
     qp.daqp_c_api.cache_clear()
     try:
         monkeypatch.setattr(qp.metadata, "version", lambda name: qp.DAQP_C_ABI[0])
@@ -194,6 +230,39 @@ def test_daqps_c_api_is_used_only_for_the_release_it_mirrors(monkeypatch: pytest
             monkeypatch.setattr(qp.metadata, "version", lambda name, v=other: v)
             qp.daqp_c_api.cache_clear()
             assert qp.daqp_c_api() is None
+    finally:
+        monkeypatch.undo()
+        qp.daqp_c_api.cache_clear()
+
+
+def test_daqps_c_api_is_used_only_if_it_answers_as_its_python_api(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The self-test at first use: one QP through the structs `_kernels.c` mirrors and through
+    daqp's Python API; a C API that answers otherwise (a moved field) is not used."""
+    if "C" not in kernels.available():
+        pytest.skip("the C kernels are not built here")
+    c_kernels = kernels.module("C")
+    solve = c_kernels._daqp_solve
+    H, f, A, upper, lower = qp._abi_test_qp()
+    x = np.zeros(2)
+    assert solve(qp.daqp_c_api(), H, f, A, upper, lower, x) == qp.OPTIMAL
+    np.testing.assert_allclose(x, [0.8, 0.35], rtol=0, atol=1e-12)  # the known optimum
+
+    def off_by(dx: float, flag: int):
+        def wrong(*args: np.ndarray) -> int:
+            code = solve(*args)
+            args[-1][0] += dx
+            return flag if code == qp.OPTIMAL else code
+        return wrong
+
+    try:
+        for dx, flag in ((1e-9, qp.OPTIMAL), (0.0, qp.INFEASIBLE)):
+            monkeypatch.setattr(c_kernels, "_daqp_solve", off_by(dx, flag))
+            qp.daqp_c_api.cache_clear()
+            assert qp.daqp_c_api() is None, (dx, flag)
+        monkeypatch.setattr(c_kernels, "_daqp_solve", off_by(0.0, qp.OPTIMAL))
+        qp.daqp_c_api.cache_clear()
+        assert qp.daqp_c_api() is not None
     finally:
         monkeypatch.undo()
         qp.daqp_c_api.cache_clear()
@@ -368,3 +437,69 @@ def test_qp2_never_touches_memory_outside_its_buffers(name: str) -> None:
                          env=env, timeout=300)
     assert run.returncode == 0 and "qp2 fuzz ok" in run.stdout, (run.returncode,
                                                                   run.stderr[-2000:])
+
+
+QP2_MISUSE = textwrap.dedent("""
+    import os
+    import numpy as np
+    from mobile_arm.model.robot import MobileArm
+    from mobile_arm.safety import cbf, kernels
+    from mobile_arm.safety.safe_sets import Polytope
+    kernels.use(os.environ["KERNELS"])
+    QP2 = kernels.QP2
+
+    def refused(what, call):
+        try:
+            call()
+        except RuntimeError as e:
+            print(what, "refused:", e, flush=True)
+        else:
+            print(what, "ran", flush=True)
+
+    bare = QP2.__new__(QP2)  # never initialised
+    refused("bare run", lambda: bare.run(np.zeros(0), np.zeros(0), np.eye(3), np.ones(3)))
+    refused("bare finish", bare.finish)
+    robot = MobileArm.load()
+    arguments = []
+    kernels.QP2 = lambda *a: (arguments.extend(a), QP2(*a))[1]
+    f = cbf.SafetyFilter(robot)
+    S = Polytope.from_box(np.full(3, -5.0), np.full(3, 5.0))
+    q, u = robot.neutral(), np.zeros(robot.nv)
+    print("first", f.filter(q, u, S).status.name, flush=True)
+    step = f._last.qp2
+    bad = {"format": [np.zeros(3)] * 26 + arguments[26:],  # parents of floats
+           "shapes": arguments[:22] + [np.zeros(3, dtype=np.int64)] + arguments[23:]}
+    for why, args in bad.items():
+        try:
+            step.__init__(*args)
+        except ValueError as e:
+            print(why, "init failed:", e, flush=True)
+        refused(why + " run", lambda: f.filter(q, u, S))
+        refused(why + " finish", step.finish)
+    step.__init__(*arguments)
+    print("again", f.filter(q, u, S).status.name, flush=True)
+""")
+
+
+@pytest.mark.parametrize("name", kernels.IMPLEMENTATIONS)
+def test_a_qp2_never_initialised_or_whose_init_failed_refuses_to_run(name: str) -> None:
+    """In a subprocess (a crash is a failed test): a QP2 made without __init__, or whose
+    re-__init__ failed (at the buffers' formats, at their shapes), raises RuntimeError from
+    run and finish, never reads the buffers it let go; a successful __init__ restores it."""
+    if name not in kernels.available():
+        pytest.skip("the C kernels are not built here")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[2]), KERNELS=name)
+    run = subprocess.run([sys.executable, "-c", QP2_MISUSE], capture_output=True, text=True,
+                         env=env, timeout=120)
+    assert run.returncode == 0, (run.returncode, run.stdout, run.stderr[-2000:])
+    lines = run.stdout.splitlines()
+    not_ready = "this QP2 is not initialised (its __init__ did not complete)"
+    assert lines[0] == f"bare run refused: QP2.run: {not_ready}"
+    assert lines[1] == f"bare finish refused: QP2.finish: {not_ready}"
+    assert lines[2] == "first NOMINAL" and lines[-1] == "again NOMINAL"
+    assert lines[3] == "format init failed: parents: need int64 items, got format d"
+    assert lines[6] == "shapes init failed: kernel: QP2: shapes"
+    for i, why in ((4, "format"), (7, "shapes")):
+        assert lines[i] == f"{why} run refused: QP2.run: {not_ready}"
+        assert lines[i + 1] == f"{why} finish refused: QP2.finish: {not_ready}"
+    assert len(lines) == 10

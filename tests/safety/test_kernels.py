@@ -12,6 +12,7 @@ import math
 import os
 import subprocess
 import sys
+from fractions import Fraction
 from pathlib import Path
 from types import ModuleType
 
@@ -175,6 +176,64 @@ def test_barriers_rows_and_candidates(K: ModuleType, seed: int) -> None:
     assert list(out[:n]) == [i * m + j for i in range(k) for j in range(m) if h[i, j] < reach[i]]
 
 
+def _random_placements(rng: np.random.Generator, nj: int, k: int):
+    """(placements (nj, 4, 3): rotation columns, then translation; parents (k,); offsets)."""
+    R = np.linalg.qr(rng.normal(size=(nj, 3, 3)))[0]
+    place = np.concatenate((R.transpose(0, 2, 1), rng.normal(size=(nj, 1, 3))), axis=1)
+    return (np.ascontiguousarray(place), rng.integers(0, nj, k).astype(np.int64),
+            rng.normal(scale=0.3, size=(k, 3)))
+
+
+def _fma(a: float, b: float, c: float) -> float:
+    """a b + c rounded once (a fused multiply-add), exactly."""
+    return float(Fraction(a) * Fraction(b) + Fraction(c))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_edge_points_place_the_offsets(K: ModuleType, seed: int) -> None:
+    rng = np.random.default_rng(300 + seed)
+    place, parents, offsets = _random_placements(rng, 11, 37)
+    out = np.full((37, 3), np.nan)
+    K.edge_points(place, parents, offsets, out)
+    M = place[parents]
+    want = np.einsum("kic,ki->kc", M[:, :3], offsets) + M[:, 3]
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-15)
+
+
+def test_c_edge_points_are_fused_multiply_adds_on_any_machine() -> None:
+    """The C kernels' arithmetic, R t + p as fma(t₂, R₂, fma(t₁, R₁, t₀ R₀)) + p, against
+    exact rational arithmetic: the same bits whatever the CPU or BLAS (QP2 and the filter's
+    general path share it)."""
+    if "C" not in kernels.available():
+        pytest.skip("the C kernels are not built here")
+    rng = np.random.default_rng(9)
+    place, parents, offsets = _random_placements(rng, 7, 200)
+    out = np.empty((200, 3))
+    kernels.module("C").edge_points(place, parents, offsets, out)
+    for i, (j, t) in enumerate(zip(parents, offsets, strict=True)):
+        M = place[j]
+        for c in range(3):
+            want = _fma(t[2], M[2, c], _fma(t[1], M[1, c], float(t[0] * M[0, c]))) + M[3, c]
+            assert out[i, c] == want, (i, c)
+
+
+def test_edge_points_refuse_bad_buffers(K: ModuleType) -> None:
+    place, parents, offsets = _random_placements(np.random.default_rng(1), 3, 4)
+    out = np.empty((4, 3))
+    for bad in (np.array([0, 1, 3, 0]), np.array([0, -1, 0, 0])):  # no joint 3, no joint −1
+        with pytest.raises(ValueError, match="edge_points: shapes"):
+            K.edge_points(place, bad.astype(np.int64), offsets, out)
+    with pytest.raises(ValueError, match="edge_points: shapes"):
+        K.edge_points(place, parents, offsets, np.empty((3, 3)))
+    with pytest.raises(ValueError, match="edge_points: shapes"):
+        K.edge_points(place.reshape(-1)[:-1], parents, offsets, out)
+    with pytest.raises(ValueError, match="parents: need int64 items"):
+        K.edge_points(place, parents.astype(float), offsets, out)
+    out.setflags(write=False)
+    with pytest.raises(ValueError, match="out: need a C-contiguous writable array"):
+        K.edge_points(place, parents, offsets, out)
+
+
 def test_violation_and_clip(K: ModuleType) -> None:
     rng = np.random.default_rng(7)
     n, mA = 5, 6
@@ -301,7 +360,8 @@ def test_without_the_c_extension_the_fallback_is_chosen_and_c_refused() -> None:
             "            raise ImportError('not built')\n"
             "sys.meta_path.insert(0, Hide())\n")
     run = _in_fresh_python(hide + "from mobile_arm.safety import kernels\n"
-                           "print(kernels.IMPLEMENTATION, kernels.available())")
+                           "print(kernels.IMPLEMENTATION, kernels.available())",
+                           MOBILE_ARM_KERNELS="auto")  # not the suite's own choice
     assert run.returncode == 0 and run.stdout.strip() == "numpy ('numpy',)", run.stderr
     run = _in_fresh_python(hide + "from mobile_arm.safety import kernels", MOBILE_ARM_KERNELS="c")
     assert run.returncode != 0 and "the C kernels (mobile_arm/safety/_kernels.c) are not built" \
