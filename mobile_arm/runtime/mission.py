@@ -147,7 +147,8 @@ def _check_locked_start(robot: MobileArm, scene: Scene, start_q: np.ndarray) -> 
 
 class LookAround:
     """The look-around (module text): postures in turn from q (nq,) (`LOOK_SEQUENCE`, within
-    the joint ranges; those turning the base only when the model has its yaw), the last with
+    the joint ranges; those turning the base only when the model has its yaw, free), the last
+    with
     J1 toward `aim` (world x, y; None: J1 as at q), the base's position still; each
     tick's command (nv,) is `LOOK_GAIN` x the error of the arm and the base yaw to the next
     posture within the velocity limits, its safe set the IRIS region (with the planner's
@@ -167,6 +168,8 @@ class LookAround:
         self.dt = settings.core.filter.dt
         names = robot.joint_names
         yaw = robot.index("base_yaw") if "base_yaw" in names else None
+        if yaw is not None and not robot.velocity_limit[yaw] > 0:
+            yaw = None  # held (a scene locking arm joints: `locked.mission_robot`)
         self.moved = np.array([i for i, n in enumerate(names)
                                if n.startswith("joint") or i == yaw])
         i1, i3 = robot.index("joint1"), robot.index("joint3")

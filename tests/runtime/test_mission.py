@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from mobile_arm.model.robot import MobileArm
+from mobile_arm.planning.scene import random_room
 from mobile_arm.runtime.config import load_settings
+from mobile_arm.runtime.locked import mission_robot
 from mobile_arm.runtime.mission import LOOK_SEQUENCE, LookAround
 from perception.frame import Intrinsics
 from perception.free_space import FreeSpace
@@ -84,13 +86,20 @@ def test_the_look_around_ends_with_the_camera_toward_the_goal(robot: MobileArm,
     np.testing.assert_allclose(q[:2], 0.0, atol=1e-9)
 
 
-def test_without_the_base_yaw_the_look_around_moves_the_arm_alone(robot: MobileArm) -> None:
-    """A model without base_yaw (reduced) leaves out the postures that turn the base."""
-    reduced = robot.reduced(["J1", "J2", "J3"])
+@pytest.mark.parametrize("held", [False, True])
+def test_without_the_base_yaw_the_look_around_moves_the_arm_alone(robot: MobileArm,
+                                                                  held: bool) -> None:
+    """A model without base_yaw (reduced), or holding it (a scene locking arm joints: velocity
+    limit 0), leaves out the postures that turn the base (they used to stall, 2 s each)."""
+    if held:
+        model = mission_robot(robot, random_room(0, "3"))
+        assert model.velocity_limit[model.index("base_yaw")] == 0
+    else:
+        model = robot.reduced(["J1", "J2", "J3"])
     settings = load_settings(None)
-    look = LookAround(reduced, reduced.neutral(), (), LOWER, UPPER, settings,
-                      settings.daemon.look_j1, settings.daemon.look_pitch, np.array([2.0, 1.0]))
+    look = LookAround(model, model.neutral(), (), LOWER, UPPER, settings,
+                      settings.daemon.look_j1, settings.daemon.look_pitch, np.array([-2.0, 1.0]))
     turning = sum(1 for *_, base in LOOK_SEQUENCE if base)
     assert turning and len(look.postures) == len(LOOK_SEQUENCE) - turning + 1
-    base = [reduced.index(n) for n in ("base_x", "base_y")]
+    base = [model.index(n) for n in model.joint_names if n.startswith("base")]
     assert all(np.all(p[base] == 0.0) for p in look.postures)
