@@ -58,8 +58,9 @@ class FreeSpaceConfig:
     surface_margin: float = 0.01
     box_height: float = 0.1  # unknown boxes' heights are rounded (outward) to this (m)
     max_height: float = 0.8  # free runs end at this height above the ground (fewer boxes) (m)
-    # Unseen things stand on the ground (as extend_to_ground assumes): a column whose floor is
-    # observed free is free up to its lowest return; false: only where rays crossed it
+    # Unseen things stand on the ground (as extend_to_ground assumes): a column whose floor (or a
+    # box top under its free space) is observed free is free up to its next return; false: only
+    # where rays crossed it
     ground_standing: bool = True
 
     def __post_init__(self) -> None:
