@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from mobile_arm.exit_codes import for_outcome
+from mobile_arm.exit_codes import ExitCode, for_outcome
 from mobile_arm.model.robot import MobileArm
 from mobile_arm.planning.scene import JOINT_CASES, Scene, grasp_room, random_room
 from mobile_arm.runtime.config import Settings, load_settings
@@ -55,6 +55,12 @@ def scene_of(kind: str, seed: int, case: str, settings: Settings) -> Scene:
     if kind == "grasp":
         return grasp_room(seed, settings.core)
     return random_room(seed, case, settings.core)
+
+
+def expected_exit(outcome: str) -> int:
+    """The exit code a run ending with `outcome` must have: a fault's is FAULT (a safe stop),
+    a mission outcome's `for_outcome`'s."""
+    return int(ExitCode.FAULT) if outcome == "fault" else int(for_outcome(outcome))
 
 
 def true_clearances(robot: MobileArm, scene: Scene, q: np.ndarray) -> np.ndarray:
@@ -86,7 +92,7 @@ def run_room(robot: MobileArm, settings: Settings, kind: str, seed: int, case: s
     outcome = "collision" if collisions else result.outcome
     return {"kind": kind, "seed": seed, "joints": case, "map": map, "outcome": outcome,
             "reason": result.reason, "exit_code": result.exit_code,
-            "exit_ok": result.exit_code == for_outcome(outcome),
+            "exit_ok": result.exit_code == expected_exit(outcome),
             "true_collisions": collisions, "world_collisions": world.get("collisions"),
             "true_min_clearance_m": float(clear.min()) if len(clear) else None,
             "true_tool_error_m": world.get("tool_error_m"), "samples": len(clear),

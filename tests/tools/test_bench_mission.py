@@ -37,6 +37,12 @@ def test_the_clearance_check_finds_a_planted_collision(robot) -> None:
     assert clear[0] > 0 > clear[1]
 
 
+def test_a_fault_exits_4_a_mission_outcome_as_for_outcome() -> None:
+    expected = tool()["expected_exit"]
+    assert [expected(o) for o in ("reached", "grasped", "no_corridor", "collision", "fault")] == [
+        0, 0, 3, 4, 4]
+
+
 def test_a_missed_target_is_named() -> None:
     t = {"true_collisions": 1, "goal_pct": 100.0, "exit_mismatches": 0}
     assert [ok for ok, _ in tool()["targets"](t)] == [False, True, True]
