@@ -44,7 +44,8 @@ def test_check_without_a_recording_says_the_tick_it_reached(tmp_path: Path) -> N
     assert rc == 128 + signal.SIGTERM
     last = err.strip().splitlines()[-1]
     assert last.startswith("interrupted at tick ")
-    assert int(last.split()[-1]) >= _progress_tick(err, "check:") > 0
+    # "tick k of N" is printed before tick k runs: the last tick done is at least k - 1
+    assert int(last.split()[-1]) >= _progress_tick(err, "check:") - 1 > 0
 
 
 def test_an_interrupted_recording_is_inspected_as_interrupted(tmp_path: Path) -> None:
