@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+from mobile_arm.config import ConfigError
 from mobile_arm.geometry.box import Box
 from mobile_arm.model.robot import MobileArm, coal_box
 from mobile_arm.planning.planner import Goal, PlannerConfig, clear_of, travel_path
@@ -18,7 +19,7 @@ from mobile_arm.safety.safe_sets import Polytope
 from perception.config import FreeSpaceConfig, PerceptionConfig
 from perception.frame import Frame, Intrinsics
 from perception.free_space import FreeSpace
-from perception.synthetic import NoiseModel, Scene, SceneObject, render
+from perception.synthetic import NoiseModel, Scene, SceneObject, look_at, render
 
 LOWER, UPPER = np.array([-0.6, -1.5, -0.01]), np.array([3.5, 2.0, 1.2])
 BOXES = (Box(np.array([1.2, 0.3, 0.25]), np.array([0.15, 0.2, 0.25])),
@@ -240,3 +241,50 @@ def test_ground_standing_column_free_above_a_surface_seen_from_above() -> None:
     assert (lo[4, 4], hi[4, 4]) == (6, 12)  # rounded up to a box_height step, to the return
     assert (lo[3, 3], hi[3, 3]) == (6, 16)  # up to max_height
     assert (lo[2, 2], hi[2, 2]) == (6, 8)  # the layers rays crossed (and their neighbours)
+
+
+def _plate_views(plate: Box, ranges: tuple[float, ...]) -> FreeSpace:
+    """Free space carved by a camera 0.43 m up (the neutral camera's height) looking at the
+    plate's centre from each range (m) in turn, from -x, three noisy frames each."""
+    scene = Scene((SceneObject(plate, "red"),))
+    space = FreeSpace.over(np.array([-4.0, -1.5, -0.01]), np.array([3.5, 1.5, 1.2]))
+    rng = np.random.default_rng(5)
+    k = Intrinsics.d435(320, 240)
+    for r in ranges:
+        eye = plate.center + np.array([-np.sqrt(r**2 - 0.43**2), 0.0, 0.43 - plate.center[2]])
+        T = look_at(eye, plate.center)
+        for _ in range(3):
+            space.carve(render(scene, T, k, NoiseModel(), rng), T)
+    return space
+
+
+@pytest.mark.parametrize("height, near, far", [(0.025, 1.0, None), (0.015, 0.8, 2.0)])
+def test_a_low_plate_seen_near_is_never_free(height: float, near: float,
+                                              far: float | None) -> None:
+    """A plate on the path, 2.5 cm tall seen from 1 m, 1.5 cm from 0.8 m (all of it in view):
+    no point of it is observed free (its top returns stand above floor_tolerance plus 3 sigma
+    of their height), although the floor beyond it is, out to 3 m (with floor_tolerance 1 cm
+    every floor return is the floor: no voxel but the plate's is occupied). They were free:
+    returns within ground_contact (3 cm) of the floor counted as the floor, and the base box,
+    from z = 0, drove into the plate. From 2 m much of the 1.5 cm plate is within the noise
+    (floor); seen near, its returns win over that carve."""
+    plate = Box(np.array([1.0, 0.0, height / 2]), np.array([0.25, 0.3, height / 2]))
+    inside = plate.center + plate.half_sizes * np.random.default_rng(0).uniform(-1, 1, (500, 3))
+    if far is not None:
+        space = _plate_views(plate, (far,))
+        assert space.contains(inside).mean() > 0.3  # indistinguishable from the floor there
+    space = _plate_views(plate, (far, near) if far is not None else (near,))
+    assert not space.contains(inside).any()
+    g = space.grid
+    centres = g.lower + (np.argwhere(space.occupied) + 0.5) * g.cell
+    assert len(centres) and plate.inflated(g.cell).contains(centres).all()  # the plate only
+    x = np.linspace(1.4, 3.0 if far is None else 2.0, 30)  # the floor beyond it, seen free
+    floor = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.01)])
+    assert space.contains(floor).mean() > 0.8
+
+
+def test_floor_tolerance_is_validated() -> None:
+    with pytest.raises(ConfigError, match=r"floor_tolerance.*\(0, 0\.1\] m"):
+        FreeSpaceConfig(floor_tolerance=0.0)
+    with pytest.raises(ConfigError, match="floor_tolerance"):
+        FreeSpaceConfig(floor_tolerance=0.5)
