@@ -141,7 +141,7 @@ def _scene(args: argparse.Namespace, settings: Any) -> Any:
 
     path = args.scene or settings.daemon.scene
     if path:
-        return load_scene(path)
+        return load_scene(path, settings.core.limits)  # the start checked against [limits]
     if args.sim:
         return grasp_room(args.seed, settings.core)
     raise ValueError("no scene: give --scene FILE or [daemon] scene (the goal region or target)")

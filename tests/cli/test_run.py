@@ -212,3 +212,17 @@ def test_a_reader_that_quits_is_a_safe_stop_with_exit_4(tmp_path: Path, when: st
     assert took <= STOP_BOUND + SLACK, f"exit {took:.2f} s after the output closed"
     assert "reason: output: the event stream cannot be written (BrokenPipeError" in err, err
     assert "Traceback" not in err and "Exception ignored" not in err, err
+
+
+def test_a_scene_start_outside_the_configured_joint_ranges_is_refused_at_load(
+        tmp_path: Path) -> None:
+    """run --sim checks the scene's start against the config's [limits], not the defaults:
+    J6 at 0 is inside the factory range but outside a board set to J6 in [10, 20]°."""
+    cfg = tmp_path / "robot.toml"
+    ranges = [[-100, 100], [-30, 70], [-170, 60], [-180, 180], [-205, 36], [10, 20]]
+    cfg.write_text(f"[limits]\njoint_range_deg = {ranges}\n")
+    p = mobile_arm("--config", str(cfg), "run", "--sim", "--clock", "virtual", "--scene",
+                   str(scene_file(tmp_path / "room.toml")), "--no-grasp")
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 1, err
+    assert "J6" in err and "range" in err and out == "", err
