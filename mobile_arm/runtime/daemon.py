@@ -616,6 +616,7 @@ class Daemon:
             return snap
         assert self.supervisor is not None and self.q is not None
         looker = self.mission.looker(self.q, _joined(self._moving_map(snap)))
+        self._record_robot()  # the model's first logging (~10 ms CPU) before the first tick
         self.supervisor.moving = True
         step = self._drive(looker, snap, self._moving_map)
         self.supervisor.moving = False
@@ -1023,6 +1024,12 @@ class Daemon:
             rec.log_camera(images.world_T_camera, images.intrinsics, images.color_bgr,
                            images.depth_m, images.mask)
 
+    def _record_robot(self) -> None:
+        """The robot at its current state, between ticks."""
+        if self._recording and self.q is not None:
+            self.recorder.set_time(self._tick, self._tick * self.period)
+            self.recorder.log_robot(self.robot, self.q)
+
     def _record_obstacles(self, obstacles: Sequence[Box]) -> None:
         if self._recording:
             self.recorder.set_time(self._tick, self._tick * self.period)
@@ -1042,9 +1049,7 @@ class Daemon:
         threads and imports: not inside a tick)."""
         if not self._recording:
             return
-        self.recorder.set_time(self._tick, self._tick * self.period)
-        if self.q is not None:
-            self.recorder.log_robot(self.robot, self.q)
+        self._record_robot()
         images = snap.images
         if images is not None:
             self._logged_images = images
