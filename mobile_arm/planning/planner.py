@@ -705,6 +705,7 @@ class ReachAvoidPlanner:
         self.cfg = planner or config.section("planner", PlannerConfig)
         self.dt = config.filter.dt
         self.filter_margin = config.filter.margin
+        self.gamma = config.filter.gamma  # 1/s, the filter's class-K gain (`enters`)
         self.rho = self.body.radius + self.cfg.margin
         self.obstacles: tuple[Box, ...] = ()
         self.unknown: tuple[Box, ...] = ()  # boxes of space not observed free
@@ -756,19 +757,19 @@ class ReachAvoidPlanner:
         self.obstacles, self.unknown = self._checked(boxes), self._checked(unknown)
         self._limit = self.index
 
-    def adopt(self, corridor: Corridor, q: np.ndarray) -> bool | None:
+    def adopt(self, corridor: Corridor, q: np.ndarray,
+              velocity: np.ndarray | None = None) -> bool | None:
         """Switch to `corridor` (from `replan` on the current obstacles) between ticks if the
-        robot at q lies in its first safe set (the current corridor: all its regions are
-        valid again): True; False if not; None if it has no regions (the next step ends the
-        run with its reason)."""
+        robot at q, moving at `velocity` (nv,) (None: at rest), can enter its first safe set
+        (`enters`; the current corridor: all its regions are valid again): True; False if
+        not; None if it has no regions (the next step ends the run with its reason)."""
         if corridor is self.corridor:
             self._limit = None
             return True
         if not corridor.regions:
             self.corridor, self._stale = corridor, False
             return None
-        if not self._holds(corridor.regions[0].safe_set, self.robot.positions(q),
-                           self.filter_margin):
+        if not self.enters(corridor.regions[0].safe_set, q, velocity):
             return False
         self.corridor, self._limit, self._stale, self._looking = corridor, None, False, False
         self._travel_posture()
@@ -861,6 +862,20 @@ class ReachAvoidPlanner:
 
     def _iris_lower(self) -> np.ndarray:
         return iris_lower(self.lower)
+
+    def enters(self, S: Polytope, q: np.ndarray, velocity: np.ndarray | None = None) -> bool:
+        """Whether a robot at q (nq,) moving at `velocity` (nv,; None: at rest) may take S as
+        its safe set: every edge point inside S (eroded by its radius) by the filter's margin
+        δ both at q and at q + velocity / γ. For a face h that is h ≥ δ and ḣ ≥ −γ (h − δ):
+        the motion already meets S's barrier rows, so the filter need not stop it at once (a
+        base that ramps its speed down would coast out of a set entered close to a face it
+        moves toward)."""
+        if not self._holds(S, self.robot.positions(q), self.filter_margin):
+            return False
+        if velocity is None or not np.any(velocity):
+            return True
+        ahead = q + np.asarray(velocity, float) / self.gamma
+        return self._holds(S, self.robot.positions(ahead), self.filter_margin)
 
     def _holds(self, S: Polytope, P: np.ndarray, margin: float) -> bool:
         """Every edge point (k, 3) inside S eroded by its radius and `margin`."""

@@ -170,9 +170,11 @@ class MapController(Protocol):
     def replan(self, q: np.ndarray, robot: MobileArm, obstacles: tuple[Box, ...],
                unknown: tuple[Box, ...], corridor: Any, index: int) -> Any: ...
 
-    def adopt(self, corridor: Any, q: np.ndarray) -> bool | None:
-        """Switch to `corridor` from `replan`: True; False: not from where the robot is
-        (replan again); None: there is none on this map (the next step ends the run)."""
+    def adopt(self, corridor: Any, q: np.ndarray, velocity: np.ndarray | None = None
+              ) -> bool | None:
+        """Switch to `corridor` from `replan`: True; False: not from where the robot is, moving
+        at `velocity` (nv,) (replan again); None: there is none on this map (the next step
+        ends the run)."""
         ...
 
 
@@ -671,6 +673,9 @@ class Daemon:
             step = self._prime(controller, None, map_of)
         braking_since: float | None = None
         t_start = next_t = self.clock()
+        # the robot's measured motion between the last two ticks' states: a moving robot
+        # adopts a corridor only if it can enter its first safe set at that velocity
+        velocity, last = np.zeros(self.robot.nv), (t_start, self._state())
         safe_set = None
         while not step.done:
             self._check_tripped()
@@ -699,7 +704,7 @@ class Daemon:
             version = snap.version
             if (mapped is not None and replanner is not None
                     and (corridor := replanner.take()) is not None):
-                adopted = mapped.adopt(corridor, self._state())
+                adopted = mapped.adopt(corridor, self._state(), velocity)
                 if adopted:
                     stopped = False
                     self.stats.adopted += 1
@@ -718,6 +723,7 @@ class Daemon:
             self.stats.jitter_ms.add(1e3 * (t0 - next_t))
             sw = _Clock(self.stats)
             q = self.read_state(query=stopped)  # braked, the arm streams no status lines
+            velocity, last = self._velocity(q, t0, last), (t0, q)
             sw.lap("state")
             if stopped:  # the current safe set is invalid: braked until a corridor comes
                 self.actuators.brake()
@@ -833,6 +839,17 @@ class Daemon:
         self.q, self._q_stamps = q, stamps
         self._state_stamp = min(status.stamp, fb.stamp)
         return q
+
+    def _velocity(self, q: np.ndarray, t: float, last: tuple[float, np.ndarray]) -> np.ndarray:
+        """(nv,) q̇ from the state `last` (its time s, q) to q at t (s), the yaw's change
+        wrapped to (−π, π]; 0 within one clock step."""
+        dt = t - last[0]
+        if dt <= 0:
+            return np.zeros(self.robot.nv)
+        dq = q - last[1]
+        yaw = self._base_idx[2]
+        dq[yaw] = (dq[yaw] + np.pi) % (2 * np.pi) - np.pi
+        return dq / dt
 
     def _state(self) -> np.ndarray:
         """(nq,) the last state read from the hardware."""

@@ -111,8 +111,10 @@ class Reduced:
             self._worker = self.robot.reduced(self.joints, q)
         return planner.replan(q[self.free], self._worker, obstacles, unknown, corridor, index)
 
-    def adopt(self, corridor: Any, q: np.ndarray) -> bool | None:
-        return self._planner(q).adopt(corridor, q[self.free])
+    def adopt(self, corridor: Any, q: np.ndarray, velocity: np.ndarray | None = None
+              ) -> bool | None:
+        return self._planner(q).adopt(corridor, q[self.free],
+                                      None if velocity is None else velocity[self.free])
 
     def step(self, q: np.ndarray) -> Any:
         """One tick at the full q (nq,): the reduced planner's step, its command in the full

@@ -219,15 +219,20 @@ class LookAround:
             return corridor
         return self._region(q, robot, everything, index)
 
-    def adopt(self, safe_set: Polytope | None, q: np.ndarray) -> bool | None:
-        """Switch to `safe_set` (from `replan`) if the robot at q is inside it: True; False
-        if not (replan again); None if there is none (the next step ends the look)."""
+    def adopt(self, safe_set: Polytope | None, q: np.ndarray,
+              velocity: np.ndarray | None = None) -> bool | None:
+        """Switch to `safe_set` (from `replan`) if the robot at q is inside it, and at
+        q + velocity / γ when moving at `velocity` (nv,) (its motion meets the set's barrier
+        rows, see `ReachAvoidPlanner.enters`): True; False if not (replan again); None if
+        there is none (the next step ends the look)."""
         if safe_set is None:
             self._failed = True
             return None
-        if safe_set is not self.safe_set and safe_set.barrier_values(
-                self.robot.positions(q), self.robot.edge_radii).min() <= 0:
-            return False
+        if safe_set is not self.safe_set:
+            at = [q] if velocity is None else [q, q + velocity / self.robot.config.filter.gamma]
+            if min(safe_set.barrier_values(self.robot.positions(p), self.robot.edge_radii).min()
+                   for p in at) <= 0:
+                return False
         self.safe_set = safe_set
         return True
 
