@@ -234,3 +234,32 @@ def test_region_radius_shrinks_for_a_hull_near_a_box(arm: MobileArm) -> None:
         planner._region((box,), seeds, shrink=False)  # a coarse path's later region
     region = planner._region((box,), seeds, shrink=True)
     assert region.contains(seeds).all()
+
+
+def test_a_moving_robot_adopts_a_corridor_only_if_it_can_enter_its_first_set(
+        arm: MobileArm) -> None:
+    """A replanned corridor is switched in when every edge point is inside its first safe set
+    by the filter's margin at q and at q + q̇/γ (the motion meets the set's barrier rows): at
+    rest or moving slowly, yes; moving fast toward a face, no (it was yes: a base ramping its
+    speed down then coasted out of the set, a fault)."""
+    room = random_room(2)
+    goal = Goal.from_box(*ROOM_GOAL)
+    q = room.start_q
+
+    def fresh() -> ReachAvoidPlanner:
+        p = ReachAvoidPlanner(arm, goal, ROOM_LOWER, ROOM_UPPER)
+        p.update_obstacles(room.obstacles)
+        return p
+
+    corridor = fresh().build(q)
+    S = corridor.regions[0].safe_set
+    planner = fresh()
+    fast = np.zeros(arm.nv)
+    fast[0] = 2.0 * planner.gamma  # m/s: q + q̇/γ is the base 2 m further along x
+    ahead = arm.positions(q + fast / planner.gamma)
+    assert S.barrier_values(ahead, arm.edge_radii).min() < 0  # out of the set there
+    assert planner.enters(S, q) and planner.enters(S, q, np.zeros(arm.nv))
+    assert planner.enters(S, q, fast * 1e-4)  # 2 mm/s
+    assert not planner.enters(S, q, fast)
+    assert planner.adopt(corridor, q, fast) is False and planner.corridor is None
+    assert planner.adopt(corridor, q, fast * 1e-4) is True and planner.corridor is corridor
