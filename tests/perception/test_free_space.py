@@ -75,14 +75,15 @@ def _above_floor(box: Box, floor: float) -> Box:
 @pytest.mark.parametrize("ground_standing", [False, True])
 def test_cells_marked_free_are_truly_free(robot: MobileArm, ground_standing: bool) -> None:
     """Every observed-free voxel (noisy synthetic depth, the look-around's views) misses every
-    true obstacle (coal) above the floor layer (the voxels holding ground returns count as the
-    floor seen there: what is lower is floor), and so does every point outside the unknown
-    boxes below max_height (the planner's view). The strict model sees the shelf in the air
-    too; the ground-standing one assumes what it has not seen stands on the ground."""
+    true obstacle (coal) above floor_tolerance (1 cm: a return lower is the floor seen there;
+    this was above the floor layer, 4 cm, when ground_contact was the floor's), and so does
+    every point outside the unknown boxes below max_height (the planner's view). The strict
+    model sees the shelf in the air too; the ground-standing one assumes what it has not seen
+    stands on the ground."""
     cfg = PerceptionConfig(free_space=FreeSpaceConfig(ground_standing=ground_standing))
     boxes = BOXES[:2] if ground_standing else BOXES
     space = _carved(robot, cfg, NoiseModel(), boxes)
-    floor = float(space.grid.z(1))
+    floor = cfg.free_space.floor_tolerance
     truth = [_above_floor(b, floor) for b in boxes]
     free = _voxel_boxes(space, space.free)
     assert len(free) > 2000
