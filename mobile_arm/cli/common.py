@@ -170,16 +170,17 @@ def write_trajectory(path: str, names: Sequence[str], q: Any, t: Any, *,
 
 
 def number(low: float, high: float, unit: str = "", *, low_open: bool = True) -> Any:
-    """An argparse `type` for a finite float in (low, high] (or [low, high])."""
+    """An argparse `type` for a finite float in (low, high] (or [low, high]), in `unit`; its
+    error names the range, the unit and the text given (a word, NaN or a value outside)."""
+    span = f"{'(' if low_open else '['}{low:g}, {high:g}]{' ' + unit if unit else ''}"
 
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+            value = math.nan
         above = value > low if low_open else value >= low
         if not (math.isfinite(value) and above and value <= high):
-            span = f"{'(' if low_open else '['}{low:g}, {high:g}]{' ' + unit if unit else ''}"
             raise argparse.ArgumentTypeError(f"expected a number in {span}, got {text}")
         return value
 
@@ -346,7 +347,8 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 class DefaultsFormatter(argparse.HelpFormatter):
-    """Help that shows each option's default, unless it has none or the text already says."""
+    """Help that shows each option's default, unless it has none or the text already says
+    (a float as the user would type it: 1, not 1.0)."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
@@ -354,7 +356,8 @@ class DefaultsFormatter(argparse.HelpFormatter):
         if (default is None or default is False or default is argparse.SUPPRESS
                 or "default" in text.lower() or not action.option_strings):
             return text
-        return f"{text} (default: %(default)s)"
+        shown = f"{default:g}" if isinstance(default, float) else "%(default)s"
+        return f"{text} (default: {shown})"
 
 
 def count(minimum: int = 1) -> Any:

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
-from mobile_arm.cli.common import UsageError, number
+from mobile_arm.cli.common import number
 
 if TYPE_CHECKING:
     from drivers.config import DriversConfig
@@ -82,7 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                             "client-side joint limits before anything is sent. Prints progress "
                             "about once a second while it waits.")
     mv.add_argument("joints", nargs="+", metavar="J", help="J1..J6 in degrees (6)",
-                    type=number(-MAX_JOINT_DEG, MAX_JOINT_DEG, "degrees", low_open=False))
+                    action=_Joints)
     mv.add_argument("--relative", action="store_true", help="move by the angles (G91)")
     mv.add_argument("--speed", type=number(0.0, MAX_JOINT_SPEED, "°/s"), metavar="DEG_S",
                     help="speed along the joint vector (°/s); capped by the firmware's "
@@ -137,6 +137,25 @@ def _baud(text: str) -> int:
         raise argparse.ArgumentTypeError(
             f"expected a standard baud rate ({', '.join(map(str, BAUD_RATES))}), got {text}")
     return value
+
+
+class _Joints(argparse.Action):
+    """`arm move`'s J1..J6: six angles (degrees) within ±MAX_JOINT_DEG, stored as floats; a
+    usage error (exit 2) names the count, or the joint, the range and the text given."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        if len(values) != 6:
+            raise argparse.ArgumentError(self, f"expected 6 joint angles J1..J6 in degrees, got "
+                                         f"{len(values)}: {' '.join(values)}")
+        angle = number(-MAX_JOINT_DEG, MAX_JOINT_DEG, "degrees", low_open=False)
+        joints = []
+        for i, text in enumerate(values):
+            try:
+                joints.append(angle(text))
+            except argparse.ArgumentTypeError as e:
+                raise argparse.ArgumentError(None, f"argument J{i + 1}: {e}") from None
+        setattr(namespace, self.dest, joints)
 
 
 def _drivers_config(args: argparse.Namespace) -> DriversConfig:
@@ -334,15 +353,6 @@ def _arm_stop(args: argparse.Namespace) -> int:
     return 0
 
 
-def _move_request(args: argparse.Namespace) -> tuple[list[float], float | None]:
-    """The joint angles (deg) and speed (°/s or None) of `arm move`, checked in the user's
-    units before the port is opened."""
-    if len(args.joints) != 6:
-        raise UsageError(f"arm move needs 6 joint angles J1..J6 in degrees, got "
-                         f"{len(args.joints)}: {' '.join(f'{j:g}' for j in args.joints)}")
-    return list(args.joints), args.speed
-
-
 def _capped_speed(args: argparse.Namespace, arm: MirobotDriver, delta_deg: Any,
                   speed: float) -> float:
     """`speed` (°/s along the joint vector), capped to what the firmware's per-joint max
@@ -368,7 +378,7 @@ def _arm_move(args: argparse.Namespace) -> int:
 
     from drivers.contracts import ArmState
 
-    joints, speed = _move_request(args)
+    joints, speed = args.joints, args.speed  # checked by the parser (`_Joints`, `number`)
     with _arm_session(args) as arm:
         target = np.array(joints)
         status = arm.status()

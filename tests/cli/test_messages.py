@@ -136,27 +136,29 @@ def test_whole_config_is_validated_before_anything_runs(
 # -- arm ----------------------------------------------------------------------------------------
 
 def test_move_wrong_number_of_joints(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["arm", "--port", "/dev/null", "move", "10", "5", "-5"]) == 1
-    line = _one_error_line(capsys.readouterr().err, "arm")
-    assert "needs 6 joint angles J1..J6 in degrees, got 3: 10 5 -5" in line
+    line = _one_error_line(_usage_error(["arm", "--port", "/dev/null", "move", "10", "5", "-5"],
+                                        capsys), "arm move")
+    assert "argument J: expected 6 joint angles J1..J6 in degrees, got 3: 10 5 -5" in line
 
 
-@pytest.mark.parametrize(("value", "expected"), [("-5", "positive number of °/s, got -5"),
-                                                 ("0", "positive number of °/s, got 0"),
-                                                 ("nan", "positive number of °/s, got nan"),
-                                                 ("fast", "positive number of °/s, got fast")])
-def test_move_speed_in_the_users_units(value: str, expected: str,
-                                       capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["arm", "--port", "/dev/null", "move", "0", "0", "0", "0", "0", "0",
-                 "--speed", value]) == 1
-    line = _one_error_line(capsys.readouterr().err, "arm")
-    assert f"--speed must be a {expected}" in line and "rad" not in line
+@pytest.mark.parametrize("value", ["-5", "0", "nan", "fast"])
+def test_move_speed_in_the_users_units(value: str, capsys: pytest.CaptureFixture[str]) -> None:
+    line = _one_error_line(_usage_error(["arm", "--port", "/dev/null", "move", "0", "0", "0",
+                                         "0", "0", "0", "--speed", value], capsys), "arm move")
+    assert f"argument --speed: expected a number in (0, 3600] °/s, got {value} " in line
+    assert "rad" not in line
 
 
-def test_move_joint_not_a_number(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["arm", "--port", "/dev/null", "move", "0", "0", "x", "0", "0", "0"]) == 1
-    assert "J3 must be a finite number of degrees, got x" in _one_error_line(
-        capsys.readouterr().err, "arm")
+@pytest.mark.parametrize(("joints", "expected"), [
+    (["0", "0", "x", "0", "0", "0"], "J3: expected a number in [-720, 720] degrees, got x"),
+    (["0", "0", "0", "0", "0", "-800"], "J6: expected a number in [-720, 720] degrees, got -800"),
+])
+def test_move_joint_not_a_number(joints: list[str], expected: str,
+                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """The joint named, its range in degrees (not radians) and the text given."""
+    line = _one_error_line(_usage_error(["arm", "--port", "/dev/null", "move", *joints],
+                                        capsys), "arm move")
+    assert f"argument {expected} " in line and "rad" not in line
 
 
 def test_status_in_alarm_says_what_to_do(arm_sim: MirobotSim,
@@ -227,16 +229,18 @@ def test_operator_text_rewrites_every_api_hint() -> None:
 # -- base ---------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize(("args", "expected"), [
-    (["0.1", "0", "0", "--duration", "0"], "--duration must be a positive number of seconds, "
-                                           "got 0"),
-    (["0.1", "0", "0", "--duration", "-2"], "got -2"),
-    (["nan", "0", "0"], "vx must be a finite number of m/s, got nan"),
-    (["0", "0", "inf"], "wz must be a finite number of rad/s, got inf"),
+    (["0.1", "0", "0", "--duration", "0"], "--duration: expected a number in (0, 3600] s, got 0"),
+    (["0.1", "0", "0", "--duration", "-2"], "--duration: expected a number in (0, 3600] s, "
+                                            "got -2"),
+    (["nan", "0", "0"], "vx: expected a number in [-10, 10] m/s, got nan"),
+    (["0", "fast", "0"], "vy: expected a number in [-10, 10] m/s, got fast"),
+    (["0", "0", "inf"], "wz: expected a number in [-20, 20] rad/s, got inf"),
 ])
 def test_drive_bad_input(args: list[str], expected: str,
                          capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["base", "--port", "/dev/null", "drive", *args]) == 1
-    assert expected in _one_error_line(capsys.readouterr().err, "base")
+    line = _one_error_line(_usage_error(["base", "--port", "/dev/null", "drive", *args], capsys),
+                           "base drive")
+    assert f"argument {expected} " in line
 
 
 def test_drive_saturation_is_a_one_line_notice(base_sim: MecanumSim,

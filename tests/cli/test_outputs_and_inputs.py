@@ -64,10 +64,10 @@ def test_config_from_a_terminal_or_pipe_on_stdin_is_refused(tmp_path: Path) -> N
 
 
 @pytest.mark.parametrize("argv, expected", [
-    (("arm", "move", "1", "2", "3"), "arm move needs 6 joint angles J1..J6 in degrees, got 3"),
-    (("arm", "move", "nan", "0", "0", "0", "0", "0"), "argument J: expected a number in"),
+    (("arm", "move", "1", "2", "3"), "argument J: expected 6 joint angles J1..J6 in degrees"),
+    (("arm", "move", "nan", "0", "0", "0", "0", "0"), "argument J1: expected a number in"),
     (("arm", "move", "--speed", "-5", "0", "0", "0", "0", "0", "0"), "argument --speed:"),
-    (("base", "drive", "a", "0", "0"), "argument vx: expected a number, got 'a'"),
+    (("base", "drive", "a", "0", "0"), "argument vx: expected a number in [-10, 10] m/s, got a"),
     (("base", "drive", "0.1", "0", "0", "--duration", "0"), "argument --duration:"),
     (("arm", "--baud", "12345", "status"), "argument --baud: expected a standard baud rate"),
     (("sim-hw", "--homing-time", "-1"), "argument --homing-time:"),
