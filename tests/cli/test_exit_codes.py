@@ -246,10 +246,17 @@ def test_a_start_in_collision_is_a_fault_with_its_clearance(tmp_path: Path,
 
 def test_a_locked_joint_outside_the_firmware_limits_is_refused(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """J2 locked at 80° (firmware 70°) ran and 'reached' with the arm there all along."""
+    """J2 locked at 80° (firmware 70°) once ran and 'reached' with the arm there all along; a
+    start outside the joint ranges, locked joints included, is now a bad scene file refused at
+    load (exit 1, nothing run, no JSON outcome), naming the entry, its value and J2's range in
+    the file's units (rad)."""
     path = tmp_path / "j2.toml"
     path.write_text('[robot]\njoints = ["J1", "J3"]\n' + SCENE.replace(
         "[goal]", "[start]\nq = [0, 0, 0, 0, 1.3962634015954636, 0, 0, 0, 0]\n[goal]"))
-    assert main(["sim", "arm", "--scene", str(path), "--json"]) == ExitCode.NOT_ACHIEVED
-    out = json.loads(capsys.readouterr().out)
-    assert out["outcome"] == "infeasible" and "J2 = 80°" in out["reason"]
+    assert main(["sim", "arm", "--scene", str(path), "--json"]) == ExitCode.BAD_INPUT
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    errors = [line for line in captured.err.splitlines() if line.strip()]
+    assert len(errors) == 1 and errors[0].startswith(f"mobile-arm sim: error: scene file {path}: ")
+    assert "start.q[4] = 1.3962634015954636: expected J2 within its range [-0.5236, 1.222] rad" \
+        in errors[0]

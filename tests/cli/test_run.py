@@ -56,8 +56,8 @@ def test_bad_config_fails_before_anything_connects(tmp_path: Path) -> None:
     out, err = p.communicate(timeout=60)
     assert p.returncode == 1
     assert out == "", "something ran before the config was checked"
-    assert err.strip() == ("mobile-arm run: error: daemon.state_timeout = -1.0: expected a "
-                           "positive number"), err
+    assert err.strip() == ("mobile-arm run: error: daemon.state_timeout = -1.0: expected "
+                           "value(s) in (0, 5] s"), err
 
 
 def test_run_without_scene_on_the_robot_is_an_error() -> None:
