@@ -56,9 +56,13 @@ class FreeSpaceConfig:
     step: float = 1.0  # samples along a ray every step x cell (a voxel it skips stays unknown)
     # a ray carves up to this plus 3 depth-noise sigmas short of its return (m)
     surface_margin: float = 0.01
-    # a return at most this plus 3 sigmas of its height (the depth noise along its ray) above the
-    # ground is the floor seen there; anything taller is an obstacle (m)
+    # a return at most this, plus 3 sigmas of its height (the depth noise along its ray), plus
+    # pose_error times its horizontal distance, above the ground is the floor seen there;
+    # anything taller is an obstacle (m)
     floor_tolerance: float = 0.01
+    # the camera pose's angular error (rad): FK of the last state, up to a tick behind the frame
+    # while the arm or base turns (1.2 deg at the look-around's speeds)
+    pose_error: float = 0.025
     box_height: float = 0.1  # unknown boxes' heights are rounded (outward) to this (m)
     max_height: float = 0.8  # free runs end at this height above the ground (fewer boxes) (m)
     # Unseen things stand on the ground (as extend_to_ground assumes): a column whose floor (or a
@@ -70,6 +74,7 @@ class FreeSpaceConfig:
         section = "perception.free_space"  # cells of 1 cm: two bytes each, 32 MB for a room
         within(section, self, {"step": (0.0, 10.0, "cells"), "box_height": (0.0, 2.0, "m"),
                                "max_height": (0.0, 5.0, "m"), "floor_tolerance": (0.0, 0.1, "m")})
+        within(section, self, {"pose_error": (0.0, 0.2, "rad")}, low_open=False)
         within(section, self, {"cell": (0.01, 0.5, "m"), "ray_stride": (1, 64, "px"),
                                "surface_margin": (0.0, 0.5, "m")}, low_open=False)
 

@@ -4,10 +4,12 @@ A voxel is **observed free** once a depth ray has crossed it on its way to a ret
 `surface_margin` plus three standard deviations of the depth noise (`depth_noise` z^2 at depth
 z, along the ray) beyond it (2 cm short at 1 m, 6 cm at 2.5 m: no ray carves past the true
 surface), or holds a return on the ground (at most `floor_tolerance` plus three standard
-deviations of its height above `ground_z`: the floor seen there; the depth noise along its ray
-moves a return's height by `depth_noise` z |h| at depth z, h the camera's height above it; a
-thing less tall counts as floor, anything taller is an obstacle: 1.3 cm at 1 m, 2.3 cm at 4 m
-from 0.43 m up), and no return off the ground has ever fallen in it, and every voxel next to it is
+deviations of its height plus `pose_error` times its horizontal distance d above `ground_z`:
+the floor seen there; the depth noise along its ray moves a return's height by `depth_noise` z
+|h| at depth z, h the camera's height above it, an error of the camera's pose angle by about
+d `pose_error`; a thing less tall counts as floor, anything taller is an obstacle: 2.5 cm at
+0.55 m, 3.6 cm at 1 m from 0.43 m up), and no return off the ground has ever fallen in it, and
+every voxel next to it is
 carved too: a surface may cross part of a voxel that rays pass through (beside a box's edge, or
 a face seen edge-on; the inside of a box is never carved), and a return wins for good. A face
 seen head-on so leaves unknown the voxel holding it and, where the rays that reach it stop
@@ -125,11 +127,13 @@ class FreeSpace:
         ends = cam @ T[:3, :3].T + T[:3, 3]  # (r, 3) world returns
         origin = T[:3, 3]
         length = np.linalg.norm(ends - origin, axis=1)
-        # on the ground: within floor_tolerance plus 3 sigma of the return's height above the
-        # ground plane (depth std depth_noise z^2 along the ray, which rises |h| / z per metre
-        # of depth, h the return's height below the camera)
+        # on the ground: within floor_tolerance plus 3 sigma of the return's height (depth std
+        # depth_noise z^2 along the ray, which rises |h| / z per metre of depth, h the return's
+        # height below the camera) plus the pose's angular error over its horizontal distance
         rise = np.abs(ends[:, 2] - origin[2])
-        ground = ends[:, 2] <= p.ground_z + c.floor_tolerance + 3.0 * p.depth_noise * z * rise
+        d = np.linalg.norm(ends[:, :2] - origin[:2], axis=1)
+        ground = ends[:, 2] <= (p.ground_z + c.floor_tolerance + 3.0 * p.depth_noise * z * rise
+                                + c.pose_error * d)
         # carved length (m): short of the return by the margin and 3 sigma of its depth along
         # the ray (sigma = depth_noise z^2 in depth, times length / z along the ray)
         reach = length - c.surface_margin - 3.0 * p.depth_noise * z * length

@@ -244,11 +244,11 @@ def test_ground_standing_column_free_above_a_surface_seen_from_above() -> None:
     assert (lo[2, 2], hi[2, 2]) == (6, 8)  # the layers rays crossed (and their neighbours)
 
 
-def _plate_views(plate: Box, ranges: tuple[float, ...]) -> FreeSpace:
+def _plate_views(plate: Box, ranges: tuple[float, ...], config: PerceptionConfig) -> FreeSpace:
     """Free space carved by a camera 0.43 m up (the neutral camera's height) looking at the
     plate's centre from each range (m) in turn, from -x, three noisy frames each."""
     scene = Scene((SceneObject(plate, "red"),))
-    space = FreeSpace.over(np.array([-4.0, -1.5, -0.01]), np.array([3.5, 1.5, 1.2]))
+    space = FreeSpace.over(np.array([-4.0, -1.5, -0.01]), np.array([3.5, 1.5, 1.2]), config)
     rng = np.random.default_rng(5)
     k = Intrinsics.d435(320, 240)
     for r in ranges:
@@ -259,33 +259,44 @@ def _plate_views(plate: Box, ranges: tuple[float, ...]) -> FreeSpace:
     return space
 
 
-@pytest.mark.parametrize("height, near, far", [(0.025, 1.0, None), (0.015, 0.8, 2.0)])
-def test_a_low_plate_seen_near_is_never_free(height: float, near: float,
-                                              far: float | None) -> None:
-    """A plate on the path, 2.5 cm tall seen from 1 m, 1.5 cm from 0.8 m (all of it in view):
-    no point of it is observed free (its top returns stand above floor_tolerance plus 3 sigma
-    of their height), although the floor beyond it is, out to 3 m (with floor_tolerance 1 cm
-    every floor return is the floor: no voxel but the plate's is occupied). They were free:
-    returns within ground_contact (3 cm) of the floor counted as the floor, and the base box,
-    from z = 0, drove into the plate. From 2 m much of the 1.5 cm plate is within the noise
-    (floor); seen near, its returns win over that carve."""
+@pytest.mark.parametrize("height, ranges, pose_error", [
+    (0.025, (1.0, 0.74, 0.59), None),  # approached as the robot drives at it: the defaults
+    (0.025, (1.0,), 0.0),  # a pose known exactly
+    (0.015, (2.0, 0.8), 0.0)])
+def test_a_low_plate_seen_near_is_never_free(height: float, ranges: tuple[float, ...],
+                                              pose_error: float | None) -> None:
+    """A plate on the path, 2.5 cm tall, seen from 1, 0.74 and 0.59 m (0.9, 0.6, 0.4 m to its
+    centre over the floor): no point of its near half (the side the robot comes from) is
+    observed free; with a pose known exactly (pose_error 0), 2.5 cm seen from 1 m and 1.5 cm
+    from 0.8 m (after 2 m): no point of it is observed free (its returns stand above
+    floor_tolerance plus 3 sigma of their height plus pose_error times their horizontal
+    distance), although the floor beyond it is, out to 3 m (no voxel but the plate's is
+    occupied). They were free: returns within ground_contact
+    (3 cm) of the floor counted as the floor, and the base box, from z = 0, drove into the
+    plate. From afar much of it is within the tolerance (floor); seen near, its returns win
+    over that carve."""
+    fs = FreeSpaceConfig() if pose_error is None else FreeSpaceConfig(pose_error=pose_error)
+    cfg = PerceptionConfig(free_space=fs)
     plate = Box(np.array([1.0, 0.0, height / 2]), np.array([0.25, 0.3, height / 2]))
     inside = plate.center + plate.half_sizes * np.random.default_rng(0).uniform(-1, 1, (500, 3))
-    if far is not None:
-        space = _plate_views(plate, (far,))
-        assert space.contains(inside).mean() > 0.3  # indistinguishable from the floor there
-    space = _plate_views(plate, (far, near) if far is not None else (near,))
+    if pose_error is None:  # its far half is nearer than 0.5 m only under the camera
+        inside = inside[inside[:, 0] <= plate.center[0]]
+    if len(ranges) > 1:
+        assert _plate_views(plate, ranges[:1], cfg).contains(inside).mean() > 0.3  # floor there
+    space = _plate_views(plate, ranges, cfg)
     assert not space.contains(inside).any()
     g = space.grid
     centres = g.lower + (np.argwhere(space.occupied) + 0.5) * g.cell
     assert len(centres) and plate.inflated(g.cell).contains(centres).all()  # the plate only
-    x = np.linspace(1.4, 3.0 if far is None else 2.0, 30)  # the floor beyond it, seen free
+    x = np.linspace(1.4, 3.0 if len(ranges) == 1 else 2.0, 30)  # the floor beyond, seen free
     floor = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.01)])
     assert space.contains(floor).mean() > 0.8
 
 
-def test_floor_tolerance_is_validated() -> None:
+def test_floor_tolerance_and_pose_error_are_validated() -> None:
     with pytest.raises(ConfigError, match=r"floor_tolerance.*\(0, 0\.1\] m"):
         FreeSpaceConfig(floor_tolerance=0.0)
     with pytest.raises(ConfigError, match="floor_tolerance"):
         FreeSpaceConfig(floor_tolerance=0.5)
+    with pytest.raises(ConfigError, match=r"pose_error.*\[0, 0\.2\] rad"):
+        FreeSpaceConfig(pose_error=-0.01)
