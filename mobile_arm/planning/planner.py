@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mobile_arm.config import Config, load_section, require
+from mobile_arm.config import Config, load_section, require, within
 from mobile_arm.errors import NoRegionError
 from mobile_arm.geometry.box import Box, same_box
 from mobile_arm.geometry.polytope import polytope_vertices
@@ -101,6 +101,12 @@ class PlannerConfig:
                 "0 < switch_margin < waypoint_margin ≤ margin")
         require("planner", "max_replans", self.max_replans, self.max_replans >= 0, "an int ≥ 0")
         require("planner", "max_regions", self.max_regions, self.max_regions >= 1, "an int ≥ 1")
+        within("planner", self, {  # physically plausible (1e-9 m or 1e10 m failed only later)
+            "k_p": (0.0, 100.0, "1/s"), "damping": (0.0, 1.0, "m"), "margin": (0.0, 0.5, "m"),
+            "lookahead": (0.0, 5.0, "m"), "grid_step": (0.01, 1.0, "m"),
+            "heading_step": (0.0, math.pi / 2, "rad"), "goal_margin": (0.0, 0.5, "m"),
+            "stall_time": (0.0, 600.0, "s"), "stall_progress": (0.0, 0.5, "m"),
+            "frontier_time": (0.0, 3600.0, "s")}, low_open=False)
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> PlannerConfig:

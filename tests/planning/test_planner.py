@@ -59,7 +59,14 @@ def test_planner_config(tmp_path: Path) -> None:
     cfg = PlannerConfig.load(p)
     assert cfg.k_p == 3.0 and cfg.max_replans == 1
     for text, key in (("k_p = -1.0", "planner.k_p"), ("switch_margin = 0.5", "switch_margin"),
-                      ("speed = 1.0", "speed"), ("max_replans = 1.5", "max_replans")):
+                      ("speed = 1.0", "speed"), ("max_replans = 1.5", "max_replans"),
+                      # implausible values (config --check said ok; 1e-9 ran silently coarser)
+                      ("grid_step = 1e-9", r"planner\.grid_step = 1e-09: expected value\(s\) in "
+                                           r"\[0\.01, 1\] m"),
+                      ("grid_step = 0.001", "planner.grid_step"),
+                      ("margin = 1e10", r"planner\.margin = 10000000000\.0: expected "
+                                        r"value\(s\) in \[0, 0\.5\] m"),
+                      ("frontier_time = 1e9", "planner.frontier_time")):
         p.write_text(f"[planner]\n{text}\n")
         with pytest.raises(ConfigError, match=key):
             PlannerConfig.load(p)
