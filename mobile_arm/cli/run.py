@@ -20,6 +20,7 @@ grasp gave up; safe stop), 4 fault (safe stop) or a true collision, 128 + N afte
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Any
 
@@ -106,14 +107,21 @@ def run(args: argparse.Namespace) -> int:
                     live=_option(args, "live", settings.daemon.live),
                     stream=sys.stderr if args.json else None)
     print(result.screen(), file=sys.stderr)
+    code = result.exit_code
     if args.json:
         from mobile_arm.jsonout import dumps
 
-        print(dumps(result.to_json(scene, settings.core.filter.dt)), flush=True)
+        try:
+            print(dumps(result.to_json(scene, settings.core.filter.dt)), flush=True)
+        except BrokenPipeError:  # the reader quit (`| true`): the summary is lost, say so
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            print("mobile-arm run: the JSON summary could not be written: standard output "
+                  "was closed", file=sys.stderr)
+            code = int(ExitCode.FAULT)
     if args.trajectory and result.trajectory is not None:  # after the result: nothing lost
         t, q = result.trajectory
         write_trajectory(args.trajectory, robot.joint_names, q, t, quiet=args.json)
-    return result.exit_code
+    return code
 
 
 def _check_config_paths(args: argparse.Namespace, settings: Any, record: str | None) -> None:

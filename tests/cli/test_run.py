@@ -226,3 +226,21 @@ def test_a_scene_start_outside_the_configured_joint_ranges_is_refused_at_load(
     out, err = p.communicate(timeout=60)
     assert p.returncode == 1, err
     assert "J6" in err and "range" in err and out == "", err
+
+
+def test_a_closed_output_loses_the_json_summary_loudly(tmp_path: Path) -> None:
+    """`run --sim --json | true`: the reader is gone when the summary comes (the events go to
+    stderr); was exit 141 after "done", silently. Now one line and exit 4; the trajectory the
+    run asked for is still written."""
+    read, write = os.pipe()
+    os.close(read)  # a reader that quit before the end
+    csv = tmp_path / "true.csv"
+    p = subprocess.Popen([sys.executable, "-m", "mobile_arm.cli", "run", "--sim", "--clock",
+                          "virtual", "--map", "truth", "--no-grasp", "--json", "--trajectory",
+                          str(csv), "--scene", str(scene_file(tmp_path / "room.toml"))],
+                         stdout=write, stderr=subprocess.PIPE, text=True)
+    os.close(write)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 4, err[-800:]
+    assert "the JSON summary could not be written: standard output was closed" in err
+    assert "Traceback" not in err and csv.read_text().startswith("t,")
