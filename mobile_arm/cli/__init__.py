@@ -94,6 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Parse `argv`, validate the config file, run the chosen subcommand, return its exit
     code."""
     args = sys.argv[1:] if argv is None else list(argv)
+    if sys.stderr is None:  # started with stderr closed (`2>&-`): print(file=None) would
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (for the whole process)
     parsed: argparse.Namespace | None = None
     try:
         with signals_as_exceptions(keep_ignored=_command(args) not in DAEMONS):

@@ -244,3 +244,17 @@ def test_a_closed_output_loses_the_json_summary_loudly(tmp_path: Path) -> None:
     assert p.returncode == 4, err[-800:]
     assert "the JSON summary could not be written: standard output was closed" in err
     assert "Traceback" not in err and csv.read_text().startswith("t,")
+
+
+def test_with_stderr_closed_stdout_holds_only_the_json_summary(tmp_path: Path) -> None:
+    """`run --sim --json 2>&-`: Python sets sys.stderr to None and print(file=None) writes to
+    stdout, so the event lines went to stdout beside the summary (25 lines). Stdout is the one
+    summary object."""
+    p = subprocess.run([sys.executable, "-m", "mobile_arm.cli", "run", "--sim", "--clock",
+                        "virtual", "--map", "truth", "--no-grasp", "--json", "--scene",
+                        str(scene_file(tmp_path / "room.toml"))],
+                       stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                       timeout=300, preexec_fn=lambda: os.close(2))
+    lines = p.stdout.splitlines()
+    assert len(lines) == 1, lines[:3]
+    assert json.loads(lines[0])["exit_code"] == p.returncode
