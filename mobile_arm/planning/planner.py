@@ -46,6 +46,7 @@ import numpy as np
 
 from mobile_arm.config import Config, load_section, require, within
 from mobile_arm.errors import NoRegionError
+from mobile_arm.geometry.angles import wrap_angle
 from mobile_arm.geometry.box import Box, same_box
 from mobile_arm.geometry.polytope import polytope_vertices
 from mobile_arm.model.robot import MobileArm
@@ -947,7 +948,7 @@ class ReachAvoidPlanner:
         names = self.robot.joint_names
         d = self._goal_centre - q[self.body.xy]
         bearing = math.atan2(d[1], d[0]) - self.body.yaw(q) + LOOK_SWEEP[self._sweep]
-        rest = (bearing + math.pi) % (2 * math.pi) - math.pi  # rad the camera must turn
+        rest = wrap_angle(bearing)  # rad the camera must turn
         turned = True
         if "joint1" in names:
             j = self.robot.index("joint1")

@@ -36,6 +36,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from mobile_arm.geometry.angles import wrap_angle
 from mobile_arm.model.robot import MobileArm
 
 ARM_BASE = "arm_base"  # the arm-base frame (DH frame 0)
@@ -372,7 +373,7 @@ def _angle_gap(phi: np.ndarray, lo: float, hi: float) -> np.ndarray:
     if hi - lo >= 2 * math.pi:
         return np.zeros_like(phi)
     mid, half = (lo + hi) / 2.0, (hi - lo) / 2.0
-    off = np.abs((phi - mid + math.pi) % (2 * math.pi) - math.pi)
+    off = np.abs(wrap_angle(phi - mid))
     return np.maximum(off - half, 0.0)
 
 

@@ -37,6 +37,7 @@ import numpy as np
 from drivers.contracts import ArmState, Pose2D
 from drivers.errors import DriverError, DriverTimeout
 from mobile_arm.exit_codes import ExitCode
+from mobile_arm.geometry.angles import wrap_angle
 from mobile_arm.geometry.box import Box, same_box
 from mobile_arm.model.dh import ARM_JOINTS
 from mobile_arm.model.mecanum import compose
@@ -842,13 +843,13 @@ class Daemon:
 
     def _velocity(self, q: np.ndarray, t: float, last: tuple[float, np.ndarray]) -> np.ndarray:
         """(nv,) q̇ from the state `last` (its time s, q) to q at t (s), the yaw's change
-        wrapped to (−π, π]; 0 within one clock step."""
+        wrapped to [−π, π); 0 within one clock step."""
         dt = t - last[0]
         if dt <= 0:
             return np.zeros(self.robot.nv)
         dq = q - last[1]
         yaw = self._base_idx[2]
-        dq[yaw] = (dq[yaw] + np.pi) % (2 * np.pi) - np.pi
+        dq[yaw] = wrap_angle(dq[yaw])
         return dq / dt
 
     def _state(self) -> np.ndarray:

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from mobile_arm.errors import InfeasibleError, NoRegionError, PlanningError
+from mobile_arm.geometry.angles import wrap_angle
 from mobile_arm.geometry.box import Box
 from mobile_arm.model.dh import ARM_JOINTS
 from mobile_arm.model.robot import MobileArm
@@ -297,18 +298,13 @@ def _facing(robot: MobileArm, q: np.ndarray, aim: np.ndarray | None,
         return out
     i1 = robot.index("joint1")
     d = np.asarray(aim, float) - robot.frame_pose("joint1", q)[:2, 3]
-    bearing = _wrap(math.atan2(d[1], d[0]) - robot.base_yaw(q) - q[i1]) + q[i1]
+    bearing = wrap_angle(math.atan2(d[1], d[0]) - robot.base_yaw(q) - q[i1]) + q[i1]
     if yaw is not None and not robot.lower[i1] <= bearing <= robot.upper[i1]:
         turn = QUARTER * round(bearing / QUARTER)
         out[yaw] += turn
-        bearing = _wrap(bearing - turn)
+        bearing = wrap_angle(bearing - turn)
     out[i1] = bearing
     return np.clip(out, robot.lower, robot.upper)
-
-
-def _wrap(angle: float) -> float:
-    """angle (rad) in [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def scene_goal(robot: MobileArm, scene: Scene, obstacles: Sequence[Box],
