@@ -664,8 +664,7 @@ def compare_kernels(robot: MobileArm, poly: Polytope, loops: list[_OursLoop], w:
     ratio = np.median(second.run.times_ns[w:]) / np.median(first.run.times_ns[w:])
     differ, du = replay(robot, poly, first, second.kernels)
     kernels.use(first.kernels)
-    loop_differ = sum(a != b for a, b in zip(first.statuses, second.statuses, strict=True))
-    loop_du = float(np.abs(first.run.U - second.run.U).max())
+    loop_differ, loop_du = _agreement(first, second)
     print(f"  {second.name} / {first.name} median {ratio:.2f}×; on {first.name}'s trajectory "
           f"{second.kernels} gives {differ} different statuses, max |Δu| {du:.2e} (need ≤ "
           f"{MAX_KERNEL_DU:g}); the two closed loops: {loop_differ} different statuses, max "
@@ -677,12 +676,17 @@ def compare_kernels(robot: MobileArm, poly: Polytope, loops: list[_OursLoop], w:
     return failures
 
 
+def _agreement(a: _OursLoop, b: _OursLoop) -> tuple[int, float]:
+    """Two closed loops of the same steps: how many statuses differ, and max |Δu|."""
+    differ = sum(x != y for x, y in zip(a.statuses, b.statuses, strict=True))
+    return differ, float(np.abs(a.run.U - b.run.U).max())
+
+
 def compare_old(new: _OursLoop, old: _OursLoop, w: int) -> list[str]:
     """Print the old step's time against the new one's (closed loops interleaved in blocks) and
     their agreement; return the failures (a status that differs, |Δu| > MAX_KERNEL_DU)."""
     s_new, s_old = stats_us(new.run.times_ns[w:]), stats_us(old.run.times_ns[w:])
-    differ = sum(a != b for a, b in zip(new.statuses, old.statuses, strict=True))
-    du = float(np.abs(new.run.U - old.run.U).max())
+    differ, du = _agreement(new, old)
     print(f"  old (general path) / new: median {s_old['median']:.1f} / {s_new['median']:.1f} µs "
           f"= {s_old['median'] / s_new['median']:.2f}×, p99 {s_old['p99']:.1f} / "
           f"{s_new['p99']:.1f} µs; the two closed loops: {differ} different statuses, max "
